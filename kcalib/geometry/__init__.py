@@ -1,0 +1,19 @@
+"""Differentiable rigid-body and pinhole-camera geometry on top of :mod:`kornia.geometry`."""
+
+from kcalib.geometry.camera import backproject_depth, lidar_to_pixels, project_points, transform_points
+from kcalib.geometry.metrics import PoseErrors, geodesic_error, pose_errors
+from kcalib.geometry.se3 import invert_transform, random_miscalibration, transform_to_vec, vec_to_transform
+
+__all__ = [
+    "PoseErrors",
+    "backproject_depth",
+    "geodesic_error",
+    "invert_transform",
+    "lidar_to_pixels",
+    "pose_errors",
+    "project_points",
+    "random_miscalibration",
+    "transform_points",
+    "transform_to_vec",
+    "vec_to_transform",
+]

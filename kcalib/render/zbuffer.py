@@ -1,0 +1,108 @@
+"""Hard z-buffered depth maps and the paper's max-pool densification.
+
+Pixel convention: pixel centres on integer coordinates (see :mod:`kcalib.geometry.camera`); a point at
+``(u, v)`` falls in column ``floor(u + 0.5)`` and row ``floor(v + 0.5)``.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from kcalib._checks import check_float_tensor
+from kcalib.geometry.camera import lidar_to_pixels
+from kcalib.render._inputs import prepare_render_inputs
+
+
+def depth_map(
+    pts: torch.Tensor,
+    K: torch.Tensor,
+    T_cam_lidar: torch.Tensor,
+    image_size: tuple[int, int],
+    lengths: torch.Tensor | None = None,
+    min_depth: float = 1e-3,
+) -> torch.Tensor:
+    """Render sparse depth maps with a hard z-buffer: in each pixel the nearest point wins.
+
+    Points are taken to the camera with ``T_cam_lidar``, projected with ``K``, and each pixel keeps the smallest
+    camera depth ``z`` of the points that land in it. Points at or behind the camera (``z <= min_depth``), outside
+    the image, or beyond ``lengths`` are not drawn. One ``scatter_reduce(amin)`` over all points; rejected points go
+    to a scratch region of the buffer instead of being compacted out (measured faster, see
+    ``benchmarks/geometry_ops.py``). The result is not differentiable (see :func:`kcalib.render.soft_depth_map`).
+
+    Args:
+        pts: LiDAR points of shape ``(B, N, 3)`` or ``(B, N, 4)`` (x, y, z, intensity), or one cloud ``(N, 3|4)``.
+        K: camera matrices of shape ``(B, 3, 3)`` (or ``(3, 3)``).
+        T_cam_lidar: extrinsics mapping LiDAR points into the camera frame, ``(B, 4, 4)`` (or ``(4, 4)``).
+        image_size: ``(H, W)`` in pixels.
+        lengths: number of valid points of each padded cloud, ``(B,)``; ``None`` means all ``N``.
+        min_depth: smallest camera depth drawn, metres.
+
+    Returns:
+        Depth maps in metres of shape ``(B, 1, H, W)`` (``(1, H, W)`` for one cloud), 0 where no point lands.
+
+    Raises:
+        ValueError: on malformed shapes, a non-rigid ``T_cam_lidar``, a singular ``K``, or NaN/inf points.
+
+    Example:
+        >>> K = torch.tensor([[10.0, 0.0, 2.0], [0.0, 10.0, 1.0], [0.0, 0.0, 1.0]])
+        >>> pts = torch.tensor([[0.0, 0.0, 5.0], [0.0, 0.0, 3.0], [1.0, 0.0, 10.0]])
+        >>> depth_map(pts, K, torch.eye(4), (2, 4))
+        tensor([[[ 0.,  0.,  0.,  0.],
+                 [ 0.,  0.,  3., 10.]]])
+    """
+    pts, K, T, (height, width), mask, unbatched = prepare_render_inputs(pts, K, T_cam_lidar, image_size, lengths)
+    batch, n_max = pts.shape[:2]
+    with torch.no_grad():
+        uv, z, valid = lidar_to_pixels(pts, K, T, min_depth)
+        u, v = uv.unbind(-1)
+        inside = valid & mask & (u >= -0.5) & (u < width - 0.5) & (v >= -0.5) & (v < height - 0.5)
+        pixel = (v + 0.5).floor_().mul_(width).add_((u + 0.5).floor_()).to(torch.int64)
+        n_pixels = height * width
+        pixel += torch.arange(batch, device=pts.device)[:, None] * n_pixels
+        # Every rejected point gets its own scratch slot after the image: no compaction, no contention on one bin.
+        scratch = batch * n_pixels + torch.arange(batch * n_max, device=pts.device).view(batch, n_max)
+        index = torch.where(inside, pixel, scratch)
+        buffer = torch.zeros(batch * (n_pixels + n_max), dtype=pts.dtype, device=pts.device)
+        buffer.scatter_reduce_(0, index.view(-1), z.reshape(-1), reduce="amin", include_self=False)
+        out = buffer[: batch * n_pixels].view(batch, 1, height, width)
+    return out[0] if unbatched else out
+
+
+def densify_depth(depth: torch.Tensor, kernel_size: int = 5, mode: str = "max") -> torch.Tensor:
+    """Densify a sparse depth map by pooling, the paper's "semi-sparse" input.
+
+    ``mode="max"`` is the paper's max-pooling: every pixel takes the largest depth in its ``k x k`` window. Where a
+    near object stands in front of a far background, the far depth wins, so foreground objects shrink by about
+    ``k // 2`` pixels at their borders and thin structures (poles) can vanish. ``mode="min"`` pools the nearest
+    valid depth instead (empty pixels ignored), which grows the foreground like a z-buffer would; it is offered for
+    comparison, not measured better. Both keep 0 where the window holds no return.
+
+    Args:
+        depth: depth maps of shape ``(B, 1, H, W)`` in metres, 0 = no return.
+        kernel_size: odd window size ``k >= 1``.
+        mode: ``"max"`` (paper) or ``"min"`` (nearest valid depth).
+
+    Returns:
+        Densified depth maps of shape ``(B, 1, H, W)``.
+
+    Example:
+        >>> d = torch.zeros(1, 1, 3, 3)
+        >>> d[0, 0, 1, 1] = 4.0
+        >>> densify_depth(d, kernel_size=3)
+        tensor([[[[4., 4., 4.],
+                  [4., 4., 4.],
+                  [4., 4., 4.]]]])
+    """
+    check_float_tensor(depth, "depth")
+    if depth.dim() != 4 or depth.shape[1] != 1:
+        raise ValueError(f"depth must have shape (B, 1, H, W), got shape {tuple(depth.shape)}")
+    if not isinstance(kernel_size, int) or kernel_size < 1 or kernel_size % 2 == 0:
+        raise ValueError(f"kernel_size must be an odd positive integer, got {kernel_size!r}")
+    if mode == "max":
+        return F.max_pool2d(depth, kernel_size, stride=1, padding=kernel_size // 2)
+    if mode == "min":
+        far = torch.where(depth > 0, depth, torch.full_like(depth, float("inf")))
+        nearest = -F.max_pool2d(-far, kernel_size, stride=1, padding=kernel_size // 2)
+        return torch.where(torch.isfinite(nearest), nearest, torch.zeros_like(nearest))
+    raise ValueError(f'mode must be "max" or "min", got {mode!r}')

@@ -1,0 +1,142 @@
+import cv2
+import numpy as np
+import pytest
+import torch
+from kornia.geometry.linalg import transform_points as kornia_transform_points
+
+from kcalib.geometry import backproject_depth, lidar_to_pixels, project_points, transform_points, vec_to_transform
+from tests.conftest import kitti_K, kitti_T, scan_points
+
+
+def random_T(batch, gen, dtype=torch.float64):
+    r = torch.randn(batch, 3, generator=gen, dtype=dtype) * 0.3
+    return vec_to_transform(r, torch.randn(batch, 3, generator=gen, dtype=dtype))
+
+
+@pytest.mark.parametrize("batch", [1, 2, 5])
+def test_transform_points_matches_kornia(batch, gen):
+    T = random_T(batch, gen)
+    pts = torch.randn(batch, 50, 3, generator=gen, dtype=torch.float64)
+    out = transform_points(T, pts)
+    assert out.shape == (batch, 50, 3)
+    assert torch.allclose(out, kornia_transform_points(T, pts), atol=1e-12)
+
+
+def test_transform_points_ignores_intensity(gen):
+    T = random_T(1, gen)
+    pts = torch.randn(1, 10, 4, generator=gen, dtype=torch.float64)
+    assert torch.allclose(transform_points(T, pts), transform_points(T, pts[..., :3]))
+
+
+def test_transform_points_gradcheck(gen):
+    T = random_T(2, gen)
+    pts = torch.randn(2, 5, 3, generator=gen, dtype=torch.float64, requires_grad=True)
+    t = T[:, :3, 3].clone().requires_grad_()
+
+    def fn(pts, t):
+        full = T.clone()
+        full[:, :3, 3] = t
+        return transform_points(full, pts)
+
+    assert torch.autograd.gradcheck(fn, (pts, t))
+
+
+@pytest.mark.parametrize("batch", [1, 2, 5])
+def test_project_points_matches_opencv(batch, gen):
+    K = kitti_K(torch.float64).expand(batch, 3, 3).clone()
+    pts = torch.randn(batch, 40, 3, generator=gen, dtype=torch.float64)
+    pts[..., 2] = pts[..., 2].abs() * 10 + 1.0
+    uv, z, valid = project_points(pts, K)
+    assert uv.shape == (batch, 40, 2) and z.shape == (batch, 40) and valid.all()
+    for b in range(batch):
+        ref, _ = cv2.projectPoints(pts[b].numpy(), np.zeros(3), np.zeros(3), K[b].numpy(), None)
+        np.testing.assert_allclose(uv[b].numpy(), ref[:, 0], atol=1e-8)
+
+
+def test_project_points_masks_points_behind_camera():
+    K = kitti_K()[None]
+    pts = torch.tensor([[[1.0, 1.0, 5.0], [1.0, 1.0, -5.0], [0.0, 0.0, 0.0], [0.5, 0.5, 1e-4]]])
+    uv, z, valid = project_points(pts, K)
+    assert valid.tolist() == [[True, False, False, False]]
+    assert torch.isfinite(uv[0, 0]).all() and torch.isnan(uv[0, 1:]).all()
+    assert torch.equal(z, pts[..., 2])
+
+
+def test_project_points_gradient_finite_behind_camera():
+    K = kitti_K(torch.float64)[None]
+    pts = torch.tensor([[[1.0, 1.0, 5.0], [1.0, 1.0, -5.0], [1.0, 1.0, 0.0]]], dtype=torch.float64, requires_grad=True)
+    uv, _, valid = project_points(pts, K)
+    uv[valid].sum().backward()
+    assert torch.isfinite(pts.grad).all()
+    assert pts.grad[0, 1:].abs().sum() == 0
+
+
+def test_project_points_gradcheck(gen):
+    K = kitti_K(torch.float64)[None]
+    pts = torch.tensor([[[1.0, -1.0, 5.0], [2.0, 0.5, 10.0]]], dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda p: project_points(p, K)[0], (pts,))
+
+
+@pytest.mark.parametrize("batch", [1, 2, 5])
+def test_lidar_to_pixels_equals_transform_then_project(batch, gen):
+    pts = scan_points(300, batch, gen, torch.float64)
+    T = kitti_T(torch.float64) @ random_T(batch, gen)
+    T[:, :3, 3] *= 0.1
+    K = kitti_K(torch.float64).expand(batch, 3, 3)
+    uv_a, z_a, valid_a = lidar_to_pixels(pts, K, T)
+    uv_b, z_b, valid_b = project_points(transform_points(T, pts), K)
+    assert torch.equal(valid_a, valid_b)
+    assert torch.allclose(z_a, z_b, atol=1e-10)
+    assert torch.allclose(uv_a[valid_a], uv_b[valid_b], atol=1e-8)
+
+
+@pytest.mark.parametrize("batch", [1, 2, 5])
+def test_backproject_depth_inverts_projection(batch, gen):
+    K = torch.tensor([[50.0, 0.0, 15.5], [0.0, 40.0, 10.0], [0.0, 0.0, 1.0]], dtype=torch.float64).expand(batch, 3, 3)
+    depth = torch.rand(batch, 1, 20, 32, generator=gen, dtype=torch.float64) * 10 + 1
+    depth[torch.rand(depth.shape, generator=gen) < 0.7] = 0.0
+    points, lengths = backproject_depth(depth, K)
+    assert lengths.tolist() == (depth > 0).flatten(1).sum(1).tolist()
+    assert points.shape == (batch, int(lengths.max()), 3)
+    uv, z, valid = project_points(points, K)
+    for b in range(batch):
+        n = int(lengths[b])
+        rows, cols = (depth[b, 0] > 0).nonzero(as_tuple=True)
+        # Row-major order, pixel centres on integers: projecting back gives exactly the pixel indices.
+        assert torch.allclose(uv[b, :n, 0], cols.double(), atol=1e-9)
+        assert torch.allclose(uv[b, :n, 1], rows.double(), atol=1e-9)
+        assert torch.allclose(z[b, :n], depth[b, 0, rows, cols])
+        assert (points[b, n:] == 0).all()
+
+
+def test_backproject_depth_gradcheck():
+    K = torch.tensor([[[5.0, 0.0, 1.0], [0.0, 5.0, 1.0], [0.0, 0.0, 1.0]]], dtype=torch.float64)
+    hole = torch.tensor([[[[1.0, 0.0, 1.0], [0.0, 1.0, 0.0]]]], dtype=torch.float64)
+    values = torch.tensor([[[[1.0, 5.0, 2.0], [5.0, 3.0, 5.0]]]], dtype=torch.float64, requires_grad=True)
+    # Perturb only the valid pixels (the holes stay 0), so the set of back-projected points stays fixed.
+    assert torch.autograd.gradcheck(lambda d: backproject_depth(d * hole, K)[0], (values,))
+
+
+def test_bad_inputs():
+    K = kitti_K()[None]
+    with pytest.raises(ValueError, match="pts_cam"):
+        project_points(torch.zeros(1, 5, 2), K)
+    with pytest.raises(ValueError, match="K must have shape"):
+        project_points(torch.zeros(1, 5, 3), torch.eye(4)[None])
+    singular = K.clone()
+    singular[0, 0, 0] = 0.0
+    with pytest.raises(ValueError, match="focal"):
+        project_points(torch.zeros(1, 5, 3), singular)
+    rank_deficient = torch.tensor([[[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]])
+    with pytest.raises(ValueError, match="singular"):
+        project_points(torch.zeros(1, 5, 3), rank_deficient)
+    with pytest.raises(ValueError, match="batch size"):
+        project_points(torch.zeros(2, 5, 3), K)
+    with pytest.raises(ValueError, match="T must have shape"):
+        transform_points(torch.eye(3)[None], torch.zeros(1, 5, 3))
+    with pytest.raises(TypeError, match="pts"):
+        transform_points(torch.eye(4)[None], torch.zeros(1, 5, 3, dtype=torch.int32))
+    with pytest.raises(ValueError, match="depth must have shape"):
+        backproject_depth(torch.zeros(1, 2, 4, 4), K)
+    with pytest.raises(ValueError, match="non-finite"):
+        backproject_depth(torch.full((1, 1, 4, 4), float("nan")), K)
