@@ -38,6 +38,8 @@ def check_finite(x: torch.Tensor, name: str, mask: torch.Tensor | None = None) -
         name: argument name used in the message.
         mask: optional boolean tensor of shape ``(*)`` selecting the rows to check.
     """
+    if bool(torch.isfinite(x.sum())):  # fast path; an overflowing sum falls through to the exact check
+        return
     bad = ~torch.isfinite(x)
     if x.dim() > 0 and mask is not None:
         bad = bad.any(-1) & mask
@@ -71,10 +73,8 @@ def check_lengths(lengths: torch.Tensor | None, batch: int, n_max: int, name: st
     return lengths
 
 
-def valid_mask_from_lengths(lengths: torch.Tensor | None, batch: int, n_max: int, device: torch.device) -> torch.Tensor:
+def valid_mask_from_lengths(lengths: torch.Tensor, batch: int, n_max: int, device: torch.device) -> torch.Tensor:
     """Boolean ``(B, N)`` mask that is true for the first ``lengths[b]`` points of each cloud."""
-    if lengths is None:
-        return torch.ones(batch, n_max, dtype=torch.bool, device=device)
     return torch.arange(n_max, device=device)[None, :] < lengths.to(device)[:, None]
 
 

@@ -30,7 +30,7 @@ def _check_cloud(x: torch.Tensor, name: str, lengths: torch.Tensor | None, lengt
 
 
 def nearest_neighbor_indices(
-    x: torch.Tensor, y: torch.Tensor, x_lengths: torch.Tensor, y_lengths: torch.Tensor
+    x: torch.Tensor, y: torch.Tensor, x_lengths: torch.Tensor, y_lengths: torch.Tensor, method: str = "auto"
 ) -> torch.Tensor:
     """Index in ``y`` of the exact nearest neighbour of every point of ``x`` (no gradient).
 
@@ -39,6 +39,8 @@ def nearest_neighbor_indices(
         y: reference clouds ``(B, M, 3)``.
         x_lengths: valid points per query cloud ``(B,)``.
         y_lengths: valid points per reference cloud ``(B,)``, each >= 1.
+        method: ``"kdtree"`` (scipy, CPU tensors), ``"cdist"`` (chunked brute force, any device), or ``"auto"``:
+            the KD-tree on the CPU, cdist elsewhere.
 
     Returns:
         int64 indices ``(B, N)`` into ``y``'s second dimension; entries past ``x_lengths`` are 0.
@@ -49,20 +51,25 @@ def nearest_neighbor_indices(
         >>> nearest_neighbor_indices(x, y, torch.tensor([2]), torch.tensor([2]))
         tensor([[1, 0]])
     """
+    if method == "auto":
+        method = "kdtree" if x.device.type == "cpu" else "cdist"
+    if method not in ("kdtree", "cdist"):
+        raise ValueError(f'method must be "auto", "kdtree" or "cdist", got {method!r}')
     batch, n = x.shape[:2]
     out = torch.zeros(batch, n, dtype=torch.int64, device=x.device)
     with torch.no_grad():
         for b in range(batch):  # a batch holds a handful of frames; each search is vectorised
             nx, ny = int(x_lengths[b]), int(y_lengths[b])
             xb, yb = x[b, :nx], y[b, :ny]
-            if x.device.type == "cpu":
-                tree = cKDTree(yb.double().numpy())
-                _, idx = tree.query(xb.double().numpy(), k=1, workers=-1)
-                out[b, :nx] = torch.from_numpy(np.asarray(idx, dtype=np.int64))
+            if method == "kdtree":
+                tree = cKDTree(yb.detach().cpu().double().numpy())
+                _, idx = tree.query(xb.detach().cpu().double().numpy(), k=1, workers=-1)
+                out[b, :nx] = torch.from_numpy(np.asarray(idx, dtype=np.int64)).to(x.device)
             else:
                 step = max(1, _CDIST_CHUNK_ELEMENTS // max(ny, 1))
                 for start in range(0, nx, step):
-                    out[b, start : start + step] = torch.cdist(xb[start : start + step], yb).argmin(dim=1)
+                    stop = min(start + step, nx)
+                    out[b, start:stop] = torch.cdist(xb[start:stop], yb).argmin(dim=1)
     return out
 
 
@@ -72,6 +79,7 @@ def chamfer_distance(
     x_lengths: torch.Tensor | None = None,
     y_lengths: torch.Tensor | None = None,
     reduction: str = "mean",
+    method: str = "auto",
 ) -> torch.Tensor:
     """Symmetric Chamfer distance: mean squared distance to the nearest neighbour, each direction, summed.
 
@@ -84,6 +92,7 @@ def chamfer_distance(
         x_lengths: valid points per cloud of ``x``, ``(B,)``; ``None`` means all ``N``.
         y_lengths: valid points per cloud of ``y``, ``(B,)``; ``None`` means all ``M``.
         reduction: ``"mean"`` over the batch, ``"sum"`` over the batch, or ``"none"`` for ``(B,)``.
+        method: nearest-neighbour search, see :func:`nearest_neighbor_indices`.
 
     Returns:
         Scalar (``"mean"``, ``"sum"``) or ``(B,)`` (``"none"``), in squared units of the points.
@@ -103,11 +112,12 @@ def chamfer_distance(
     y_lengths, x_lengths = y_lengths.to(x.device), x_lengths.to(x.device)
 
     def one_direction(a: torch.Tensor, b: torch.Tensor, a_len: torch.Tensor, b_len: torch.Tensor) -> torch.Tensor:
-        idx = nearest_neighbor_indices(a, b, a_len, b_len)
+        idx = nearest_neighbor_indices(a, b, a_len, b_len, method)
         matched = torch.gather(b, 1, idx[..., None].expand(-1, -1, 3))
-        sq = (a - matched).square().sum(-1)
-        keep = valid_mask_from_lengths(a_len, a.shape[0], a.shape[1], a.device)
-        return (sq * keep).sum(1) / a_len.to(sq.dtype)
+        keep = valid_mask_from_lengths(a_len, a.shape[0], a.shape[1], a.device)[..., None]
+        # Padding may hold anything (NaN included): select it away before any arithmetic touches it.
+        diff = torch.where(keep, a, 0.0) - torch.where(keep, matched, 0.0)
+        return diff.square().sum((1, 2)) / a_len.to(diff.dtype)
 
     per_cloud = one_direction(x, y, x_lengths, y_lengths) + one_direction(y, x, y_lengths, x_lengths)
     if reduction == "mean":

@@ -25,11 +25,11 @@ def prepare_render_inputs(
     T_cam_lidar: torch.Tensor,
     image_size: tuple[int, int],
     lengths: torch.Tensor | None,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, tuple[int, int], torch.Tensor, bool]:
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, tuple[int, int], torch.Tensor | None, bool]:
     """Check the renderer inputs and add a batch dimension to an unbatched frame.
 
     Returns:
-        ``(pts (B, N, C), K (B, 3, 3), T (B, 4, 4), (H, W), point_mask (B, N), unbatched)``.
+        ``(pts (B, N, C), K (B, 3, 3), T (B, 4, 4), (H, W), point_mask (B, N) or None for all points, unbatched)``.
     """
     unbatched = isinstance(pts, torch.Tensor) and pts.dim() == 2
     if unbatched:
@@ -48,6 +48,6 @@ def prepare_render_inputs(
         if x.dim() != 3 or x.shape[0] != batch:
             raise ValueError(f"{name} must have batch size {batch} like pts, got shape {tuple(x.shape)}")
     lengths = check_lengths(lengths, batch, n_max)
-    mask = valid_mask_from_lengths(lengths, batch, n_max, pts.device)
+    mask = None if lengths is None else valid_mask_from_lengths(lengths, batch, n_max, pts.device)
     check_finite(pts, "pts", mask)
     return pts, K, T_cam_lidar, hw, mask, unbatched

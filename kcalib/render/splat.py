@@ -1,20 +1,23 @@
 """Soft differentiable splatting rasterizer: depth maps with gradients w.r.t. the pose and the points.
 
-Each point that projects near the image splats onto a ``k x k`` stencil of pixels around it. Its weight on a pixel
-at offset ``d`` (per axis, pixels) from the point is a Gaussian windowed by a raised cosine,
+Each point that projects near the image splats onto a ``k x k`` stencil of pixels around it. Per axis, the weight
+of a pixel whose centre is at offset ``d`` (pixels) from the point is the pixel's box ``[-1/2, 1/2]`` blurred by a
+logistic of scale ``sigma``, windowed by a raised cosine, and normalised over the stencil (separable in u and v):
 
-    ``w(d) = exp(-d^2 / (2 sigma^2)) * cos^2(pi d / k)``,    normalised over the stencil, separable in u and v.
+    ``w(d) ~ (sigmoid((d + 1/2) / sigma) - sigmoid((d - 1/2) / sigma)) * cos^2(pi d / k)``.
 
 The window is zero on the stencil's edge, so the weights are continuous (C1) in the point's sub-pixel position even
-when the stencil moves by a pixel; for large ``sigma`` and ``k = 2`` they reduce to a smooth partition of unity.
-Pixels blend the points that touch them with a softmin over depth,
+when the stencil moves by a pixel. The blurred box is flat inside the pixel and falls off like
+``exp(-distance / sigma)`` outside it, so as ``sigma -> 0`` a point's weight becomes the indicator of the pixel it
+lands in (pixel centres on integers, as :func:`kcalib.render.depth_map`). Pixels blend the points that touch them
+with a softmin over depth,
 
     ``depth = sum_i a_i z_i / sum_i a_i``,   ``a_i = w_i exp(-z_i / tau)``,
 
-and are scaled by their soft coverage ``alpha = 1 - prod_i (1 - w_i)``, so uncovered pixels go to 0 as in the hard
-z-buffer. As ``sigma -> 0`` each point's weight concentrates on its own pixel (centres on integers, as
-:func:`kcalib.render.depth_map`) and as ``tau -> 0`` the nearest point wins: the output approaches the hard depth map.
-Memory is ``O(N k^2)``: only the stencil taps are stored, never an ``N x H x W`` tensor.
+scaled by their soft coverage ``alpha = 1 - prod_i (1 - w_i)``, so uncovered pixels go to 0 as in the hard z-buffer.
+With ``sigma -> 0`` faster than ``tau -> 0`` (``sigma / tau -> 0``, so that a nearer point of the next pixel cannot
+win) the output approaches the hard depth map. Memory is ``O(N k^2)``: only the stencil taps are stored, never an
+``N x H x W`` tensor.
 """
 
 from __future__ import annotations
@@ -22,13 +25,13 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from kcalib.geometry.camera import lidar_to_pixels
 from kcalib.render._inputs import prepare_render_inputs
 
-_LOG_TINY = -69.0  # log(1e-30): floor of a tap's log-weight, keeps log() finite and its gradient zero there
-_WINDOW_TINY = 1e-30
+_WINDOW_TINY = 1e-30  # floor of the window term, keeps log() finite where the window is exactly zero
 
 
 def _axis_weights(coord: torch.Tensor, stencil: int, sigma: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -40,14 +43,18 @@ def _axis_weights(coord: torch.Tensor, stencil: int, sigma: float) -> tuple[torc
     """
     first = torch.floor(coord) - (stencil // 2 - 1)
     offset = coord[:, None] - (first[:, None] + torch.arange(stencil, dtype=coord.dtype, device=coord.device))
+    # log(box * logistic) in closed form: with x1 = (d + 1/2)/s, x2 = (d - 1/2)/s,
+    # sigmoid(x1) - sigmoid(x2) = exp(-x2) (1 - exp(-1/s)) / ((1 + exp(-x1)) (1 + exp(-x2))).
+    x1, x2 = (offset + 0.5) / sigma, (offset - 0.5) / sigma
+    log_box = -x2 + math.log(-math.expm1(-1.0 / sigma)) - F.softplus(-x1) - F.softplus(-x2)
     angle = offset * (math.pi / stencil)
     window = torch.cos(angle).square()
     clamped = window < _WINDOW_TINY
-    log_w = -offset.square() / (2.0 * sigma * sigma) + torch.log(window.clamp_min(_WINDOW_TINY))
+    log_w = log_box + torch.log(window.clamp_min(_WINDOW_TINY))
     log_w = log_w - torch.logsumexp(log_w, dim=1, keepdim=True)
-    dlog_w = -offset / (sigma * sigma) - (2.0 * math.pi / stencil) * torch.tan(angle)
-    dlog_w = dlog_w.masked_fill(clamped | (log_w < _LOG_TINY), 0.0)
-    return first.to(torch.int64), log_w.clamp_min(_LOG_TINY), dlog_w
+    dlog_box = (torch.sigmoid(-x1) + torch.sigmoid(-x2) - 1.0) / sigma
+    dlog_w = (dlog_box - (2.0 * math.pi / stencil) * torch.tan(angle)).masked_fill(clamped, 0.0)
+    return first.to(torch.int64), log_w, dlog_w
 
 
 class _SoftSplat(torch.autograd.Function):
@@ -74,10 +81,11 @@ class _SoftSplat(torch.autograd.Function):
 
         n_slots = n_pixels + pixel.numel()
         z_taps = z[:, None].expand(-1, k2).reshape(-1)
-        z_min = torch.full((n_slots,), torch.inf, dtype=z.dtype, device=z.device)
-        z_min.scatter_reduce_(0, pixel, z_taps, reduce="amin", include_self=True)
-        # Softmin weights relative to the pixel's nearest point: <= 1, and >= e^-69 for that point, so no underflow.
-        a = torch.exp(log_w.view(-1) + (z_min.index_select(0, pixel) - z_taps) / tau)
+        logits = log_w.view(-1) - z_taps / tau
+        shift = torch.full((n_slots,), -torch.inf, dtype=z.dtype, device=z.device)
+        shift.scatter_reduce_(0, pixel, logits, reduce="amax", include_self=True)
+        # Relative to the pixel's largest logit: a <= 1, and = 1 for one tap, so the sums neither overflow nor vanish.
+        a = torch.exp(logits - shift.index_select(0, pixel))
         w = torch.exp(log_w.view(-1)).clamp_max(1.0 - 1e-6)
         # Three flat scatter_add_ calls measured faster than one index_add_ of an (M k^2, 3) tensor.
         den, num, log_free = (
@@ -120,7 +128,7 @@ def soft_depth_map(
     K: torch.Tensor,
     T_cam_lidar: torch.Tensor,
     image_size: tuple[int, int],
-    sigma: float = 0.5,
+    sigma: float = 0.25,
     tau: float = 0.1,
     stencil: int = 2,
     lengths: torch.Tensor | None = None,
@@ -128,8 +136,8 @@ def soft_depth_map(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Render depth maps with the soft splatting rasterizer (differentiable w.r.t. ``pts`` and ``T_cam_lidar``).
 
-    See the module docstring for the formulas. The softmin is evaluated relative to each pixel's nearest point (a
-    detached shift; softmin is invariant to it, so the gradient stays exact). The forward and backward passes are
+    See the module docstring for the formulas. The softmin is evaluated relative to each pixel's largest logit (a
+    constant shift to which the softmin is invariant, so the gradient stays exact). The forward and backward passes are
     written out by hand (checked against autograd's numerical gradient in the tests), about 5x faster than autograd
     through the same formulas.
 
@@ -138,7 +146,7 @@ def soft_depth_map(
         K: camera matrices of shape ``(B, 3, 3)`` (or ``(3, 3)``).
         T_cam_lidar: extrinsics mapping LiDAR points into the camera frame, ``(B, 4, 4)`` (or ``(4, 4)``).
         image_size: ``(H, W)`` in pixels.
-        sigma: spatial standard deviation of a splat, pixels (> 0).
+        sigma: softness of a point's pixel footprint, pixels (> 0): the logistic scale of the blurred box.
         tau: depth temperature of the softmin, metres (> 0).
         stencil: taps per axis ``k`` (even, >= 2); each point touches ``k * k`` pixels.
         lengths: number of valid points of each padded cloud, ``(B,)``.
@@ -151,7 +159,7 @@ def soft_depth_map(
     Example:
         >>> K = torch.tensor([[10.0, 0.0, 2.0], [0.0, 10.0, 1.0], [0.0, 0.0, 1.0]])
         >>> pts = torch.tensor([[0.0, 0.0, 5.0]], requires_grad=True)
-        >>> depth, alpha = soft_depth_map(pts, K, torch.eye(4), (3, 5), sigma=0.1, tau=0.01)
+        >>> depth, alpha = soft_depth_map(pts, K, torch.eye(4), (3, 5), sigma=0.01, tau=0.1)
         >>> depth.detach().round(decimals=3)
         tensor([[[0., 0., 0., 0., 0.],
                  [0., 0., 5., 0., 0.],
@@ -169,12 +177,21 @@ def soft_depth_map(
     reach = stencil / 2.0
     with torch.no_grad():
         u, v = uv.unbind(-1)
-        near = valid & mask & (u > -0.5 - reach) & (u < width - 0.5 + reach)
+        near = valid & (u > -0.5 - reach) & (u < width - 0.5 + reach)
         near &= (v > -0.5 - reach) & (v < height - 0.5 + reach)
+        if mask is not None:
+            near &= mask
         flat = near.view(-1).nonzero().squeeze(1)
-    uvz = torch.cat([uv, z[..., None]], dim=-1).view(-1, 3).index_select(0, flat)
+    u, v = uv.unbind(-1)
     depth, alpha = _SoftSplat.apply(
-        uvz[:, 0], uvz[:, 1], uvz[:, 2], flat // n_max, batch, height, width, float(sigma), float(tau), stencil
+        *(x.reshape(-1).index_select(0, flat) for x in (u, v, z)),
+        flat // n_max,
+        batch,
+        height,
+        width,
+        float(sigma),
+        float(tau),
+        stencil,
     )
     shape = (batch, 1, height, width)
     depth, alpha = depth.view(shape), alpha.view(shape)
@@ -186,13 +203,13 @@ class SoftSplatRasterizer(nn.Module):
 
     Args:
         image_size: ``(H, W)`` in pixels.
-        sigma: spatial standard deviation of a splat, pixels.
+        sigma: softness of a point's pixel footprint, pixels.
         tau: depth temperature of the softmin, metres.
         stencil: taps per axis (even).
         min_depth: smallest camera depth drawn, metres.
 
     Example:
-        >>> raster = SoftSplatRasterizer((3, 5), sigma=0.1, tau=0.01)
+        >>> raster = SoftSplatRasterizer((3, 5), sigma=0.01, tau=0.1)
         >>> K = torch.tensor([[10.0, 0.0, 2.0], [0.0, 10.0, 1.0], [0.0, 0.0, 1.0]])
         >>> depth, alpha = raster(torch.tensor([[0.0, 0.0, 5.0]]), K, torch.eye(4))
         >>> depth.shape
@@ -202,7 +219,7 @@ class SoftSplatRasterizer(nn.Module):
     def __init__(
         self,
         image_size: tuple[int, int],
-        sigma: float = 0.5,
+        sigma: float = 0.25,
         tau: float = 0.1,
         stencil: int = 2,
         min_depth: float = 1e-3,

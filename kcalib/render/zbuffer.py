@@ -26,9 +26,9 @@ def depth_map(
 
     Points are taken to the camera with ``T_cam_lidar``, projected with ``K``, and each pixel keeps the smallest
     camera depth ``z`` of the points that land in it. Points at or behind the camera (``z <= min_depth``), outside
-    the image, or beyond ``lengths`` are not drawn. One ``scatter_reduce(amin)`` over all points; rejected points go
-    to a scratch region of the buffer instead of being compacted out (measured faster, see
-    ``benchmarks/geometry_ops.py``). The result is not differentiable (see :func:`kcalib.render.soft_depth_map`).
+    the image, or beyond ``lengths`` are not drawn. The points that land are compacted (``nonzero`` +
+    ``index_select``) and reduced with one ``scatter_reduce(amin)``; ``benchmarks/geometry_ops.py`` compares it with
+    numpy's ``np.minimum.at``. The result is not differentiable (see :func:`kcalib.render.soft_depth_map`).
 
     Args:
         pts: LiDAR points of shape ``(B, N, 3)`` or ``(B, N, 4)`` (x, y, z, intensity), or one cloud ``(N, 3|4)``.
@@ -56,16 +56,19 @@ def depth_map(
     with torch.no_grad():
         uv, z, valid = lidar_to_pixels(pts, K, T, min_depth)
         u, v = uv.unbind(-1)
-        inside = valid & mask & (u >= -0.5) & (u < width - 0.5) & (v >= -0.5) & (v < height - 0.5)
+        inside = valid & (u >= -0.5) & (u < width - 0.5) & (v >= -0.5) & (v < height - 0.5)
+        if mask is not None:
+            inside &= mask
         pixel = (v + 0.5).floor_().mul_(width).add_((u + 0.5).floor_()).to(torch.int64)
         n_pixels = height * width
         pixel += torch.arange(batch, device=pts.device)[:, None] * n_pixels
-        # Every rejected point gets its own scratch slot after the image: no compaction, no contention on one bin.
-        scratch = batch * n_pixels + torch.arange(batch * n_max, device=pts.device).view(batch, n_max)
-        index = torch.where(inside, pixel, scratch)
-        buffer = torch.zeros(batch * (n_pixels + n_max), dtype=pts.dtype, device=pts.device)
-        buffer.scatter_reduce_(0, index.view(-1), z.reshape(-1), reduce="amin", include_self=False)
-        out = buffer[: batch * n_pixels].view(batch, 1, height, width)
+        # Compact to the points that land in the image (typically ~20% of a 360-degree scan), then one scatter.
+        keep = inside.view(-1).nonzero().squeeze(1)
+        buffer = torch.zeros(batch * n_pixels, dtype=pts.dtype, device=pts.device)
+        buffer.scatter_reduce_(
+            0, pixel.view(-1).index_select(0, keep), z.reshape(-1).index_select(0, keep), "amin", include_self=False
+        )
+        out = buffer.view(batch, 1, height, width)
     return out[0] if unbatched else out
 
 

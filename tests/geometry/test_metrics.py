@@ -44,7 +44,9 @@ def test_geodesic_error_gradcheck():
     r = torch.tensor([[0.2, -0.1, 0.4]], dtype=torch.float64, requires_grad=True)
 
     def fn(r):
-        return geodesic_error(vec_to_transform(r, torch.zeros_like(r))[:, :3, :3], torch.eye(3, dtype=torch.float64)[None])
+        return geodesic_error(
+            vec_to_transform(r, torch.zeros_like(r))[:, :3, :3], torch.eye(3, dtype=torch.float64)[None]
+        )
 
     assert torch.autograd.gradcheck(fn, (r,))
 
@@ -54,7 +56,9 @@ def test_pose_errors_against_scipy(batch, gen):
     r = torch.randn(batch, 3, generator=gen, dtype=torch.float64) * 0.2
     t = torch.randn(batch, 3, generator=gen, dtype=torch.float64)
     T_pred = vec_to_transform(r, t)
-    T_gt = vec_to_transform(torch.randn(batch, 3, generator=gen, dtype=torch.float64) * 0.2, torch.zeros(batch, 3, dtype=torch.float64))
+    T_gt = vec_to_transform(
+        torch.randn(batch, 3, generator=gen, dtype=torch.float64) * 0.2, torch.zeros(batch, 3, dtype=torch.float64)
+    )
     e = pose_errors(T_pred, T_gt)
     R_err = T_pred[:, :3, :3].transpose(1, 2) @ T_gt[:, :3, :3]
     ref = np.abs(Rotation.from_matrix(R_err.numpy()).as_euler("xyz", degrees=True))

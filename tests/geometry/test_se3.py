@@ -48,9 +48,9 @@ def test_transform_to_vec_roundtrip_and_reference(gen):
     assert torch.allclose(R_back, vec_to_transform(r, t)[:, :3, :3], atol=1e-5)
     for i in range(len(r)):
         r_cv, _ = cv2.Rodrigues(vec_to_transform(r, t)[i, :3, :3].numpy())
-        assert np.allclose(
-            cv2.Rodrigues(r_cv)[0], vec_to_transform(r2[i], t2[i])[:3, :3].numpy(), atol=1e-5
-        ), f"rotation {i} differs from OpenCV's"
+        assert np.allclose(cv2.Rodrigues(r_cv)[0], vec_to_transform(r2[i], t2[i])[:3, :3].numpy(), atol=1e-5), (
+            f"rotation {i} differs from OpenCV's"
+        )
 
 
 def test_vec_to_transform_gradcheck(gen):
@@ -73,7 +73,9 @@ def test_transform_to_vec_gradcheck(gen):
 
 @pytest.mark.parametrize("batch", [1, 2, 5])
 def test_invert_transform(batch, gen):
-    T = vec_to_transform(random_rotation_vectors(max(batch, 4), gen)[:batch], torch.randn(batch, 3, generator=gen, dtype=torch.float64))
+    T = vec_to_transform(
+        random_rotation_vectors(max(batch, 4), gen)[:batch], torch.randn(batch, 3, generator=gen, dtype=torch.float64)
+    )
     eye = torch.eye(4, dtype=torch.float64).expand(batch, 4, 4)
     assert torch.allclose(invert_transform(T) @ T, eye, atol=1e-12)
     assert torch.allclose(invert_transform(T), torch.linalg.inv(T), atol=1e-12)
@@ -114,7 +116,11 @@ def test_random_miscalibration_dtype_device():
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
-    [({"batch": -1}, "batch"), ({"batch": 2, "max_rot_deg": -1.0}, "max_rot_deg"), ({"batch": 2, "max_trans_m": float("nan")}, "max_trans_m")],
+    [
+        ({"batch": -1}, "batch"),
+        ({"batch": 2, "max_rot_deg": -1.0}, "max_rot_deg"),
+        ({"batch": 2, "max_trans_m": float("nan")}, "max_trans_m"),
+    ],
 )
 def test_random_miscalibration_bad_input(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -1,0 +1,240 @@
+"""Time kcalib's geometry and rendering ops against their baselines, in the same process.
+
+Usage:
+    python benchmarks/geometry_ops.py [--device cpu|cuda] [--repeats 30] [--json results.json]
+
+Inputs are KITTI-sized: a 120k-point HDL-64E-like scan (64 rings x 1875 azimuths, in scan order as a real
+Velodyne delivers it) and a 1242x375 image with KITTI's camera-2 intrinsics, at batch 1 and 8. Baselines:
+
+- depth map: a numpy ``np.minimum.at`` z-buffer (CPU), and the naive torch mask-compact + ``scatter_reduce``;
+- transform: ``kornia.geometry.linalg.transform_points`` (homogeneous);
+- soft splat: the same formulas through plain autograd (``index_add`` per tap), forward + backward;
+- Chamfer 20k x 20k: chunked ``torch.cdist`` brute force, both directions, forward + backward.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import time
+
+import numpy as np
+import torch
+from kornia.geometry.linalg import transform_points as kornia_transform_points
+
+from kcalib.geometry import lidar_to_pixels, transform_points
+from kcalib.losses import chamfer_distance
+from kcalib.render import depth_map, soft_depth_map
+from kcalib.render.splat import _axis_weights
+
+H, W = 375, 1242
+
+
+def kitti_like_scan(batch: int, device: torch.device, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    elevation = torch.deg2rad(torch.linspace(2.0, -24.8, 64))
+    azimuth = torch.linspace(-math.pi, math.pi, 1875)
+    el, az = torch.meshgrid(elevation, azimuth, indexing="ij")
+    ground = 1.73 / torch.clamp(-torch.sin(el), min=0.03)
+    rng = ground.clamp(max=60.0) * (0.6 + 0.4 * torch.rand(batch, *el.shape, generator=g))
+    pts = torch.stack(
+        [rng * torch.cos(el) * torch.cos(az), rng * torch.cos(el) * torch.sin(az), rng * torch.sin(el)], -1
+    )
+    return pts.reshape(batch, -1, 3).to(device)
+
+
+def camera(batch: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    K = torch.tensor([[721.5377, 0.0, 609.5593], [0.0, 721.5377, 172.854], [0.0, 0.0, 1.0]])
+    T = torch.tensor([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, -0.08], [1.0, 0.0, 0.0, -0.27], [0.0, 0.0, 0.0, 1.0]])
+    return K.expand(batch, 3, 3).to(device), T.expand(batch, 4, 4).to(device)
+
+
+def timed(fn, device: torch.device, repeats: int) -> float:
+    """Median wall time in ms (synchronised on CUDA)."""
+    fn()
+    samples = []
+    for _ in range(repeats):
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        fn()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        samples.append((time.perf_counter() - start) * 1e3)
+    return statistics.median(samples)
+
+
+def numpy_zbuffer(pts: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> list[np.ndarray]:
+    out = []
+    for b in range(pts.shape[0]):
+        p = pts[b].cpu().numpy() @ T[b, :3, :3].cpu().numpy().T + T[b, :3, 3].cpu().numpy()
+        z = p[:, 2]
+        front = z > 1e-3
+        uvw = p[front] @ K[b].cpu().numpy().T
+        col = np.floor(uvw[:, 0] / uvw[:, 2] + 0.5).astype(np.int64)
+        row = np.floor(uvw[:, 1] / uvw[:, 2] + 0.5).astype(np.int64)
+        inside = (col >= 0) & (col < W) & (row >= 0) & (row < H)
+        depth = np.full(H * W, np.inf)
+        np.minimum.at(depth, row[inside] * W + col[inside], z[front][inside])
+        depth[np.isinf(depth)] = 0.0
+        out.append(depth)
+    return out
+
+
+def naive_torch_zbuffer(pts: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> torch.Tensor:
+    batch = pts.shape[0]
+    uv, z, valid = lidar_to_pixels(pts, K, T)
+    col, row = (uv[..., 0] + 0.5).floor(), (uv[..., 1] + 0.5).floor()
+    keep = valid & (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    b_idx = torch.arange(batch, device=pts.device)[:, None].expand_as(keep)[keep]
+    index = b_idx * H * W + (row[keep] * W + col[keep]).long()
+    out = torch.full((batch * H * W,), torch.inf, device=pts.device)
+    out.scatter_reduce_(0, index, z[keep], reduce="amin")
+    return torch.where(torch.isinf(out), torch.zeros_like(out), out)
+
+
+def autograd_splat(pts: torch.Tensor, K: torch.Tensor, T: torch.Tensor, sigma=0.25, tau=0.1) -> torch.Tensor:
+    """kcalib's 2x2 soft splat formulas through plain autograd (mask-compacted taps, index_add): the baseline."""
+    batch = pts.shape[0]
+    uv, z, valid = lidar_to_pixels(pts, K, T)
+    u, v = uv[..., 0], uv[..., 1]
+    keep = valid & (u > -1.5) & (u < W + 0.5) & (v > -1.5) & (v < H + 0.5)
+    b_idx = torch.arange(batch, device=pts.device)[:, None].expand_as(keep)[keep]
+    u, v, z = u[keep], v[keep], z[keep]
+    col0, log_wx, _ = _axis_weights(u, 2, sigma)
+    row0, log_wy, _ = _axis_weights(v, 2, sigma)
+    taps = []
+    for dv in (0, 1):
+        for du in (0, 1):
+            col, row = col0 + du, row0 + dv
+            inside = (col >= 0) & (col < W) & (row >= 0) & (row < H)
+            taps.append(((b_idx * H * W + row * W + col)[inside], (log_wx[:, du] + log_wy[:, dv])[inside], z[inside]))
+    pixel, log_w, z_t = (torch.cat(parts) for parts in zip(*taps, strict=True))
+    logits = log_w - z_t / tau
+    with torch.no_grad():
+        shift = torch.full((batch * H * W,), -torch.inf, device=pts.device)
+        shift.scatter_reduce_(0, pixel, logits, reduce="amax")
+    a = torch.exp(logits - shift[pixel])
+    zeros = torch.zeros(batch * H * W, device=pts.device)
+    den, num = zeros.index_add(0, pixel, a), zeros.index_add(0, pixel, a * z_t)
+    log_free = zeros.index_add(0, pixel, torch.log1p(-log_w.exp().clamp_max(1 - 1e-6)))
+    return (1 - log_free.exp()) * num / den.clamp_min(1e-30)
+
+
+def bench_batch(batch: int, device: torch.device, repeats: int, record) -> None:
+    pts = kitti_like_scan(batch, device)
+    K, T = camera(batch, device)
+    in_view = int((depth_map(pts, K, T, (H, W)) > 0).sum()) // batch
+    note = f"{pts.shape[1]} pts, {in_view} px hit/frame"
+    ours = timed(lambda: depth_map(pts, K, T, (H, W)), device, repeats)
+    if device.type == "cpu":
+        record(
+            "depth_map",
+            batch,
+            ours,
+            "numpy minimum.at",
+            timed(lambda: numpy_zbuffer(pts, K, T), device, repeats),
+            note,
+        )
+    record(
+        "depth_map",
+        batch,
+        ours,
+        "torch compact+scatter",
+        timed(lambda: naive_torch_zbuffer(pts, K, T), device, repeats),
+        note,
+    )
+    record(
+        "transform_points",
+        batch,
+        timed(lambda: transform_points(T, pts), device, repeats),
+        "kornia transform_points",
+        timed(lambda: kornia_transform_points(T, pts), device, repeats),
+    )
+    leaf = pts.clone().requires_grad_()
+
+    def ours_splat(stencil):
+        depth, _ = soft_depth_map(leaf, K, T, (H, W), stencil=stencil)
+        depth.sum().backward()
+
+    def baseline_splat():
+        autograd_splat(leaf, K, T).sum().backward()
+
+    base = timed(baseline_splat, device, repeats)
+    record(
+        "soft_depth_map fwd+bwd 2x2",
+        batch,
+        timed(lambda: ours_splat(2), device, repeats),
+        "autograd index_add 2x2",
+        base,
+        note,
+    )
+    record(
+        "soft_depth_map fwd+bwd 4x4",
+        batch,
+        timed(lambda: ours_splat(4), device, repeats),
+        "autograd index_add 2x2",
+        base,
+        note,
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--json", help="write the results to this JSON file")
+    args = parser.parse_args()
+    device = torch.device(args.device)
+    rows = []
+
+    def record(op, batch, kcalib_ms, baseline, baseline_ms, note=""):
+        rows.append(
+            {
+                "op": op,
+                "batch": batch,
+                "kcalib_ms": kcalib_ms,
+                "baseline": baseline,
+                "baseline_ms": baseline_ms,
+                "ratio": kcalib_ms / baseline_ms,
+                "note": note,
+            }
+        )
+
+    for batch in (1, 8):
+        bench_batch(batch, device, args.repeats, record)
+
+    g = torch.Generator().manual_seed(0)
+    x = (torch.randn(1, 20_000, 3, generator=g) * 10).to(device).requires_grad_()
+    y = (torch.randn(1, 20_000, 3, generator=g) * 10).to(device)
+
+    def chamfer(method):
+        chamfer_distance(x, y, method=method).backward()
+
+    repeats = max(3, args.repeats // 10)
+    record(
+        "chamfer 20k x 20k fwd+bwd",
+        1,
+        timed(lambda: chamfer("auto"), device, args.repeats),
+        "chunked cdist",
+        timed(lambda: chamfer("cdist"), device, repeats),
+        "auto = KD-tree on CPU, cdist on GPU",
+    )
+
+    print(f"device: {device}, torch {torch.__version__}, threads {torch.get_num_threads()}; medians in ms")
+    print(f"{'op':<28} {'B':>2} {'kcalib':>9} {'baseline':<24} {'base ms':>9} {'ratio':>6}  note")
+    for r in rows:
+        print(
+            f"{r['op']:<28} {r['batch']:>2} {r['kcalib_ms']:>9.2f} {r['baseline']:<24} {r['baseline_ms']:>9.2f} "
+            f"{r['ratio']:>6.2f}  {r['note']}"
+        )
+    if args.json:
+        with open(args.json, "x") as f:  # never overwrite an existing file
+            json.dump({"device": str(device), "torch": torch.__version__, "rows": rows}, f, indent=2)
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

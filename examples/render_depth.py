@@ -1,0 +1,103 @@
+"""Render a LiDAR scan into a z-buffered and a soft (differentiable) depth map and save them as a PNG.
+
+Usage:
+    python examples/render_depth.py [--frame ../shared/data/kitti_object/training] [--id 000001] [--out depth.png]
+
+With a KITTI object-layout folder it uses the real scan and calibration (camera 2, with R0_rect and the P2
+baseline folded into ``T_cam_lidar``); without one it renders a synthetic ring scan. It then perturbs the
+extrinsic in pitch and prints the depth-map loss and its gradient through the soft rasterizer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+from skimage import io
+
+import kcalib
+from kcalib.geometry import vec_to_transform
+from kcalib.render import densify_depth, depth_map, soft_depth_map
+
+
+def read_kitti_object_frame(root: Path, frame_id: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, tuple]:
+    """Minimal reader for this example: scan, camera-2 K, T_cam_lidar and the image size."""
+    pts = torch.from_numpy(np.fromfile(root / "velodyne" / f"{frame_id}.bin", dtype=np.float32).reshape(-1, 4))
+    calib = {}
+    for line in (root / "calib" / f"{frame_id}.txt").read_text().splitlines():
+        if ":" in line:
+            key, values = line.split(":", 1)
+            calib[key.strip()] = np.array(values.split(), dtype=np.float64)
+    P2 = calib["P2"].reshape(3, 4)
+    R0 = np.eye(4)
+    R0[:3, :3] = calib["R0_rect"].reshape(3, 3)
+    Tr = np.eye(4)
+    Tr[:3] = calib["Tr_velo_to_cam"].reshape(3, 4)
+    K = P2[:, :3]
+    baseline = np.eye(4)
+    baseline[:3, 3] = np.linalg.solve(K, P2[:, 3])
+    T = baseline @ R0 @ Tr
+    height, width = io.imread(root / "image_2" / f"{frame_id}.png").shape[:2]
+    return pts, torch.from_numpy(K).float(), torch.from_numpy(T).float(), (height, width)
+
+
+def synthetic_frame() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, tuple]:
+    elevation = torch.deg2rad(torch.linspace(2.0, -24.8, 64))
+    azimuth = torch.linspace(-math.pi, math.pi, 1800)
+    el, az = torch.meshgrid(elevation, azimuth, indexing="ij")
+    rng = (1.73 / torch.clamp(-torch.sin(el), min=0.03)).clamp(max=40.0)
+    pts = torch.stack(
+        [rng * torch.cos(el) * torch.cos(az), rng * torch.cos(el) * torch.sin(az), rng * torch.sin(el)], -1
+    )
+    K = torch.tensor([[721.5377, 0.0, 609.5593], [0.0, 721.5377, 172.854], [0.0, 0.0, 1.0]])
+    T = torch.tensor([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, -0.08], [1.0, 0.0, 0.0, -0.27], [0.0, 0.0, 0.0, 1.0]])
+    return pts.reshape(-1, 3), K, T, (375, 1242)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument(
+        "--frame", type=Path, default=Path(__file__).resolve().parents[2] / "shared/data/kitti_object/training"
+    )
+    parser.add_argument("--id", default="000001")
+    parser.add_argument("--out", type=Path, default=Path("depth.png"))
+    parser.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    args = parser.parse_args()
+    if args.out.exists() and not args.force:
+        raise SystemExit(f"{args.out} exists; pass --force to overwrite it")
+
+    if (args.frame / "velodyne").is_dir():
+        pts, K, T, size = read_kitti_object_frame(args.frame, args.id)
+        source = f"KITTI {args.frame}/{args.id}"
+    else:
+        pts, K, T, size = synthetic_frame()
+        source = "synthetic ring scan"
+    hard = depth_map(pts, K, T, size)
+    dense = densify_depth(hard[None], kernel_size=5)[0]
+    soft, _ = soft_depth_map(pts, K, T, size)
+    print(f"{source}: {pts.shape[0]} points, {int((hard > 0).sum())} pixels hit, kcalib {kcalib.__version__}")
+
+    # The depth-map loss of a pitch error and its gradient. Sparse depth maps only overlap within about a pixel, so
+    # the gradient points back to the truth for errors of a few hundredths of a degree and is uninformative beyond.
+    for degrees in (0.05, 0.5, 3.0):
+        rvec = torch.tensor([math.radians(degrees), 0.0, 0.0], requires_grad=True)
+        wrong, _ = soft_depth_map(pts, K, vec_to_transform(rvec, torch.zeros(3)) @ T, size)
+        loss = ((wrong - soft.detach()) ** 2).mean()
+        loss.backward()
+        print(
+            f"pitch error {degrees:4.2f} deg: depth-map loss {loss.item():7.3f}, "
+            f"d loss / d pitch {rvec.grad[0].item():+10.1f}"
+        )
+
+    rows = [d[0].detach().numpy() for d in (hard, dense, soft)]
+    stacked = np.concatenate(rows, axis=0)
+    image = (np.clip(stacked / max(float(stacked.max()), 1e-6), 0, 1) * 255).astype(np.uint8)
+    io.imsave(args.out, image, check_contrast=False)
+    print(f"wrote {args.out} (rows: z-buffer, max-pool densified, soft splat)")
+
+
+if __name__ == "__main__":
+    main()

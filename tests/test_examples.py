@@ -1,0 +1,26 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("frame", ["synthetic", "kitti"])
+def test_render_depth_example_runs(frame, tmp_path):
+    from tests.conftest import SHARED_DATA
+
+    args = [sys.executable, str(ROOT / "examples" / "render_depth.py"), "--out", str(tmp_path / "d.png")]
+    if frame == "kitti":
+        if not (SHARED_DATA / "kitti_object" / "training").is_dir():
+            pytest.skip(f"real KITTI sample data not found under {SHARED_DATA}")
+        args += ["--frame", str(SHARED_DATA / "kitti_object" / "training")]
+    else:
+        args += ["--frame", str(tmp_path / "none")]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "d.png").stat().st_size > 1000
+    assert "pitch error 0.05 deg" in done.stdout
+    again = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert again.returncode != 0 and "exists" in again.stderr
