@@ -3,8 +3,9 @@
 Usage:
     python examples/render_depth.py [--frame ../shared/data/kitti_object/training] [--id 000001] [--out depth.png]
 
-With a KITTI object-layout folder it uses the real scan and calibration (camera 2, with R0_rect and the P2
-baseline folded into ``T_cam_lidar``); without one it renders a synthetic ring scan. It then perturbs the
+With a KITTI object-layout folder it uses the real scan, image and calibration (camera 2, with R0_rect and the P2
+baseline folded into ``T_cam_lidar``) and also writes ``<out>_overlay.png``: the depth over the image at the
+ground truth and under a random miscalibration. Without one it renders a synthetic ring scan. It then perturbs the
 extrinsic in pitch and prints the depth-map loss and its gradient through the soft rasterizer.
 """
 
@@ -19,29 +20,19 @@ import torch
 from skimage import io
 
 import kcalib
-from kcalib.geometry import vec_to_transform
+from kcalib.data import KittiObjectFrames
+from kcalib.geometry import random_miscalibration, vec_to_transform
 from kcalib.render import densify_depth, depth_map, soft_depth_map
 
 
-def read_kitti_object_frame(root: Path, frame_id: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, tuple]:
-    """Minimal reader for this example: scan, camera-2 K, T_cam_lidar and the image size."""
-    pts = torch.from_numpy(np.fromfile(root / "velodyne" / f"{frame_id}.bin", dtype=np.float32).reshape(-1, 4))
-    calib = {}
-    for line in (root / "calib" / f"{frame_id}.txt").read_text().splitlines():
-        if ":" in line:
-            key, values = line.split(":", 1)
-            calib[key.strip()] = np.array(values.split(), dtype=np.float64)
-    P2 = calib["P2"].reshape(3, 4)
-    R0 = np.eye(4)
-    R0[:3, :3] = calib["R0_rect"].reshape(3, 3)
-    Tr = np.eye(4)
-    Tr[:3] = calib["Tr_velo_to_cam"].reshape(3, 4)
-    K = P2[:, :3]
-    baseline = np.eye(4)
-    baseline[:3, 3] = np.linalg.solve(K, P2[:, 3])
-    T = baseline @ R0 @ Tr
-    height, width = io.imread(root / "image_2" / f"{frame_id}.png").shape[:2]
-    return pts, torch.from_numpy(K).float(), torch.from_numpy(T).float(), (height, width)
+def overlay(image: torch.Tensor, depth: torch.Tensor, max_depth: float = 50.0) -> np.ndarray:
+    """Paint the pixels hit by a point over the image, near = red, far = blue; returns (H, W, 3) uint8."""
+    rgb = image.permute(1, 2, 0).numpy().copy() * 0.6
+    d = depth[0].numpy()
+    hit = d > 0
+    x = np.clip(d[hit] / max_depth, 0.0, 1.0)
+    rgb[hit] = np.stack([1.0 - x, 1.0 - np.abs(2 * x - 1), x], axis=1)
+    return (rgb * 255).astype(np.uint8)
 
 
 def synthetic_frame() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, tuple]:
@@ -64,14 +55,17 @@ def main() -> None:
     )
     parser.add_argument("--id", default="000001")
     parser.add_argument("--out", type=Path, default=Path("depth.png"))
+    parser.add_argument("--seed", type=int, default=0, help="seed of the miscalibration drawn for the overlay")
     parser.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     args = parser.parse_args()
     if args.out.exists() and not args.force:
         raise SystemExit(f"{args.out} exists; pass --force to overwrite it")
 
+    image = None
     if (args.frame / "velodyne").is_dir():
-        pts, K, T, size = read_kitti_object_frame(args.frame, args.id)
-        source = f"KITTI {args.frame}/{args.id}"
+        frame = KittiObjectFrames(args.frame, ids=[args.id])[0]
+        pts, K, T, size, image = frame.points, frame.K, frame.T_cam_lidar, frame.image_size, frame.image
+        source = f"KITTI {frame.name}"
     else:
         pts, K, T, size = synthetic_frame()
         source = "synthetic ring scan"
@@ -94,9 +88,17 @@ def main() -> None:
 
     rows = [d[0].detach().numpy() for d in (hard, dense, soft)]
     stacked = np.concatenate(rows, axis=0)
-    image = (np.clip(stacked / max(float(stacked.max()), 1e-6), 0, 1) * 255).astype(np.uint8)
-    io.imsave(args.out, image, check_contrast=False)
+    depth_rows = (np.clip(stacked / max(float(stacked.max()), 1e-6), 0, 1) * 255).astype(np.uint8)
+    io.imsave(args.out, depth_rows, check_contrast=False)
     print(f"wrote {args.out} (rows: z-buffer, max-pool densified, soft splat)")
+    if image is not None:
+        T_rand = random_miscalibration(1, 10.0, 0.25, generator=torch.Generator().manual_seed(args.seed))[0]
+        wrong = depth_map(pts, K, T_rand @ T, size)
+        path = args.out.with_name(args.out.stem + "_overlay.png")
+        if path.exists() and not args.force:
+            raise SystemExit(f"{path} exists; pass --force to overwrite it")
+        io.imsave(path, np.concatenate([overlay(image, hard), overlay(image, wrong)], axis=0), check_contrast=False)
+        print(f"wrote {path} (top: ground-truth T_cam_lidar, bottom: a random +-10 deg / +-0.25 m miscalibration)")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,37 @@
+"""Frames (KITTI object/raw, generic folders) and the miscalibration dataset CalibDNN trains on."""
+
+from kcalib.data.dataset import CalibrationDataset, collate_calibration, load_perturbations, save_perturbations
+from kcalib.data.folder import FolderFrames, read_calibration, read_pcd, read_scan
+from kcalib.data.frame import Frame, kitti_cam2_extrinsic
+from kcalib.data.kitti import (
+    KittiObjectFrames,
+    KittiRawFrames,
+    read_calib_file,
+    read_image,
+    read_object_calib,
+    read_raw_calib,
+    read_velodyne_bin,
+)
+from kcalib.data.resize import pad_frame, resize_frame
+
+__all__ = [
+    "CalibrationDataset",
+    "FolderFrames",
+    "Frame",
+    "KittiObjectFrames",
+    "KittiRawFrames",
+    "collate_calibration",
+    "kitti_cam2_extrinsic",
+    "load_perturbations",
+    "pad_frame",
+    "read_calib_file",
+    "read_calibration",
+    "read_image",
+    "read_object_calib",
+    "read_pcd",
+    "read_raw_calib",
+    "read_scan",
+    "read_velodyne_bin",
+    "resize_frame",
+    "save_perturbations",
+]

@@ -1,0 +1,189 @@
+"""A generic folder of images and scans with one calibration file (RELLIS-3D style and users' own rigs)."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from kcalib.data.frame import Frame
+from kcalib.data.kitti import check_principal_point, read_image, read_velodyne_bin
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+SCAN_SUFFIXES = (".bin", ".npy", ".pcd")
+
+_PCD_TYPES = {("F", 4): np.float32, ("F", 8): np.float64, ("U", 1): np.uint8, ("U", 2): np.uint16,
+              ("U", 4): np.uint32, ("I", 1): np.int8, ("I", 2): np.int16, ("I", 4): np.int32}  # fmt: skip
+
+
+def read_pcd(path: str | Path) -> torch.Tensor:
+    """Read a PCD file (``DATA ascii`` or ``binary``) as ``(N, 4)`` float32 x, y, z, intensity.
+
+    The intensity is the ``intensity`` (or ``reflectance``) field when present, else 0. Points with NaN coordinates
+    (PCD's marker for "no return" in organised clouds) are dropped with a warning that gives their count; any
+    other non-finite value is an error.
+
+    Raises:
+        ValueError: naming the file, for ``binary_compressed`` data, missing x/y/z fields or a truncated body.
+    """
+    path = Path(path)
+    raw = path.read_bytes()
+    header: dict[str, list[str]] = {}
+    offset = 0
+    while True:
+        end = raw.find(b"\n", offset)
+        if end < 0:
+            raise ValueError(f"{path}: PCD header has no DATA line")
+        line = raw[offset:end].decode("ascii", errors="replace").strip()
+        offset = end + 1
+        if not line or line.startswith("#"):
+            continue
+        key, *values = line.split()
+        header[key.upper()] = values
+        if key.upper() == "DATA":
+            break
+    fields = header.get("FIELDS", [])
+    if not {"x", "y", "z"} <= set(fields):
+        raise ValueError(f"{path}: PCD needs x, y, z fields, got {fields}")
+    sizes = [int(s) for s in header["SIZE"]]
+    types = header["TYPE"]
+    counts = [int(c) for c in header.get("COUNT", ["1"] * len(fields))]
+    n = int(header["POINTS"][0]) if "POINTS" in header else int(header["WIDTH"][0]) * int(header["HEIGHT"][0])
+    mode = header["DATA"][0].lower()
+    if mode == "ascii":
+        table = np.loadtxt(raw[offset:].decode("ascii").splitlines(), dtype=np.float64, ndmin=2)
+        columns = {}
+        col = 0
+        for name, count in zip(fields, counts, strict=True):
+            columns[name] = table[:, col]
+            col += count
+    elif mode == "binary":
+        dtype = np.dtype([(f"{name}_{i}" if count > 1 else name, _PCD_TYPES[(t, s)])
+                          for name, t, s, count in zip(fields, types, sizes, counts, strict=True)
+                          for i in range(count)])  # fmt: skip
+        if len(raw) - offset < n * dtype.itemsize:
+            raise ValueError(f"{path}: PCD body holds {len(raw) - offset} bytes, {n} points need {n * dtype.itemsize}")
+        table = np.frombuffer(raw, dtype=dtype, count=n, offset=offset)
+        columns = {name: table[name].astype(np.float64) for name in fields if name in table.dtype.names}
+    else:
+        raise ValueError(f"{path}: PCD DATA {mode!r} is not supported (use ascii or binary)")
+    intensity = columns.get("intensity", columns.get("reflectance", np.zeros(len(columns["x"]))))
+    pts = np.stack([columns["x"], columns["y"], columns["z"], intensity], axis=1).astype(np.float32)
+    no_return = np.isnan(pts[:, :3]).any(axis=1)
+    if no_return.any():
+        warnings.warn(f"{path}: dropped {int(no_return.sum())} of {len(pts)} points with NaN coordinates", stacklevel=2)
+    pts = pts[~no_return]
+    if not np.isfinite(pts).all():
+        raise ValueError(f"{path}: PCD holds infinite values")
+    return torch.from_numpy(np.ascontiguousarray(pts))
+
+
+def read_scan(path: str | Path) -> torch.Tensor:
+    """Read a LiDAR scan ``.bin`` (KITTI float32 x4), ``.npy`` ``(N, 3|4)`` or ``.pcd`` as ``(N, 4)`` float32."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"scan not found: {path}")
+    suffix = path.suffix.lower()
+    if suffix == ".bin":
+        return read_velodyne_bin(path)
+    if suffix == ".pcd":
+        return read_pcd(path)
+    if suffix == ".npy":
+        array = np.load(path)
+        if array.ndim != 2 or array.shape[1] not in (3, 4):
+            raise ValueError(f"{path}: expected an (N, 3) or (N, 4) array, got shape {array.shape}")
+        if array.shape[1] == 3:
+            array = np.concatenate([array, np.zeros((len(array), 1), array.dtype)], axis=1)
+        bad = int((~np.isfinite(array)).any(axis=1).sum())
+        if bad:
+            raise ValueError(f"{path}: {bad} of {len(array)} points hold NaN or inf")
+        return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))
+    raise ValueError(f"{path}: unsupported scan format {suffix!r} (expected one of {SCAN_SUFFIXES})")
+
+
+def read_calibration(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
+    """Read ``K`` and ``T_cam_lidar`` from a YAML or JSON file.
+
+    The file holds ``K`` (3x3, nested lists or 9 numbers row-major) and ``T_cam_lidar`` (4x4 or 16 numbers,
+    LiDAR -> camera). ``T_lidar_cam`` (camera -> LiDAR) is accepted instead and inverted.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"calibration file not found: {path}")
+    text = path.read_text()
+    try:
+        data = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
+    except (json.JSONDecodeError, yaml.YAMLError) as err:
+        raise ValueError(f"{path}: not valid {path.suffix.lstrip('.').upper()}: {err}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a mapping with K and T_cam_lidar, got {type(data).__name__}")
+
+    def matrix(key: str, n: int) -> np.ndarray:
+        try:
+            return np.asarray(data[key], dtype=np.float64).reshape(n, n)
+        except (ValueError, TypeError):
+            raise ValueError(f"{path}: {key} must be {n}x{n} numbers, got {data[key]!r}") from None
+
+    if "K" not in data:
+        raise ValueError(f"{path}: missing K (found keys {sorted(data)})")
+    K = matrix("K", 3)
+    if "T_cam_lidar" in data:
+        T = matrix("T_cam_lidar", 4)
+    elif "T_lidar_cam" in data:
+        T = np.linalg.inv(matrix("T_lidar_cam", 4))
+    else:
+        raise ValueError(f"{path}: missing T_cam_lidar (or T_lidar_cam); found keys {sorted(data)}")
+    return torch.from_numpy(K).float(), torch.from_numpy(T).float()
+
+
+def _index_by_stem(folder: Path, suffixes: tuple[str, ...]) -> dict[str, Path]:
+    return {p.stem: p for p in sorted(folder.iterdir()) if p.suffix.lower() in suffixes}
+
+
+class FolderFrames(Sequence[Frame]):
+    """Image/scan pairs matched by file stem, sharing one calibration.
+
+    Args:
+        root: folder holding the calibration file (``calib.yaml``, ``calib.yml`` or ``calib.json`` unless ``calib``
+            is given) and the data, either in ``images/`` and ``points/`` subfolders or side by side in ``root``.
+        calib: path of the calibration file (see :func:`read_calibration`).
+
+    Frames whose image has no scan (or the reverse) are not silently dropped: the constructor raises, listing them.
+    """
+
+    def __init__(self, root: str | Path, calib: str | Path | None = None) -> None:
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise FileNotFoundError(f"folder not found: {self.root}")
+        if calib is None:
+            candidates = [self.root / name for name in ("calib.yaml", "calib.yml", "calib.json")]
+            found = [c for c in candidates if c.is_file()]
+            if not found:
+                raise FileNotFoundError(f"{self.root}: no calib.yaml / calib.yml / calib.json; pass calib=")
+            calib = found[0]
+        self.K, self.T_cam_lidar = read_calibration(calib)
+        image_dir = self.root / "images" if (self.root / "images").is_dir() else self.root
+        points_dir = self.root / "points" if (self.root / "points").is_dir() else self.root
+        self.images = _index_by_stem(image_dir, IMAGE_SUFFIXES)
+        self.scans = _index_by_stem(points_dir, SCAN_SUFFIXES)
+        unpaired = sorted(set(self.images) ^ set(self.scans))
+        if unpaired:
+            raise ValueError(f"{self.root}: {len(unpaired)} files have no partner image/scan: {unpaired[:10]}")
+        if not self.images:
+            raise ValueError(f"{self.root}: no image/scan pairs found")
+        self.ids = sorted(self.images)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __getitem__(self, index: int) -> Frame:  # type: ignore[override]
+        stem = self.ids[index]
+        image = read_image(self.images[stem])
+        check_principal_point(self.K, image, str(self.images[stem]))
+        points = read_scan(self.scans[stem])
+        return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), name=stem)

@@ -1,0 +1,76 @@
+"""The frame type every loader and the simulator return, and the KITTI camera-2 extrinsic convention."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from kcalib._checks import check_finite, check_intrinsics, check_points, check_transform
+
+
+@dataclass
+class Frame:
+    """One calibrated camera image and LiDAR scan.
+
+    Attributes:
+        image: RGB image ``(3, H, W)`` float in ``[0, 1]``.
+        points: LiDAR points ``(N, 4)`` (x, y, z, intensity) in the LiDAR frame, float32.
+        K: camera matrix ``(3, 3)``.
+        T_cam_lidar: extrinsic ``(4, 4)`` mapping LiDAR points into the camera frame.
+        name: where the frame came from (file stem or simulator seed), for messages and reports.
+    """
+
+    image: torch.Tensor
+    points: torch.Tensor
+    K: torch.Tensor
+    T_cam_lidar: torch.Tensor
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        where = f" of frame {self.name!r}" if self.name else ""
+        if self.image.dim() != 3 or self.image.shape[0] != 3:
+            raise ValueError(f"image{where} must have shape (3, H, W), got {tuple(self.image.shape)}")
+        check_points(self.points[None], f"points{where}")
+        check_finite(self.points, f"points{where}")
+        check_intrinsics(self.K, f"K{where}")
+        check_transform(self.T_cam_lidar, f"T_cam_lidar{where}")
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """``(H, W)`` of the image."""
+        return int(self.image.shape[1]), int(self.image.shape[2])
+
+
+def kitti_cam2_extrinsic(
+    P2: np.ndarray, R0_rect: np.ndarray, Tr_velo_to_cam: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-2 intrinsics and ``T_cam_lidar`` from KITTI's calibration matrices.
+
+    KITTI projects a Velodyne point with ``P2 @ R0_rect @ Tr_velo_to_cam``. ``P2 = K [I | b]`` holds the stereo
+    baseline ``b = K^-1 P2[:, 3]`` of camera 2 relative to the rectified camera 0, which is folded into the
+    translation so that ``K @ T_cam_lidar[:3]`` reproduces ``P2 @ R0_rect @ Tr_velo_to_cam`` exactly.
+
+    Args:
+        P2: ``(3, 4)`` rectified projection matrix of camera 2.
+        R0_rect: ``(3, 3)`` rectifying rotation.
+        Tr_velo_to_cam: ``(3, 4)`` or ``(4, 4)`` Velodyne -> camera-0 transform.
+
+    Returns:
+        ``(K (3, 3), T_cam_lidar (4, 4))`` as float64 arrays.
+
+    Example:
+        >>> P2 = np.array([[700.0, 0, 600, 35.0], [0, 700, 180, 0], [0, 0, 1, 0]])
+        >>> K, T = kitti_cam2_extrinsic(P2, np.eye(3), np.eye(4)[:3])
+        >>> T[:3, 3]
+        array([0.05, 0.  , 0.  ])
+    """
+    K = P2[:, :3].astype(np.float64)
+    baseline = np.eye(4)
+    baseline[:3, 3] = np.linalg.solve(K, P2[:, 3])
+    rect = np.eye(4)
+    rect[:3, :3] = R0_rect
+    velo = np.eye(4)
+    velo[:3, :] = Tr_velo_to_cam[:3, :]
+    return K, baseline @ rect @ velo

@@ -1,0 +1,192 @@
+"""Readers for KITTI's object-detection and raw layouts (camera 2 and the Velodyne HDL-64E)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from skimage import io
+
+from kcalib.data.frame import Frame, kitti_cam2_extrinsic
+
+
+def read_calib_file(path: str | Path) -> dict[str, np.ndarray]:
+    """Parse a KITTI ``key: v1 v2 ...`` calibration file into float64 arrays.
+
+    Lines without a colon and non-numeric entries such as ``calib_time`` are skipped.
+
+    Raises:
+        FileNotFoundError: if ``path`` does not exist.
+        ValueError: naming the file and line, if a matrix line holds something that is not a number.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"calibration file not found: {path}")
+    out: dict[str, np.ndarray] = {}
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        if ":" not in line:
+            continue
+        key, values = line.split(":", 1)
+        key = key.strip()
+        if key == "calib_time":
+            continue
+        try:
+            out[key] = np.array(values.split(), dtype=np.float64)
+        except ValueError:
+            raise ValueError(f"{path}:{number}: malformed calibration line for {key!r}: {line.strip()!r}") from None
+    return out
+
+
+def _matrix(calib: dict[str, np.ndarray], key: str, shape: tuple[int, int], path: Path) -> np.ndarray:
+    if key not in calib:
+        raise ValueError(f"{path}: missing {key!r} (found {sorted(calib)})")
+    values = calib[key]
+    if values.size != shape[0] * shape[1]:
+        raise ValueError(f"{path}: {key!r} must hold {shape[0] * shape[1]} numbers, got {values.size}")
+    if not np.isfinite(values).all():
+        raise ValueError(f"{path}: {key!r} holds non-finite values")
+    return values.reshape(shape)
+
+
+def read_object_calib(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
+    """Camera-2 ``K (3, 3)`` and ``T_cam_lidar (4, 4)`` (float32) from a KITTI object-format ``calib/*.txt``.
+
+    ``T_cam_lidar`` includes ``R0_rect`` and the camera-2 baseline folded from ``P2`` (see
+    :func:`kcalib.data.frame.kitti_cam2_extrinsic`).
+    """
+    path = Path(path)
+    calib = read_calib_file(path)
+    K, T = kitti_cam2_extrinsic(
+        _matrix(calib, "P2", (3, 4), path),
+        _matrix(calib, "R0_rect", (3, 3), path),
+        _matrix(calib, "Tr_velo_to_cam", (3, 4), path),
+    )
+    return torch.from_numpy(K).float(), torch.from_numpy(T).float()
+
+
+def read_raw_calib(date_dir: str | Path) -> tuple[torch.Tensor, torch.Tensor, tuple[int, int]]:
+    """Camera-2 ``K``, ``T_cam_lidar`` and the rectified image size ``(H, W)`` of a KITTI raw recording day.
+
+    Reads ``<date>/calib_cam_to_cam.txt`` (``P_rect_02``, ``R_rect_00``, ``S_rect_02``) and
+    ``<date>/calib_velo_to_cam.txt`` (``R``, ``T``).
+    """
+    date_dir = Path(date_dir)
+    cam_path, velo_path = date_dir / "calib_cam_to_cam.txt", date_dir / "calib_velo_to_cam.txt"
+    cam, velo = read_calib_file(cam_path), read_calib_file(velo_path)
+    Tr = np.concatenate([_matrix(velo, "R", (3, 3), velo_path), _matrix(velo, "T", (3, 1), velo_path)], axis=1)
+    K, T = kitti_cam2_extrinsic(
+        _matrix(cam, "P_rect_02", (3, 4), cam_path), _matrix(cam, "R_rect_00", (3, 3), cam_path), Tr
+    )
+    width, height = (int(v) for v in _matrix(cam, "S_rect_02", (1, 2), cam_path)[0])
+    return torch.from_numpy(K).float(), torch.from_numpy(T).float(), (height, width)
+
+
+def read_velodyne_bin(path: str | Path) -> torch.Tensor:
+    """Read a KITTI Velodyne scan (float32 x, y, z, reflectance) as an ``(N, 4)`` tensor.
+
+    Raises:
+        FileNotFoundError: if the file is missing.
+        ValueError: if its size is not a multiple of 16 bytes, or it holds NaN/inf (the count is given).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"scan not found: {path}")
+    size = path.stat().st_size
+    if size % 16:
+        raise ValueError(f"{path}: {size} bytes is not a multiple of 16 (4 float32 per point); truncated or not a scan")
+    pts = np.fromfile(path, dtype=np.float32).reshape(-1, 4)
+    bad = int((~np.isfinite(pts)).any(axis=1).sum())
+    if bad:
+        raise ValueError(f"{path}: {bad} of {len(pts)} points hold NaN or inf")
+    return torch.from_numpy(pts)
+
+
+def read_image(path: str | Path) -> torch.Tensor:
+    """Read an image file as RGB ``(3, H, W)`` float32 in ``[0, 1]`` (grey images are repeated to 3 channels)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"image not found: {path}")
+    array = io.imread(path)
+    if array.ndim == 2:
+        array = np.repeat(array[..., None], 3, axis=2)
+    array = array[..., :3]
+    scale = 65535.0 if array.dtype == np.uint16 else 255.0 if array.dtype == np.uint8 else 1.0
+    return torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1))).float() / scale
+
+
+def check_principal_point(K: torch.Tensor, image: torch.Tensor, where: str) -> None:
+    """Raise ``ValueError`` if the principal point of ``K`` lies outside the image: calibration and image mismatch."""
+    height, width = image.shape[1:]
+    cx, cy = float(K[0, 2]), float(K[1, 2])
+    if not (0 <= cx < width and 0 <= cy < height):
+        raise ValueError(
+            f"{where}: principal point ({cx:.1f}, {cy:.1f}) lies outside the {width}x{height} image; "
+            "the calibration does not belong to this image"
+        )
+
+
+class KittiObjectFrames(Sequence[Frame]):
+    """Frames of a KITTI object-detection split (``image_2/``, ``velodyne/``, ``calib/``).
+
+    Args:
+        root: the split folder, e.g. ``.../kitti_object/training``.
+        ids: frame ids such as ``"000001"``; ``None`` takes every scan in ``velodyne/``.
+
+    Example:
+        >>> frames = KittiObjectFrames("../shared/data/kitti_object/training")  # doctest: +SKIP
+        >>> frames[0].points.shape  # doctest: +SKIP
+        torch.Size([115384, 4])
+    """
+
+    def __init__(self, root: str | Path, ids: Sequence[str] | None = None) -> None:
+        self.root = Path(root)
+        if not (self.root / "velodyne").is_dir():
+            raise FileNotFoundError(f"{self.root} is not a KITTI object split: no velodyne/ folder")
+        self.ids = sorted(p.stem for p in (self.root / "velodyne").glob("*.bin")) if ids is None else list(ids)
+        if not self.ids:
+            raise ValueError(f"{self.root}/velodyne holds no .bin scans")
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __getitem__(self, index: int) -> Frame:  # type: ignore[override]
+        frame_id = self.ids[index]
+        K, T = read_object_calib(self.root / "calib" / f"{frame_id}.txt")
+        image = read_image(self.root / "image_2" / f"{frame_id}.png")
+        check_principal_point(K, image, str(self.root / "image_2" / f"{frame_id}.png"))
+        points = read_velodyne_bin(self.root / "velodyne" / f"{frame_id}.bin")
+        return Frame(image, points, K, T, name=f"{self.root.name}/{frame_id}")
+
+
+class KittiRawFrames(Sequence[Frame]):
+    """Frames of one KITTI raw drive (``<date>/<date>_drive_XXXX_sync/{image_02,velodyne_points}/data``).
+
+    Args:
+        date_dir: the recording-day folder holding the calibration files.
+        drive: the drive folder name, e.g. ``"2011_09_26_drive_0001_sync"`` (inside ``date_dir``).
+    """
+
+    def __init__(self, date_dir: str | Path, drive: str) -> None:
+        self.date_dir = Path(date_dir)
+        self.K, self.T_cam_lidar, self.size = read_raw_calib(self.date_dir)
+        self.drive_dir = self.date_dir / drive
+        scans = self.drive_dir / "velodyne_points" / "data"
+        if not scans.is_dir():
+            raise FileNotFoundError(f"{self.drive_dir} has no velodyne_points/data folder")
+        self.ids = sorted(p.stem for p in scans.glob("*.bin"))
+        if not self.ids:
+            raise ValueError(f"{scans} holds no .bin scans")
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __getitem__(self, index: int) -> Frame:  # type: ignore[override]
+        frame_id = self.ids[index]
+        image_path = self.drive_dir / "image_02" / "data" / f"{frame_id}.png"
+        image = read_image(image_path)
+        if tuple(image.shape[1:]) != self.size:
+            raise ValueError(f"{image_path}: image is {tuple(image.shape[1:])} but S_rect_02 says {self.size}")
+        points = read_velodyne_bin(self.drive_dir / "velodyne_points" / "data" / f"{frame_id}.bin")
+        return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), name=f"{self.drive_dir.name}/{frame_id}")

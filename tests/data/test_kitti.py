@@ -1,0 +1,137 @@
+import numpy as np
+import pytest
+import torch
+from skimage import feature
+
+from kcalib.data import (
+    CalibrationDataset,
+    KittiObjectFrames,
+    KittiRawFrames,
+    read_calib_file,
+    read_object_calib,
+    read_raw_calib,
+    read_velodyne_bin,
+)
+from kcalib.geometry import lidar_to_pixels, vec_to_transform
+from kcalib.render import depth_map
+from tests.conftest import require_shared_data
+
+
+@pytest.fixture(scope="module")
+def kitti():
+    return KittiObjectFrames(require_shared_data() / "kitti_object" / "training")
+
+
+def test_object_frames_load(kitti):
+    assert len(kitti) == 7
+    frame = kitti[1]
+    assert frame.image.shape == (3, 375, 1242) and 0.0 <= float(frame.image.min()) and float(frame.image.max()) <= 1.0
+    assert frame.points.shape[1] == 4 and frame.points.shape[0] > 100_000
+    assert frame.K.shape == (3, 3) and frame.T_cam_lidar.shape == (4, 4)
+    assert kitti[0].image.shape == (3, 370, 1224)  # the other recording day
+
+
+def test_projection_matches_kitti_formula(kitti):
+    """K @ T_cam_lidar[:3] must equal P2 @ R0_rect @ Tr_velo_to_cam (the baseline folded, not dropped)."""
+    calib = read_calib_file(kitti.root / "calib" / "000001.txt")
+    P2 = calib["P2"].reshape(3, 4)
+    R0 = np.eye(4)
+    R0[:3, :3] = calib["R0_rect"].reshape(3, 3)
+    Tr = np.eye(4)
+    Tr[:3] = calib["Tr_velo_to_cam"].reshape(3, 4)
+    K, T = read_object_calib(kitti.root / "calib" / "000001.txt")
+    np.testing.assert_allclose((K.double() @ T.double()[:3]).numpy(), P2 @ R0 @ Tr, rtol=1e-6, atol=1e-4)
+
+
+def test_ground_truth_projection_is_aligned(kitti):
+    for frame in (kitti[1], kitti[0]):
+        uv, z, valid = lidar_to_pixels(frame.points[None], frame.K[None], frame.T_cam_lidar[None])
+        h, w = frame.image_size
+        inside = valid & (uv[..., 0] >= -0.5) & (uv[..., 0] < w - 0.5) & (uv[..., 1] >= -0.5) & (uv[..., 1] < h - 0.5)
+        front = frame.points[:, 0] > 5.0  # points ahead of the car, within the camera's field of view
+        in_fov = front & (frame.points[:, 1].abs() < frame.points[:, 0] * 0.6) & (frame.points[:, 2] > -2.5)
+        assert float(inside[0][in_fov].float().mean()) > 0.8
+
+
+def edge_score(frame, T):
+    """Mean image-edge strength under points at a range discontinuity, a simple alignment measure."""
+    gray = frame.image.mean(0).numpy()
+    edges = feature.canny(gray, sigma=2.0)
+    from scipy.ndimage import distance_transform_edt
+
+    dist = distance_transform_edt(~edges)
+    depth = depth_map(frame.points, frame.K, T, frame.image_size)[0].numpy()
+    valid = depth > 0
+    jump = np.zeros_like(valid)
+    jump[:, 1:] = valid[:, 1:] & valid[:, :-1] & (np.abs(depth[:, 1:] - depth[:, :-1]) > 1.0)
+    return float(np.exp(-dist[jump] / 3.0).mean())
+
+
+def test_edges_align_better_at_ground_truth_than_perturbed(kitti):
+    frame = kitti[1]
+    truth = edge_score(frame, frame.T_cam_lidar)
+    g = torch.Generator().manual_seed(0)
+    worse = 0
+    for _ in range(6):
+        r = (torch.rand(3, generator=g) * 2 - 1) * np.radians(5.0)
+        T = vec_to_transform(r, torch.zeros(3)) @ frame.T_cam_lidar
+        worse += edge_score(frame, T) < truth
+    assert worse >= 5
+
+
+def test_raw_calibration_matches_object_calibration_of_same_day(kitti):
+    K_raw, T_raw, size = read_raw_calib(require_shared_data() / "kitti_raw_calib" / "2011_09_26")
+    K_obj, T_obj = read_object_calib(kitti.root / "calib" / "000001.txt")
+    assert size == (375, 1242)
+    assert torch.allclose(K_raw, K_obj) and torch.allclose(T_raw, T_obj, atol=1e-5)
+    _, T_other = read_object_calib(kitti.root / "calib" / "000000.txt")
+    assert (T_other - T_raw).abs().max() > 1e-3  # the other day's calibration differs
+
+
+def test_dataset_on_real_frames(kitti):
+    ds = CalibrationDataset(kitti, image_size=(375, 1242), fit="pad")
+    sample = ds[0]  # frame 000000 (1224x370) padded to 1242x375
+    assert sample["image"].shape == (3, 375, 1242) and sample["image"][:, 370:].abs().sum() == 0
+    assert torch.allclose(sample["T_target"] @ sample["T_init"], sample["T_cam_lidar"], atol=1e-5)
+
+
+def test_bad_files(tmp_path):
+    scan = tmp_path / "bad.bin"
+    scan.write_bytes(b"\0" * 20)
+    with pytest.raises(ValueError, match="bad.bin.*multiple of 16"):
+        read_velodyne_bin(scan)
+    nan_scan = tmp_path / "nan.bin"
+    np.array([[1, 2, 3, 0], [np.nan, 0, 0, 0]], dtype=np.float32).tofile(nan_scan)
+    with pytest.raises(ValueError, match="nan.bin: 1 of 2 points"):
+        read_velodyne_bin(nan_scan)
+    with pytest.raises(FileNotFoundError, match="missing.bin"):
+        read_velodyne_bin(tmp_path / "missing.bin")
+    calib = tmp_path / "calib.txt"
+    calib.write_text("P2: 1 0 0 0 0 1 0 0 0 0 1 0\nR0_rect: 1 0 0 0 1 0 0 0 x\n")
+    with pytest.raises(ValueError, match=r"calib.txt:2: malformed calibration line for 'R0_rect'"):
+        read_object_calib(calib)
+    calib.write_text("P2: 1 0 0 0 0 1 0 0 0 0 1 0\nR0_rect: 1 0 0 0 1 0 0 0 1\n")
+    with pytest.raises(ValueError, match="missing 'Tr_velo_to_cam'"):
+        read_object_calib(calib)
+    calib.write_text("P2: 1 0 0 0 0 1 0 0 0 0 1\n")
+    with pytest.raises(ValueError, match="'P2' must hold 12 numbers"):
+        read_object_calib(calib)
+    with pytest.raises(FileNotFoundError, match="not a KITTI object split"):
+        KittiObjectFrames(tmp_path)
+    with pytest.raises(FileNotFoundError, match="calib_cam_to_cam"):
+        KittiRawFrames(tmp_path, "drive")
+
+
+def test_image_calibration_mismatch(tmp_path, kitti):
+    import shutil
+
+    root = tmp_path / "split"
+    for sub in ("calib", "velodyne", "image_2"):
+        (root / sub).mkdir(parents=True)
+    shutil.copy(kitti.root / "calib" / "000001.txt", root / "calib" / "000001.txt")
+    shutil.copy(kitti.root / "velodyne" / "000001.bin", root / "velodyne" / "000001.bin")
+    from skimage import io
+
+    io.imsave(root / "image_2" / "000001.png", np.zeros((100, 300, 3), np.uint8), check_contrast=False)
+    with pytest.raises(ValueError, match="principal point .* outside the 300x100 image"):
+        KittiObjectFrames(root)[0]
