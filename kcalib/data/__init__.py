@@ -13,6 +13,7 @@ from kcalib.data.kitti import (
     read_velodyne_bin,
 )
 from kcalib.data.resize import pad_frame, resize_frame
+from kcalib.data.synthetic import SimulatorConfig, SyntheticFrames
 
 __all__ = [
     "CalibrationDataset",
@@ -20,6 +21,8 @@ __all__ = [
     "Frame",
     "KittiObjectFrames",
     "KittiRawFrames",
+    "SimulatorConfig",
+    "SyntheticFrames",
     "collate_calibration",
     "kitti_cam2_extrinsic",
     "load_perturbations",

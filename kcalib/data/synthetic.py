@@ -1,0 +1,258 @@
+"""A procedural street-scene simulator: a camera image and an HDL-64E-like scan of the same ray-cast scene.
+
+The scene (LiDAR frame: x forward, y left, z up, LiDAR at the origin) is a road with lane markings between raised
+sidewalks, building facades with windows along both sides, parked cars (a body box and a cabin box) and poles. The
+camera image and the LiDAR scan are cast against the same primitives, so image edges fall where the depth jumps,
+as in real data. Textures come from scikit-image's bundled images (brick, grass, gravel) and procedural patterns;
+shading is Lambertian with an ambient term. Every scene varies its layout and its rig: LiDAR height, camera lever
+arm, a few degrees of mount rotation and the focal length, so that a network cannot memorise one ``T_cam_lidar``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from skimage import data as skdata
+
+from kcalib.data.frame import Frame
+from kcalib.geometry import invert_transform, vec_to_transform
+
+_NOMINAL_CAM_FROM_LIDAR = torch.tensor(
+    [[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, -0.08], [1.0, 0.0, 0.0, -0.27], [0.0, 0.0, 0.0, 1.0]], dtype=torch.float64
+)
+
+
+@dataclass
+class SimulatorConfig:
+    """Settings of :class:`SyntheticFrames` (defaults: KITTI camera 2 and a Velodyne HDL-64E)."""
+
+    image_size: tuple[int, int] = (375, 1242)
+    focal: float = 721.5
+    beams: int = 64
+    elevation_deg: tuple[float, float] = (2.0, -24.8)
+    azimuth_step_deg: float = 0.17
+    max_range: float = 100.0
+    range_noise_m: float = 0.02
+    dropout: float = 0.05
+    lidar_height: tuple[float, float] = (1.6, 1.9)
+    lever_arm_m: float = 0.1
+    mount_rot_deg: float = 3.0
+    focal_jitter: float = 0.05
+
+
+def _texture(name: str) -> torch.Tensor:
+    return torch.from_numpy(getattr(skdata, name)().astype(np.float32) / 255.0)
+
+
+class _Scene:
+    """Axis-aligned boxes and vertical cylinders over a ground plane, with per-primitive materials."""
+
+    def __init__(self, rng: np.random.Generator, height: float) -> None:
+        self.ground_z = -height
+        half_road = rng.uniform(3.5, 6.0)
+        sidewalk = rng.uniform(2.0, 4.0)
+        self.half_road, self.curb = half_road, 0.15
+        boxes, colors = [], []  # (xmin, ymin, zmin, xmax, ymax, zmax), material id
+        for side in (-1.0, 1.0):
+            x = -30.0
+            while x < 90.0:  # facades of varied depth and height
+                length = rng.uniform(8.0, 25.0)
+                inner = half_road + sidewalk + rng.uniform(0.0, 3.0)
+                y0, y1 = sorted((side * inner, side * (inner + 10.0)))
+                boxes.append((x, y0, self.ground_z, x + length, y1, self.ground_z + rng.uniform(6.0, 20.0)))
+                colors.append(1)
+                x += length + rng.uniform(0.0, 4.0)
+            y0, y1 = sorted((side * half_road, side * (half_road + sidewalk + 3.0)))
+            boxes.append((-30.0, y0, self.ground_z, 90.0, y1, self.ground_z + self.curb))  # sidewalk
+            colors.append(2)
+        for _ in range(rng.integers(3, 9)):  # parked cars by the curb
+            x, side = rng.uniform(4.0, 45.0), rng.choice([-1.0, 1.0])
+            y = side * (half_road - rng.uniform(1.0, 1.4))
+            length, width = rng.uniform(3.8, 4.8), rng.uniform(1.6, 1.9)
+            boxes.append((x, y - width / 2, self.ground_z + 0.2, x + length, y + width / 2, self.ground_z + 0.95))
+            boxes.append((x + 0.8, y - width / 2 + 0.1, self.ground_z + 0.95, x + length - 1.0, y + width / 2 - 0.1,
+                          self.ground_z + 1.45))  # fmt: skip
+            colors += [3, 3]
+        self.boxes = torch.tensor(boxes, dtype=torch.float64)
+        self.box_material = torch.tensor(colors)
+        self.box_tint = torch.from_numpy(rng.uniform(0.3, 1.0, size=(len(boxes), 3)))
+        poles = [(rng.uniform(2.0, 60.0), rng.choice([-1.0, 1.0]) * (half_road + 0.5), rng.uniform(0.08, 0.15))
+                 for _ in range(rng.integers(2, 7))]  # fmt: skip
+        self.poles = torch.tensor(poles, dtype=torch.float64)  # (x, y, radius), 7 m tall
+        self.pole_top = self.ground_z + 7.0
+        self.textures = {name: _texture(name) for name in ("brick", "grass", "gravel")}
+        self.sun = torch.tensor([0.4, 0.3, 0.85], dtype=torch.float64)
+        self.sun = self.sun / self.sun.norm()
+
+    def cast(self, origin: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Nearest hit of rays ``origin (3,) + t dirs (R, 3)``: ``(t (R,), primitive (R,), normal (R, 3))``.
+
+        ``t`` is ``inf`` for a miss; primitive ``-1`` is the ground, ``0..nb-1`` boxes, ``nb..`` poles.
+        """
+        inv = 1.0 / torch.where(dirs.abs() < 1e-12, torch.full_like(dirs, 1e-12), dirs)
+        t_lo = (self.boxes[None, :, :3] - origin) * inv[:, None, :]
+        t_hi = (self.boxes[None, :, 3:] - origin) * inv[:, None, :]
+        t_near = torch.minimum(t_lo, t_hi).amax(-1)
+        t_far = torch.maximum(t_lo, t_hi).amin(-1)
+        hit = (t_far >= t_near) & (t_far > 1e-6)
+        t_box = torch.where(hit, t_near.clamp_min(1e-6), torch.full_like(t_near, math.inf))
+        best_box_t, best_box = t_box.min(dim=1)
+
+        d = dirs[:, None, :2]
+        o = origin[:2] - self.poles[None, :, :2]
+        a = (d * d).sum(-1)
+        b = 2.0 * (o * d).sum(-1)
+        c = (o * o).sum(-1) - self.poles[None, :, 2] ** 2
+        disc = b * b - 4 * a * c
+        t_pole = (-b - disc.clamp_min(0).sqrt()) / (2 * a.clamp_min(1e-12))
+        z_hit = origin[2] + t_pole * dirs[:, None, 2]
+        ok = (disc > 0) & (t_pole > 1e-6) & (z_hit < self.pole_top) & (z_hit > self.ground_z)
+        t_pole = torch.where(ok, t_pole, torch.full_like(t_pole, math.inf))
+        best_pole_t, best_pole = t_pole.min(dim=1)
+
+        t_ground = torch.where(dirs[:, 2] < -1e-9, (self.ground_z - origin[2]) / dirs[:, 2], math.inf)
+        t = torch.stack([t_ground, best_box_t, best_pole_t], dim=1)
+        t_min, kind = t.min(dim=1)
+        primitive = torch.where(kind == 0, -1, torch.where(kind == 1, best_box, len(self.boxes) + best_pole))
+
+        point = origin + t_min.clamp(max=1e6)[:, None] * dirs
+        normal = torch.zeros_like(dirs)
+        normal[:, 2] = 1.0
+        is_box = kind == 1
+        if is_box.any():
+            box = self.boxes[best_box[is_box]]
+            p = point[is_box]
+            dist = torch.cat([(p - box[:, :3]).abs(), (p - box[:, 3:]).abs()], dim=1)
+            face = dist.argmin(dim=1)
+            n = torch.zeros_like(p)
+            n[torch.arange(len(p)), face % 3] = torch.where(face < 3, -1.0, 1.0).to(p.dtype)
+            normal[is_box] = n
+        is_pole = kind == 2
+        if is_pole.any():
+            axis = self.poles[best_pole[is_pole], :2]
+            radial = point[is_pole, :2] - axis
+            normal[is_pole] = torch.cat([radial / radial.norm(dim=1, keepdim=True), torch.zeros_like(radial[:, :1])], 1)
+        return t_min, primitive, normal
+
+    def albedo(self, point: torch.Tensor, primitive: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
+        """RGB albedo ``(R, 3)`` of hit points: textured road, sidewalk, facades, cars and poles."""
+
+        def sample(name: str, s: torch.Tensor, t: torch.Tensor, scale: float) -> torch.Tensor:
+            tex = self.textures[name]
+            i = ((t * scale).floor().long() % tex.shape[0]).clamp(0, tex.shape[0] - 1)
+            j = ((s * scale).floor().long() % tex.shape[1]).clamp(0, tex.shape[1] - 1)
+            return tex[i, j].double()
+
+        out = torch.full((len(point), 3), 0.5, dtype=torch.float64)
+        x, y, z = point.unbind(1)
+        ground = primitive < 0
+        road = ground & (y.abs() <= self.half_road)
+        asphalt = 0.25 + 0.25 * sample("gravel", x, y, 40.0)
+        lane = ((y.abs() - 0.0).abs() < 0.08) & (torch.remainder(x, 6.0) < 3.0)
+        edge = (y.abs() - (self.half_road - 0.3)).abs() < 0.08
+        value = torch.where(lane | edge, torch.full_like(asphalt, 0.9), asphalt)
+        grass = 0.2 + 0.5 * sample("grass", x, y, 60.0)
+        out[ground] = torch.stack([grass * 0.6, grass, grass * 0.4], 1)[ground]
+        out[road] = value[road, None].expand(-1, 3)
+        n_boxes = len(self.boxes)
+        is_box = (primitive >= 0) & (primitive < n_boxes)
+        idx = primitive.clamp(0, n_boxes - 1)
+        material = self.box_material[idx]
+        tint = self.box_tint[idx]
+        facade = is_box & (material == 1)
+        along = torch.where(normal[:, 0].abs() > 0.5, y, x)
+        brick = sample("brick", along, z, 60.0)
+        window = (torch.remainder(along, 3.0) < 1.4) & (torch.remainder(z - self.ground_z, 3.2) > 1.2)
+        window &= (z - self.ground_z) > 1.0
+        wall = torch.where(window, torch.full_like(brick, 0.08), 0.3 + 0.6 * brick)
+        out[facade] = (wall[:, None] * (0.5 + 0.5 * tint))[facade]
+        sidewalk = is_box & (material == 2)
+        out[sidewalk] = (0.45 + 0.3 * sample("gravel", x, y, 80.0))[sidewalk, None].expand(-1, 3)
+        car = is_box & (material == 3)
+        out[car] = (tint * torch.where(normal[:, 2] > 0.5, 0.9, 0.6)[:, None])[car]
+        pole = primitive >= n_boxes
+        out[pole] = 0.35
+        return out
+
+    def shade(self, point: torch.Tensor, primitive: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
+        """Lit RGB ``(R, 3)``: albedo x (ambient + diffuse sun)."""
+        light = 0.45 + 0.55 * (normal @ self.sun).clamp_min(0.0)
+        return self.albedo(point, primitive, normal) * light[:, None]
+
+
+class SyntheticFrames(Sequence[Frame]):
+    """Procedural street scenes as :class:`~kcalib.data.frame.Frame` objects, one per index, reproducible per seed.
+
+    Frame ``i`` is scene ``seed + i``: its layout, rig (``T_cam_lidar``, LiDAR height, focal length) and noise all
+    derive from that number. The output is exactly what the loaders return.
+
+    Args:
+        length: number of frames.
+        seed: seed of frame 0.
+        config: camera, LiDAR and rig settings.
+
+    Ray casting runs on the CPU in float64 (about 1 s per full-size frame on 2 cores; ``benchmarks/simulator.py``).
+
+    Example:
+        >>> frames = SyntheticFrames(2, config=SimulatorConfig(image_size=(60, 200), focal=120.0, beams=16))
+        >>> frame = frames[0]
+        >>> frame.image.shape, frame.points.shape[1]
+        (torch.Size([3, 60, 200]), 4)
+    """
+
+    def __init__(self, length: int, seed: int = 0, config: SimulatorConfig | None = None) -> None:
+        if length < 0:
+            raise ValueError(f"length must be >= 0, got {length}")
+        self.length, self.seed, self.config = length, seed, config or SimulatorConfig()
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, index: int) -> Frame:  # type: ignore[override]
+        if not 0 <= index < self.length:
+            raise IndexError(f"index {index} out of range for {self.length} frames")
+        cfg, seed = self.config, self.seed + index
+        rng = np.random.default_rng(seed)
+        height, width = cfg.image_size
+        scene = _Scene(rng, rng.uniform(*cfg.lidar_height))
+        mount = vec_to_transform(
+            torch.from_numpy(np.radians(rng.uniform(-cfg.mount_rot_deg, cfg.mount_rot_deg, 3))),
+            torch.from_numpy(rng.uniform(-cfg.lever_arm_m, cfg.lever_arm_m, 3)),
+        )
+        T_cam_lidar = mount @ _NOMINAL_CAM_FROM_LIDAR
+        focal = cfg.focal * (1.0 + rng.uniform(-cfg.focal_jitter, cfg.focal_jitter))
+        K = torch.tensor([[focal, 0.0, (width - 1) / 2.0], [0.0, focal, (height - 1) / 2.0], [0.0, 0.0, 1.0]],
+                         dtype=torch.float64)  # fmt: skip
+
+        # Camera rays through pixel centres, into the LiDAR frame.
+        T_lidar_cam = invert_transform(T_cam_lidar)
+        rows, cols = torch.meshgrid(torch.arange(height, dtype=torch.float64), torch.arange(width, dtype=torch.float64),
+                                    indexing="ij")  # fmt: skip
+        rays_cam = torch.stack([(cols - K[0, 2]) / focal, (rows - K[1, 2]) / focal, torch.ones_like(cols)], -1)
+        dirs = rays_cam.reshape(-1, 3) @ T_lidar_cam[:3, :3].T
+        dirs = dirs / dirs.norm(dim=1, keepdim=True)
+        origin = T_lidar_cam[:3, 3]
+        t, prim, normal = scene.cast(origin, dirs)
+        sky = torch.tensor([0.55, 0.7, 0.9], dtype=torch.float64).expand(len(dirs), 3)
+        point = origin + t.clamp(max=1e6)[:, None] * dirs
+        rgb = torch.where(torch.isinf(t)[:, None], sky, scene.shade(point, prim, normal))
+        noise = torch.from_numpy(rng.normal(0.0, 0.01, size=rgb.shape))
+        image = (rgb + noise).clamp(0, 1).reshape(height, width, 3).permute(2, 0, 1).float()
+
+        # The spinning LiDAR at the origin of its own frame.
+        elevation = torch.deg2rad(torch.linspace(*cfg.elevation_deg, cfg.beams, dtype=torch.float64))
+        azimuth = torch.deg2rad(torch.arange(-180.0, 180.0, cfg.azimuth_step_deg, dtype=torch.float64))
+        el, az = torch.meshgrid(elevation, azimuth, indexing="ij")
+        beams = torch.stack([el.cos() * az.cos(), el.cos() * az.sin(), el.sin()], -1).reshape(-1, 3)
+        t, prim, normal = scene.cast(torch.zeros(3, dtype=torch.float64), beams)
+        keep = torch.isfinite(t) & (t < cfg.max_range) & torch.from_numpy(rng.random(len(t)) >= cfg.dropout)
+        rng_m = t[keep] + torch.from_numpy(rng.normal(0.0, cfg.range_noise_m, size=int(keep.sum())))
+        xyz = beams[keep] * rng_m[:, None]
+        albedo = scene.albedo(xyz, prim[keep], normal[keep]).mean(1)
+        intensity = (albedo * (normal[keep] * -beams[keep]).sum(1).abs()).clamp(0, 1)
+        points = torch.cat([xyz, intensity[:, None]], dim=1).float()
+        return Frame(image, points, K.float(), T_cam_lidar.float(), name=f"synthetic/{seed}")

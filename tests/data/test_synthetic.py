@@ -1,0 +1,75 @@
+import numpy as np
+import pytest
+import torch
+from scipy.ndimage import distance_transform_edt
+from skimage import feature
+
+from kcalib.data import CalibrationDataset, SimulatorConfig, SyntheticFrames
+from kcalib.geometry import lidar_to_pixels, transform_to_vec, vec_to_transform
+from kcalib.render import depth_map
+
+SMALL = SimulatorConfig(image_size=(96, 320), focal=180.0, beams=32, azimuth_step_deg=0.4)
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return SyntheticFrames(3, seed=10, config=SMALL)
+
+
+def test_frames_shapes_and_reproducibility(frames):
+    frame = frames[0]
+    assert frame.image.shape == (3, 96, 320) and frame.image.dtype == torch.float32
+    assert 0.0 <= float(frame.image.min()) and float(frame.image.max()) <= 1.0
+    assert frame.points.shape[1] == 4 and frame.points.shape[0] > 10_000
+    assert torch.isfinite(frame.points).all() and frame.points[:, 3].min() >= 0 and frame.points[:, 3].max() <= 1
+    again = SyntheticFrames(3, seed=10, config=SMALL)[0]
+    assert torch.equal(frame.points, again.points) and torch.equal(frame.image, again.image)
+    assert frame.name == "synthetic/10"
+    with pytest.raises(IndexError):
+        frames[3]
+
+
+def test_rigs_vary_between_scenes(frames):
+    rigs = [transform_to_vec(frames[i].T_cam_lidar) for i in range(3)]
+    assert not torch.allclose(rigs[0][0], rigs[1][0]) and not torch.allclose(rigs[0][1], rigs[2][1])
+    assert frames[0].K[0, 0] != frames[1].K[0, 0]
+    heights = [-float(frames[i].points[:, 2].min()) for i in range(3)]
+    assert all(1.5 < h < 2.0 for h in heights) and len(set(np.round(heights, 3))) == 3
+
+
+def test_full_size_scan_is_hdl64_like():
+    frame = SyntheticFrames(1, seed=0)[0]
+    assert frame.image.shape == (3, 375, 1242)
+    assert 90_000 < frame.points.shape[0] < 140_000
+
+
+def test_points_project_into_the_image(frames):
+    frame = frames[1]
+    uv, z, valid = lidar_to_pixels(frame.points[None], frame.K[None], frame.T_cam_lidar[None])
+    h, w = frame.image_size
+    inside = valid & (uv[..., 0] >= 0) & (uv[..., 0] < w) & (uv[..., 1] >= 0) & (uv[..., 1] < h)
+    assert int(inside.sum()) > 2000
+
+
+def edge_alignment(frame, T):
+    edges = feature.canny(frame.image.mean(0).numpy(), sigma=1.5)
+    dist = distance_transform_edt(~edges)
+    depth = depth_map(frame.points, frame.K, T, frame.image_size)[0].numpy()
+    valid = depth > 0
+    jump = np.zeros_like(valid)
+    jump[:, 1:] = valid[:, 1:] & valid[:, :-1] & (np.abs(depth[:, 1:] - depth[:, :-1]) > 1.0)
+    return float(dist[jump].mean())
+
+
+def test_image_edges_line_up_with_depth_jumps_at_the_truth(frames):
+    frame = frames[2]
+    truth = edge_alignment(frame, frame.T_cam_lidar)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(4):
+        r = (torch.rand(3, generator=g) * 2 - 1) * np.radians(5.0)
+        assert edge_alignment(frame, vec_to_transform(r, torch.zeros(3)) @ frame.T_cam_lidar) > truth
+
+
+def test_simulated_frames_feed_the_dataset(frames):
+    sample = CalibrationDataset(frames, samples_per_epoch=2)[1]
+    assert sample["depth"].shape == (1, 96, 320) and (sample["depth"] > 0).sum() > 500
