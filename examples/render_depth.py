@@ -4,9 +4,10 @@ Usage:
     python examples/render_depth.py [--frame ../shared/data/kitti_object/training] [--id 000001] [--out depth.png]
 
 With a KITTI object-layout folder it uses the real scan, image and calibration (camera 2, with R0_rect and the P2
-baseline folded into ``T_cam_lidar``) and also writes ``<out>_overlay.png``: the depth over the image at the
-ground truth and under a random miscalibration. Without one it renders a synthetic ring scan. It then perturbs the
-extrinsic in pitch and prints the depth-map loss and its gradient through the soft rasterizer.
+baseline folded into ``T_cam_lidar``); without one, a simulated street scene (``SyntheticFrames``). It also writes
+``<out>_overlay.png``, the depth over the image at the ground truth (top) and under a random +-10 deg / +-0.25 m
+miscalibration (bottom), and prints the depth-map loss of a pitch error and its gradient through the soft
+rasterizer.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import torch
 from skimage import io
 
 import kcalib
-from kcalib.data import KittiObjectFrames
+from kcalib.data import KittiObjectFrames, SyntheticFrames
 from kcalib.geometry import random_miscalibration, vec_to_transform
 from kcalib.render import densify_depth, depth_map, soft_depth_map
 
@@ -33,19 +34,6 @@ def overlay(image: torch.Tensor, depth: torch.Tensor, max_depth: float = 50.0) -
     x = np.clip(d[hit] / max_depth, 0.0, 1.0)
     rgb[hit] = np.stack([1.0 - x, 1.0 - np.abs(2 * x - 1), x], axis=1)
     return (rgb * 255).astype(np.uint8)
-
-
-def synthetic_frame() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, tuple]:
-    elevation = torch.deg2rad(torch.linspace(2.0, -24.8, 64))
-    azimuth = torch.linspace(-math.pi, math.pi, 1800)
-    el, az = torch.meshgrid(elevation, azimuth, indexing="ij")
-    rng = (1.73 / torch.clamp(-torch.sin(el), min=0.03)).clamp(max=40.0)
-    pts = torch.stack(
-        [rng * torch.cos(el) * torch.cos(az), rng * torch.cos(el) * torch.sin(az), rng * torch.sin(el)], -1
-    )
-    K = torch.tensor([[721.5377, 0.0, 609.5593], [0.0, 721.5377, 172.854], [0.0, 0.0, 1.0]])
-    T = torch.tensor([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, -0.08], [1.0, 0.0, 0.0, -0.27], [0.0, 0.0, 0.0, 1.0]])
-    return pts.reshape(-1, 3), K, T, (375, 1242)
 
 
 def main() -> None:
@@ -61,14 +49,13 @@ def main() -> None:
     if args.out.exists() and not args.force:
         raise SystemExit(f"{args.out} exists; pass --force to overwrite it")
 
-    image = None
     if (args.frame / "velodyne").is_dir():
         frame = KittiObjectFrames(args.frame, ids=[args.id])[0]
-        pts, K, T, size, image = frame.points, frame.K, frame.T_cam_lidar, frame.image_size, frame.image
         source = f"KITTI {frame.name}"
     else:
-        pts, K, T, size = synthetic_frame()
-        source = "synthetic ring scan"
+        frame = SyntheticFrames(1, seed=args.seed)[0]
+        source = f"simulated street scene {frame.name}"
+    pts, K, T, size, image = frame.points, frame.K, frame.T_cam_lidar, frame.image_size, frame.image
     hard = depth_map(pts, K, T, size)
     dense = densify_depth(hard[None], kernel_size=5)[0]
     soft, _ = soft_depth_map(pts, K, T, size)
@@ -91,14 +78,13 @@ def main() -> None:
     depth_rows = (np.clip(stacked / max(float(stacked.max()), 1e-6), 0, 1) * 255).astype(np.uint8)
     io.imsave(args.out, depth_rows, check_contrast=False)
     print(f"wrote {args.out} (rows: z-buffer, max-pool densified, soft splat)")
-    if image is not None:
-        T_rand = random_miscalibration(1, 10.0, 0.25, generator=torch.Generator().manual_seed(args.seed))[0]
-        wrong = depth_map(pts, K, T_rand @ T, size)
-        path = args.out.with_name(args.out.stem + "_overlay.png")
-        if path.exists() and not args.force:
-            raise SystemExit(f"{path} exists; pass --force to overwrite it")
-        io.imsave(path, np.concatenate([overlay(image, hard), overlay(image, wrong)], axis=0), check_contrast=False)
-        print(f"wrote {path} (top: ground-truth T_cam_lidar, bottom: a random +-10 deg / +-0.25 m miscalibration)")
+    T_rand = random_miscalibration(1, 10.0, 0.25, generator=torch.Generator().manual_seed(args.seed))[0]
+    wrong = depth_map(pts, K, T_rand @ T, size)
+    path = args.out.with_name(args.out.stem + "_overlay.png")
+    if path.exists() and not args.force:
+        raise SystemExit(f"{path} exists; pass --force to overwrite it")
+    io.imsave(path, np.concatenate([overlay(image, hard), overlay(image, wrong)], axis=0), check_contrast=False)
+    print(f"wrote {path} (top: ground-truth T_cam_lidar, bottom: a random +-10 deg / +-0.25 m miscalibration)")
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from kcalib.data.kitti import (
     read_object_calib,
     read_raw_calib,
     read_velodyne_bin,
+    write_kitti_object,
 )
 from kcalib.data.resize import pad_frame, resize_frame
 from kcalib.data.synthetic import SimulatorConfig, SyntheticFrames
@@ -37,4 +38,5 @@ __all__ = [
     "read_velodyne_bin",
     "resize_frame",
     "save_perturbations",
+    "write_kitti_object",
 ]

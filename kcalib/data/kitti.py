@@ -190,3 +190,45 @@ class KittiRawFrames(Sequence[Frame]):
             raise ValueError(f"{image_path}: image is {tuple(image.shape[1:])} but S_rect_02 says {self.size}")
         points = read_velodyne_bin(self.drive_dir / "velodyne_points" / "data" / f"{frame_id}.bin")
         return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), name=f"{self.drive_dir.name}/{frame_id}")
+
+
+def write_kitti_object(frames: Sequence[Frame], root: str | Path, overwrite: bool = False) -> list[str]:
+    """Write frames in the KITTI object layout (``image_2/``, ``velodyne/``, ``calib/``) under ``root``.
+
+    The calibration is written as ``P2 = [K | 0]``, ``R0_rect = I`` and ``Tr_velo_to_cam = T_cam_lidar[:3]`` (P0,
+    P1, P3 repeat P2 and ``Tr_imu_to_velo`` is the identity, so other KITTI tools can parse the files), so
+    :class:`KittiObjectFrames` reads back the same ``K`` and ``T_cam_lidar``.
+
+    Args:
+        frames: the frames to write, e.g. :class:`~kcalib.data.synthetic.SyntheticFrames`.
+        root: output split folder.
+        overwrite: replace existing files; without it an existing file is an error.
+
+    Returns:
+        The frame ids written (``000000``, ``000001``, ...).
+    """
+    root = Path(root)
+    for sub in ("image_2", "velodyne", "calib"):
+        (root / sub).mkdir(parents=True, exist_ok=True)
+    ids = []
+    for i, frame in enumerate(frames):
+        frame_id = f"{i:06d}"
+        paths = [root / "image_2" / f"{frame_id}.png", root / "velodyne" / f"{frame_id}.bin",
+                 root / "calib" / f"{frame_id}.txt"]  # fmt: skip
+        existing = [p for p in paths if p.exists()]
+        if existing and not overwrite:
+            raise FileExistsError(f"{existing[0]} exists; pass overwrite=True to replace it")
+        image = (frame.image.clamp(0, 1).permute(1, 2, 0).numpy() * 255.0 + 0.5).astype(np.uint8)
+        io.imsave(paths[0], image, check_contrast=False)
+        frame.points.numpy().astype(np.float32).tofile(paths[1])
+        P = np.concatenate([frame.K.double().numpy(), np.zeros((3, 1))], axis=1)
+
+        def row(m: np.ndarray) -> str:
+            return " ".join(f"{v:.12e}" for v in m.reshape(-1))
+
+        lines = [f"P{c}: {row(P)}" for c in range(4)]
+        lines += [f"R0_rect: {row(np.eye(3))}", f"Tr_velo_to_cam: {row(frame.T_cam_lidar.double().numpy()[:3])}",
+                  f"Tr_imu_to_velo: {row(np.eye(4)[:3])}"]  # fmt: skip
+        paths[2].write_text("\n".join(lines) + "\n")
+        ids.append(frame_id)
+    return ids

@@ -73,3 +73,22 @@ def test_image_edges_line_up_with_depth_jumps_at_the_truth(frames):
 def test_simulated_frames_feed_the_dataset(frames):
     sample = CalibrationDataset(frames, samples_per_epoch=2)[1]
     assert sample["depth"].shape == (1, 96, 320) and (sample["depth"] > 0).sum() > 500
+
+
+def test_write_kitti_object_roundtrip(frames, tmp_path):
+    from kcalib.data import KittiObjectFrames, write_kitti_object
+
+    ids = write_kitti_object([frames[0], frames[1]], tmp_path / "split")
+    assert ids == ["000000", "000001"]
+    back = KittiObjectFrames(tmp_path / "split")
+    assert len(back) == 2
+    for original, loaded in zip([frames[0], frames[1]], back, strict=True):
+        assert torch.equal(loaded.points, original.points)
+        assert torch.allclose(loaded.K, original.K) and torch.allclose(
+            loaded.T_cam_lidar, original.T_cam_lidar, atol=1e-6
+        )
+        assert (loaded.image - original.image).abs().max() <= 0.5 / 255 + 1e-6
+    with pytest.raises(FileExistsError, match="000000.png exists"):
+        write_kitti_object([frames[0]], tmp_path / "split")
+    write_kitti_object([frames[2]], tmp_path / "split", overwrite=True)
+    assert torch.equal(KittiObjectFrames(tmp_path / "split")[0].points, frames[2].points)
