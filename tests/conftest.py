@@ -48,3 +48,20 @@ def require_shared_data():
     if not SHARED_DATA.is_dir():
         pytest.skip(f"real KITTI sample data not found at {SHARED_DATA} (only present in the project checkout)")
     return SHARED_DATA
+
+
+def edge_distance(frame, T):
+    """Mean distance (px) from LiDAR range-jump pixels to the nearest Canny edge of the image: lower = aligned."""
+    import numpy as np
+    from scipy.ndimage import distance_transform_edt
+    from skimage import feature
+
+    from kcalib.render import depth_map
+
+    edges = feature.canny(frame.image.mean(0).numpy(), sigma=1.5)
+    dist = distance_transform_edt(~edges)
+    depth = depth_map(frame.points, frame.K, T, frame.image_size)[0].numpy()
+    valid = depth > 0
+    jump = np.zeros_like(valid)
+    jump[:, 1:] = valid[:, 1:] & valid[:, :-1] & (np.abs(depth[:, 1:] - depth[:, :-1]) > 1.0)
+    return float(dist[jump].mean())

@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
 import torch
-from skimage import feature
 
 from kcalib.data import (
     CalibrationDataset,
@@ -13,8 +12,7 @@ from kcalib.data import (
     read_velodyne_bin,
 )
 from kcalib.geometry import lidar_to_pixels, vec_to_transform
-from kcalib.render import depth_map
-from tests.conftest import require_shared_data
+from tests.conftest import edge_distance, require_shared_data
 
 
 @pytest.fixture(scope="module")
@@ -53,29 +51,15 @@ def test_ground_truth_projection_is_aligned(kitti):
         assert float(inside[0][in_fov].float().mean()) > 0.8
 
 
-def edge_score(frame, T):
-    """Mean image-edge strength under points at a range discontinuity, a simple alignment measure."""
-    gray = frame.image.mean(0).numpy()
-    edges = feature.canny(gray, sigma=2.0)
-    from scipy.ndimage import distance_transform_edt
-
-    dist = distance_transform_edt(~edges)
-    depth = depth_map(frame.points, frame.K, T, frame.image_size)[0].numpy()
-    valid = depth > 0
-    jump = np.zeros_like(valid)
-    jump[:, 1:] = valid[:, 1:] & valid[:, :-1] & (np.abs(depth[:, 1:] - depth[:, :-1]) > 1.0)
-    return float(np.exp(-dist[jump] / 3.0).mean())
-
-
 def test_edges_align_better_at_ground_truth_than_perturbed(kitti):
     frame = kitti[1]
-    truth = edge_score(frame, frame.T_cam_lidar)
+    truth = edge_distance(frame, frame.T_cam_lidar)
     g = torch.Generator().manual_seed(0)
     worse = 0
     for _ in range(6):
         r = (torch.rand(3, generator=g) * 2 - 1) * np.radians(5.0)
         T = vec_to_transform(r, torch.zeros(3)) @ frame.T_cam_lidar
-        worse += edge_score(frame, T) < truth
+        worse += edge_distance(frame, T) > truth
     assert worse >= 5
 
 

@@ -1,12 +1,10 @@
 import numpy as np
 import pytest
 import torch
-from scipy.ndimage import distance_transform_edt
-from skimage import feature
 
 from kcalib.data import CalibrationDataset, SimulatorConfig, SyntheticFrames
 from kcalib.geometry import lidar_to_pixels, transform_to_vec, vec_to_transform
-from kcalib.render import depth_map
+from tests.conftest import edge_distance
 
 SMALL = SimulatorConfig(image_size=(96, 320), focal=180.0, beams=32, azimuth_step_deg=0.4)
 
@@ -51,23 +49,13 @@ def test_points_project_into_the_image(frames):
     assert int(inside.sum()) > 2000
 
 
-def edge_alignment(frame, T):
-    edges = feature.canny(frame.image.mean(0).numpy(), sigma=1.5)
-    dist = distance_transform_edt(~edges)
-    depth = depth_map(frame.points, frame.K, T, frame.image_size)[0].numpy()
-    valid = depth > 0
-    jump = np.zeros_like(valid)
-    jump[:, 1:] = valid[:, 1:] & valid[:, :-1] & (np.abs(depth[:, 1:] - depth[:, :-1]) > 1.0)
-    return float(dist[jump].mean())
-
-
 def test_image_edges_line_up_with_depth_jumps_at_the_truth(frames):
     frame = frames[2]
-    truth = edge_alignment(frame, frame.T_cam_lidar)
+    truth = edge_distance(frame, frame.T_cam_lidar)
     g = torch.Generator().manual_seed(0)
     for _ in range(4):
         r = (torch.rand(3, generator=g) * 2 - 1) * np.radians(5.0)
-        assert edge_alignment(frame, vec_to_transform(r, torch.zeros(3)) @ frame.T_cam_lidar) > truth
+        assert edge_distance(frame, vec_to_transform(r, torch.zeros(3)) @ frame.T_cam_lidar) > truth
 
 
 def test_simulated_frames_feed_the_dataset(frames):
