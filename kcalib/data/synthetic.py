@@ -93,26 +93,36 @@ class _Scene:
 
         ``t`` is ``inf`` for a miss; primitive ``-1`` is the ground, ``0..nb-1`` boxes, ``nb..`` poles.
         """
-        inv = 1.0 / torch.where(dirs.abs() < 1e-12, torch.full_like(dirs, 1e-12), dirs)
-        t_lo = (self.boxes[None, :, :3] - origin) * inv[:, None, :]
-        t_hi = (self.boxes[None, :, 3:] - origin) * inv[:, None, :]
-        t_near = torch.minimum(t_lo, t_hi).amax(-1)
-        t_far = torch.maximum(t_lo, t_hi).amin(-1)
-        hit = (t_far >= t_near) & (t_far > 1e-6)
-        t_box = torch.where(hit, t_near.clamp_min(1e-6), torch.full_like(t_near, math.inf))
-        best_box_t, best_box = t_box.min(dim=1)
+        # One primitive at a time with a running nearest hit: (R,) temporaries instead of (R, primitives, 3) ones.
+        inv = 1.0 / torch.where(dirs.abs() < 1e-9, torch.full_like(dirs, 1e-9), dirs)
+        inv_axes = [inv[:, k].contiguous() for k in range(3)]  # per-axis columns: elementwise ops, no reductions
+        best_box_t = torch.full((len(dirs),), math.inf, dtype=dirs.dtype)
+        best_box = torch.zeros(len(dirs), dtype=torch.int64)
+        for i, box in enumerate(self.boxes.tolist()):
+            t_near, t_far = None, None
+            for k in range(3):
+                t_lo = (box[k] - float(origin[k])) * inv_axes[k]
+                t_hi = (box[k + 3] - float(origin[k])) * inv_axes[k]
+                lo, hi = torch.minimum(t_lo, t_hi), torch.maximum(t_lo, t_hi)
+                t_near = lo if t_near is None else torch.maximum(t_near, lo)
+                t_far = hi if t_far is None else torch.minimum(t_far, hi)
+            closer = (t_far >= t_near) & (t_far > 1e-4) & (t_near < best_box_t)
+            best_box_t = torch.where(closer, t_near.clamp_min(1e-4), best_box_t)
+            best_box = torch.where(closer, i, best_box)
 
-        d = dirs[:, None, :2]
-        o = origin[:2] - self.poles[None, :, :2]
-        a = (d * d).sum(-1)
-        b = 2.0 * (o * d).sum(-1)
-        c = (o * o).sum(-1) - self.poles[None, :, 2] ** 2
-        disc = b * b - 4 * a * c
-        t_pole = (-b - disc.clamp_min(0).sqrt()) / (2 * a.clamp_min(1e-12))
-        z_hit = origin[2] + t_pole * dirs[:, None, 2]
-        ok = (disc > 0) & (t_pole > 1e-6) & (z_hit < self.pole_top) & (z_hit > self.ground_z)
-        t_pole = torch.where(ok, t_pole, torch.full_like(t_pole, math.inf))
-        best_pole_t, best_pole = t_pole.min(dim=1)
+        best_pole_t = torch.full((len(dirs),), math.inf, dtype=dirs.dtype)
+        best_pole = torch.zeros(len(dirs), dtype=torch.int64)
+        a = (dirs[:, :2] * dirs[:, :2]).sum(1).clamp_min(1e-12)
+        for i, (px, py, radius) in enumerate(self.poles.tolist()):
+            ox, oy = float(origin[0]) - px, float(origin[1]) - py
+            b = 2.0 * (ox * dirs[:, 0] + oy * dirs[:, 1])
+            disc = b * b - 4 * a * (ox * ox + oy * oy - radius * radius)
+            t_pole = (-b - disc.clamp_min(0).sqrt()) / (2 * a)
+            z_hit = origin[2] + t_pole * dirs[:, 2]
+            closer = (disc > 0) & (t_pole > 1e-4) & (z_hit < self.pole_top) & (z_hit > self.ground_z)
+            closer &= t_pole < best_pole_t
+            best_pole_t = torch.where(closer, t_pole, best_pole_t)
+            best_pole = torch.where(closer, i, best_pole)
 
         t_ground = torch.where(dirs[:, 2] < -1e-9, (self.ground_z - origin[2]) / dirs[:, 2], math.inf)
         t = torch.stack([t_ground, best_box_t, best_pole_t], dim=1)
@@ -124,7 +134,7 @@ class _Scene:
         normal[:, 2] = 1.0
         is_box = kind == 1
         if is_box.any():
-            box = self.boxes[best_box[is_box]]
+            box = self.boxes[best_box[is_box]].to(dirs.dtype)
             p = point[is_box]
             dist = torch.cat([(p - box[:, :3]).abs(), (p - box[:, 3:]).abs()], dim=1)
             face = dist.argmin(dim=1)
@@ -133,7 +143,7 @@ class _Scene:
             normal[is_box] = n
         is_pole = kind == 2
         if is_pole.any():
-            axis = self.poles[best_pole[is_pole], :2]
+            axis = self.poles[best_pole[is_pole], :2].to(dirs.dtype)
             radial = point[is_pole, :2] - axis
             normal[is_pole] = torch.cat([radial / radial.norm(dim=1, keepdim=True), torch.zeros_like(radial[:, :1])], 1)
         return t_min, primitive, normal
@@ -145,9 +155,9 @@ class _Scene:
             tex = self.textures[name]
             i = ((t * scale).floor().long() % tex.shape[0]).clamp(0, tex.shape[0] - 1)
             j = ((s * scale).floor().long() % tex.shape[1]).clamp(0, tex.shape[1] - 1)
-            return tex[i, j].double()
+            return tex[i, j].to(s.dtype)
 
-        out = torch.full((len(point), 3), 0.5, dtype=torch.float64)
+        out = torch.full((len(point), 3), 0.5, dtype=point.dtype)
         x, y, z = point.unbind(1)
         ground = primitive < 0
         road = ground & (y.abs() <= self.half_road)
@@ -169,18 +179,18 @@ class _Scene:
         window = (torch.remainder(along, 3.0) < 1.4) & (torch.remainder(z - self.ground_z, 3.2) > 1.2)
         window &= (z - self.ground_z) > 1.0
         wall = torch.where(window, torch.full_like(brick, 0.08), 0.3 + 0.6 * brick)
-        out[facade] = (wall[:, None] * (0.5 + 0.5 * tint))[facade]
+        out[facade] = (wall[:, None] * (0.5 + 0.5 * tint.to(out.dtype)))[facade]
         sidewalk = is_box & (material == 2)
         out[sidewalk] = (0.45 + 0.3 * sample("gravel", x, y, 80.0))[sidewalk, None].expand(-1, 3)
         car = is_box & (material == 3)
-        out[car] = (tint * torch.where(normal[:, 2] > 0.5, 0.9, 0.6)[:, None])[car]
+        out[car] = (tint.to(out.dtype) * torch.where(normal[:, 2] > 0.5, 0.9, 0.6)[:, None])[car]
         pole = primitive >= n_boxes
         out[pole] = 0.35
         return out
 
     def shade(self, point: torch.Tensor, primitive: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
         """Lit RGB ``(R, 3)``: albedo x (ambient + diffuse sun)."""
-        light = 0.45 + 0.55 * (normal @ self.sun).clamp_min(0.0)
+        light = 0.45 + 0.55 * (normal @ self.sun.to(normal.dtype)).clamp_min(0.0)
         return self.albedo(point, primitive, normal) * light[:, None]
 
 
@@ -195,7 +205,7 @@ class SyntheticFrames(Sequence[Frame]):
         seed: seed of frame 0.
         config: camera, LiDAR and rig settings.
 
-    Ray casting runs on the CPU in float64 (about 1 s per full-size frame on 2 cores; ``benchmarks/simulator.py``).
+    Ray casting runs on the CPU in float32 (``benchmarks/simulator.py`` times it).
 
     Example:
         >>> frames = SyntheticFrames(2, config=SimulatorConfig(image_size=(60, 200), focal=120.0, beams=16))
@@ -234,23 +244,23 @@ class SyntheticFrames(Sequence[Frame]):
                                     indexing="ij")  # fmt: skip
         rays_cam = torch.stack([(cols - K[0, 2]) / focal, (rows - K[1, 2]) / focal, torch.ones_like(cols)], -1)
         dirs = rays_cam.reshape(-1, 3) @ T_lidar_cam[:3, :3].T
-        dirs = dirs / dirs.norm(dim=1, keepdim=True)
-        origin = T_lidar_cam[:3, 3]
+        dirs = (dirs / dirs.norm(dim=1, keepdim=True)).float()
+        origin = T_lidar_cam[:3, 3].float()
         t, prim, normal = scene.cast(origin, dirs)
-        sky = torch.tensor([0.55, 0.7, 0.9], dtype=torch.float64).expand(len(dirs), 3)
+        sky = torch.tensor([0.55, 0.7, 0.9]).expand(len(dirs), 3)
         point = origin + t.clamp(max=1e6)[:, None] * dirs
         rgb = torch.where(torch.isinf(t)[:, None], sky, scene.shade(point, prim, normal))
-        noise = torch.from_numpy(rng.normal(0.0, 0.01, size=rgb.shape))
+        noise = torch.from_numpy(rng.normal(0.0, 0.01, size=rgb.shape).astype(np.float32))
         image = (rgb + noise).clamp(0, 1).reshape(height, width, 3).permute(2, 0, 1).float()
 
         # The spinning LiDAR at the origin of its own frame.
         elevation = torch.deg2rad(torch.linspace(*cfg.elevation_deg, cfg.beams, dtype=torch.float64))
         azimuth = torch.deg2rad(torch.arange(-180.0, 180.0, cfg.azimuth_step_deg, dtype=torch.float64))
         el, az = torch.meshgrid(elevation, azimuth, indexing="ij")
-        beams = torch.stack([el.cos() * az.cos(), el.cos() * az.sin(), el.sin()], -1).reshape(-1, 3)
-        t, prim, normal = scene.cast(torch.zeros(3, dtype=torch.float64), beams)
+        beams = torch.stack([el.cos() * az.cos(), el.cos() * az.sin(), el.sin()], -1).reshape(-1, 3).float()
+        t, prim, normal = scene.cast(torch.zeros(3), beams)
         keep = torch.isfinite(t) & (t < cfg.max_range) & torch.from_numpy(rng.random(len(t)) >= cfg.dropout)
-        rng_m = t[keep] + torch.from_numpy(rng.normal(0.0, cfg.range_noise_m, size=int(keep.sum())))
+        rng_m = t[keep] + torch.from_numpy(rng.normal(0.0, cfg.range_noise_m, size=int(keep.sum())).astype(np.float32))
         xyz = beams[keep] * rng_m[:, None]
         albedo = scene.albedo(xyz, prim[keep], normal[keep]).mean(1)
         intensity = (albedo * (normal[keep] * -beams[keep]).sum(1).abs()).clamp(0, 1)
