@@ -4,8 +4,9 @@ The extrinsic everywhere is ``T_cam_lidar`` (4x4), which maps LiDAR points into 
 ``p_cam = T_cam_lidar @ p_lidar``, as KITTI's ``Tr_velo_to_cam``.
 """
 
-from kcalib import data, geometry, losses, render
+from kcalib import data, geometry, losses, models, render
+from kcalib.models import CalibDNN, CalibDNNConfig, Cascade
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "data", "geometry", "losses", "render"]
+__all__ = ["CalibDNN", "CalibDNNConfig", "Cascade", "__version__", "data", "geometry", "losses", "models", "render"]

@@ -6,14 +6,14 @@ import torch.nn.functional as F
 
 from kcalib._checks import check_image_size
 from kcalib.data.frame import Frame
+from kcalib.geometry.camera import scale_intrinsics
 
 
 def resize_frame(frame: Frame, image_size: tuple[int, int]) -> Frame:
     """Resize the image to ``(H, W)`` (bilinear, antialiased) and scale ``K`` with it.
 
-    With pixel centres on integers, a pixel coordinate maps as ``u' = s_x (u + 1/2) - 1/2``, so
-    ``f_x' = s_x f_x`` and ``c_x' = s_x (c_x + 1/2) - 1/2`` (likewise in y). The aspect ratio may change, as in the
-    paper's RELLIS-3D preprocessing (1920x1200 -> 1242x375).
+    ``K`` follows :func:`kcalib.geometry.scale_intrinsics`. The aspect ratio may change, as in the paper's RELLIS-3D
+    preprocessing (1920x1200 -> 1242x375).
 
     Example:
         >>> import torch
@@ -24,13 +24,9 @@ def resize_frame(frame: Frame, image_size: tuple[int, int]) -> Frame:
                 [0.0000, 4.0000, 0.5000],
                 [0.0000, 0.0000, 1.0000]])
     """
-    height, width = check_image_size(image_size)
-    h0, w0 = frame.image_size
-    sx, sy = width / w0, height / h0
-    image = F.interpolate(frame.image[None], size=(height, width), mode="bilinear", antialias=True, align_corners=False)
-    K = frame.K.clone()
-    K[0, 0], K[1, 1] = K[0, 0] * sx, K[1, 1] * sy
-    K[0, 2], K[1, 2] = sx * (K[0, 2] + 0.5) - 0.5, sy * (K[1, 2] + 0.5) - 0.5
+    size = check_image_size(image_size)
+    image = F.interpolate(frame.image[None], size=size, mode="bilinear", antialias=True, align_corners=False)
+    K = scale_intrinsics(frame.K, frame.image_size, size)
     return Frame(image[0].clamp(0, 1), frame.points, K, frame.T_cam_lidar, frame.name)
 
 

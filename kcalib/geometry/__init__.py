@@ -1,6 +1,12 @@
 """Differentiable rigid-body and pinhole-camera geometry on top of :mod:`kornia.geometry`."""
 
-from kcalib.geometry.camera import backproject_depth, lidar_to_pixels, project_points, transform_points
+from kcalib.geometry.camera import (
+    backproject_depth,
+    lidar_to_pixels,
+    project_points,
+    scale_intrinsics,
+    transform_points,
+)
 from kcalib.geometry.metrics import PoseErrors, geodesic_error, pose_errors
 from kcalib.geometry.se3 import invert_transform, random_miscalibration, transform_to_vec, vec_to_transform
 
@@ -13,6 +19,7 @@ __all__ = [
     "pose_errors",
     "project_points",
     "random_miscalibration",
+    "scale_intrinsics",
     "transform_points",
     "transform_to_vec",
     "vec_to_transform",

@@ -169,3 +169,34 @@ def backproject_depth(depth: torch.Tensor, K: torch.Tensor) -> tuple[torch.Tenso
     points = torch.gather(xyz, 1, order[..., None].expand(-1, -1, 3))
     keep = torch.arange(n_max, device=depth.device)[None, :] < lengths[:, None]
     return points * keep[..., None].to(points.dtype), lengths
+
+
+def scale_intrinsics(K: torch.Tensor, from_size: tuple[int, int], to_size: tuple[int, int]) -> torch.Tensor:
+    """Camera matrices for an image resized from ``from_size`` to ``to_size`` (both ``(H, W)``).
+
+    With pixel centres on integers a pixel coordinate maps as ``u' = s_x (u + 1/2) - 1/2`` with ``s_x = W' / W``,
+    so ``f_x' = s_x f_x`` and ``c_x' = s_x (c_x + 1/2) - 1/2`` (likewise in y).
+
+    Args:
+        K: camera matrices ``(*, 3, 3)``.
+        from_size: original ``(H, W)``.
+        to_size: new ``(H', W')``.
+
+    Returns:
+        Scaled camera matrices ``(*, 3, 3)``.
+
+    Example:
+        >>> K = torch.tensor([[8.0, 0.0, 3.5], [0.0, 8.0, 1.5], [0.0, 0.0, 1.0]])
+        >>> scale_intrinsics(K, (4, 8), (2, 4))
+        tensor([[4.0000, 0.0000, 1.5000],
+                [0.0000, 4.0000, 0.5000],
+                [0.0000, 0.0000, 1.0000]])
+    """
+    check_intrinsics(K, "K")
+    sy, sx = to_size[0] / from_size[0], to_size[1] / from_size[1]
+    scale = torch.tensor([sx, sy], dtype=K.dtype, device=K.device)
+    out = K.clone()
+    out[..., 0, 0] = K[..., 0, 0] * sx
+    out[..., 1, 1] = K[..., 1, 1] * sy
+    out[..., :2, 2] = scale * (K[..., :2, 2] + 0.5) - 0.5
+    return out

@@ -1,0 +1,7 @@
+"""The CalibDNN network, its ResNet-18 trunk and the iterative-refinement cascade."""
+
+from kcalib.models.calibdnn import CalibDNN, CalibDNNConfig
+from kcalib.models.cascade import Cascade
+from kcalib.models.resnet import BasicBlock, ResNet18Trunk, read_torchvision_weights
+
+__all__ = ["BasicBlock", "CalibDNN", "CalibDNNConfig", "Cascade", "ResNet18Trunk", "read_torchvision_weights"]
