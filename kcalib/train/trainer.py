@@ -1,0 +1,244 @@
+"""The training loop: Adam with step decay, the CalibDNN loss, validation, checkpoints, exact resume and DDP.
+
+Run it through ``kcalib train`` (or :func:`train` from Python). Under ``torchrun --nproc_per_node=N`` the same
+command trains with DistributedDataParallel and a DistributedSampler (gloo on CPU, NCCL on GPU).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, DistributedSampler
+from tqdm import tqdm
+
+from kcalib.data import CalibrationDataset, FolderFrames, Frame, KittiObjectFrames, SimulatorConfig, SyntheticFrames
+from kcalib.data.dataset import collate_calibration
+from kcalib.geometry import pose_errors, vec_to_transform
+from kcalib.losses import CalibLoss
+from kcalib.models import CalibDNN
+from kcalib.train.config import TrainConfig
+
+TRAIN_CHECKPOINT_FORMAT = "kcalib.TrainState"
+METRIC_COLUMNS = (
+    "epoch", "step", "lr", "loss", "transformation", "depth", "point_cloud", "samples_per_s", "elapsed_s",
+    "val_roll_deg", "val_pitch_deg", "val_yaw_deg", "val_x_m", "val_y_m", "val_z_m", "val_angle_deg",
+    "val_translation_m", "val_input_angle_deg", "val_input_translation_m",
+)  # fmt: skip
+
+
+def load_frames(config: TrainConfig, validation: bool) -> Sequence[Frame]:
+    """Load the frames of a run: simulated scenes (validation scenes have other seeds), or a KITTI/folder dataset."""
+    if config.data == "synthetic":
+        height, width = config.model.image_size
+        sim = SimulatorConfig(image_size=(height, width), focal=721.5 * width / 1242.0)
+        count, seed = (config.val_scenes, 1_000_000 + config.seed) if validation else (config.num_scenes, config.seed)
+        scenes = SyntheticFrames(count, seed=seed, config=sim)
+        return [scenes[i] for i in range(count)]  # simulate once; every epoch re-perturbs these
+    root = Path(config.data)
+    return KittiObjectFrames(root) if (root / "velodyne").is_dir() else FolderFrames(root)
+
+
+def _resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def _to_device(batch: dict, device: torch.device) -> dict:
+    return {k: v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+def validate(model: CalibDNN, loader: DataLoader, device: torch.device) -> dict[str, float]:
+    """Mean errors of the prediction and of the input miscalibration over a fixed validation set."""
+    model.eval()
+    sums: dict[str, float] = {}
+    count = 0
+    with torch.no_grad():
+        for batch in loader:
+            batch = _to_device(batch, device)
+            rvec, tvec = model(batch["image"], batch["depth_dense"])
+            T_pred = vec_to_transform(rvec, tvec) @ batch["T_init"]
+            e = pose_errors(T_pred, batch["T_cam_lidar"])
+            e_in = pose_errors(batch["T_init"], batch["T_cam_lidar"])
+            values = {
+                "val_roll_deg": e.roll, "val_pitch_deg": e.pitch, "val_yaw_deg": e.yaw, "val_x_m": e.x,
+                "val_y_m": e.y, "val_z_m": e.z, "val_angle_deg": e.angle, "val_translation_m": e.translation,
+                "val_input_angle_deg": e_in.angle, "val_input_translation_m": e_in.translation,
+            }  # fmt: skip
+            for key, value in values.items():
+                sums[key] = sums.get(key, 0.0) + float(value.sum())
+            count += len(rvec)
+    return {k: v / max(count, 1) for k, v in sums.items()}
+
+
+def _save_atomic(obj: dict, path: Path) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_steps: int | None = None) -> Path:
+    """Train a CalibDNN; returns the path of the final model checkpoint (``<out_dir>/model.pt``).
+
+    Writes ``<out_dir>/metrics.csv`` (one row per epoch: loss terms, samples/s, validation errors of the prediction
+    and of the input), ``<out_dir>/last.pt`` (full training state, every epoch and every
+    ``config.checkpoint_every`` steps) and, at the end, ``model.pt`` (weights + configuration for
+    :meth:`CalibDNN.load`). ``resume=True`` continues from ``last.pt`` exactly: weights, optimizer, scheduler, loss
+    schedule, epoch, position in the epoch and RNG state, so an interrupted run ends with the weights of an
+    uninterrupted one. Without ``resume`` an ``out_dir`` that already holds a run is refused.
+
+    Args:
+        config: the run's settings.
+        out_dir: output folder.
+        resume: continue the run in ``out_dir``.
+        max_steps: stop (after checkpointing) once this many optimizer steps are done in total; for tests and for
+            splitting a run.
+    """
+    out_dir = Path(out_dir)
+    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    device = _resolve_device(config.device)
+    if distributed and not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    rank = dist.get_rank() if distributed else 0
+    world = dist.get_world_size() if distributed else 1
+    if device.type == "cuda" and distributed:
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+    last = out_dir / "last.pt"
+    if rank == 0:
+        if not resume and last.exists():
+            raise FileExistsError(f"{out_dir} already holds a run (last.pt); pass --resume or choose another --out")
+        out_dir.mkdir(parents=True, exist_ok=True)
+    if resume and not last.exists():
+        raise FileNotFoundError(f"nothing to resume: {last} does not exist")
+
+    torch.manual_seed(config.seed)
+    model = CalibDNN(config.model).to(device)
+    if config.init_from:
+        model.load_state_dict(CalibDNN.load(config.init_from).state_dict())
+    if device.type == "cuda":
+        model = model.to(memory_format=torch.channels_last)
+    net = DistributedDataParallel(model) if distributed else model
+    optimizer = torch.optim.Adam(
+        net.parameters(), lr=config.lr, betas=(0.9, 0.999), eps=1e-8, weight_decay=config.weight_decay
+    )
+    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=config.lr_step, gamma=config.lr_gamma)
+    criterion = CalibLoss(config.lambda_t, config.lambda_d, config.lambda_p, config.alpha, config.lambda_decay,
+                          max_depth=config.model.max_depth)  # fmt: skip
+    start_epoch, start_step, global_step = 0, 0, 0
+    if resume:
+        state = torch.load(last, map_location=device, weights_only=False)
+        if state.get("format") != TRAIN_CHECKPOINT_FORMAT:
+            raise ValueError(f"{last} is not a kcalib training checkpoint")
+        model.load_state_dict(state["model"]["state_dict"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        start_epoch, start_step, global_step = state["epoch"], state["step_in_epoch"], state["global_step"]
+        torch.set_rng_state(state["rng"])
+
+    train_set = CalibrationDataset(load_frames(config, False), config.model.image_size, config.max_rot_deg,
+                                   config.max_trans_m, config.samples_per_epoch, config.model.densify_kernel,
+                                   seed=config.seed, densify_mode=config.model.densify_mode)  # fmt: skip
+    val_frames = load_frames(config, True) if config.data == "synthetic" else train_set.frames
+    probe = CalibrationDataset(val_frames, config.model.image_size, config.max_rot_deg, config.max_trans_m)
+    val_set = CalibrationDataset(val_frames, config.model.image_size, densify_kernel=config.model.densify_kernel,
+                                 perturbations=probe.fixed_perturbations(config.val_samples, seed=config.seed + 1),
+                                 densify_mode=config.model.densify_mode)  # fmt: skip
+    val_loader = DataLoader(val_set, batch_size=config.batch_size, collate_fn=collate_calibration)
+    steps_per_epoch = math.ceil(len(train_set) / (config.batch_size * world))
+
+    def save_state(epoch: int, step_in_epoch: int) -> None:
+        if rank == 0:
+            state = {
+                "format": TRAIN_CHECKPOINT_FORMAT,
+                "model": model.checkpoint(),
+                "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict(),
+                "epoch": epoch,
+                "step_in_epoch": step_in_epoch,
+                "global_step": global_step,
+                "rng": torch.get_rng_state(),
+                "config": config.to_dict(),
+            }
+            _save_atomic(state, last)
+
+    metrics_path = out_dir / "metrics.csv"
+    use_amp = config.amp and device.type == "cuda"
+    started = time.perf_counter()
+    for epoch in range(start_epoch, config.epochs):
+        train_set.set_epoch(epoch)
+        criterion.set_epoch(epoch)
+        if distributed:
+            sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=config.seed)
+            sampler.set_epoch(epoch)
+            order = list(sampler)
+        else:
+            order = torch.randperm(
+                len(train_set), generator=torch.Generator().manual_seed(config.seed * 1009 + epoch)
+            ).tolist()
+        skip = start_step if epoch == start_epoch else 0
+        loader = DataLoader(train_set, batch_size=config.batch_size, sampler=order[skip * config.batch_size :],
+                            collate_fn=collate_calibration, num_workers=config.num_workers)  # fmt: skip
+        net.train()
+        sums = {"loss": 0.0, "transformation": 0.0, "depth": 0.0, "point_cloud": 0.0}
+        seen, epoch_start = 0, time.perf_counter()
+        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=rank != 0, initial=skip,
+                   total=steps_per_epoch, unit="batch", leave=False)  # fmt: skip
+        step_in_epoch = skip
+        for batch in bar:
+            batch = _to_device(batch, device)
+            image, depth = batch["image"], batch["depth_dense"]
+            if device.type == "cuda":
+                image, depth = (
+                    image.contiguous(memory_format=torch.channels_last),
+                    depth.contiguous(memory_format=torch.channels_last),
+                )
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_amp):
+                rvec, tvec = net(image, depth)
+            terms = criterion(rvec.float(), tvec.float(), batch)
+            optimizer.zero_grad(set_to_none=True)
+            terms["loss"].backward()
+            optimizer.step()
+            global_step += 1
+            step_in_epoch += 1
+            seen += len(rvec)
+            for key in sums:
+                sums[key] += terms[key].item() * len(rvec)
+            rate = seen * world / max(time.perf_counter() - epoch_start, 1e-9)
+            bar.set_postfix(loss=f"{terms['loss'].item():.3f}", samples_s=f"{rate:.1f}")
+            if config.checkpoint_every and global_step % config.checkpoint_every == 0:
+                save_state(epoch, step_in_epoch)
+            if max_steps is not None and global_step >= max_steps:
+                save_state(epoch, step_in_epoch)
+                return last
+        scheduler.step()
+        save_state(epoch + 1, 0)
+        if rank == 0:
+            row = {"epoch": epoch + 1, "step": global_step, "lr": optimizer.param_groups[0]["lr"],
+                   **{k: v / max(seen, 1) for k, v in sums.items()},
+                   "samples_per_s": seen * world / max(time.perf_counter() - epoch_start, 1e-9),
+                   "elapsed_s": time.perf_counter() - started, **validate(model, val_loader, device)}  # fmt: skip
+            new_file = not metrics_path.exists()
+            with metrics_path.open("a", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=METRIC_COLUMNS)
+                if new_file:
+                    writer.writeheader()
+                writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+            tqdm.write(
+                f"epoch {epoch + 1}: loss {row['loss']:.4f}, val angle {row['val_angle_deg']:.2f} deg "
+                f"(input {row['val_input_angle_deg']:.2f}), val translation {100 * row['val_translation_m']:.1f} cm "
+                f"(input {100 * row['val_input_translation_m']:.1f}), {row['samples_per_s']:.1f} samples/s"
+            )
+    final = out_dir / "model.pt"
+    if rank == 0:
+        _save_atomic(model.checkpoint(), final)
+    if distributed:
+        dist.barrier()
+    return final
