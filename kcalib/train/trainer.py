@@ -151,7 +151,10 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
     val_set = CalibrationDataset(val_frames, config.model.image_size, densify_kernel=config.model.densify_kernel,
                                  perturbations=probe.fixed_perturbations(config.val_samples, seed=config.seed + 1),
                                  densify_mode=config.model.densify_mode)  # fmt: skip
-    val_loader = DataLoader(val_set, batch_size=config.batch_size, collate_fn=collate_calibration)
+    # DataLoaders get their own generators: creating an iterator must not draw from the global RNG (dropout's),
+    # or a resumed run would diverge from an uninterrupted one.
+    val_loader = DataLoader(val_set, batch_size=config.batch_size, collate_fn=collate_calibration,
+                            generator=torch.Generator().manual_seed(config.seed))  # fmt: skip
     steps_per_epoch = math.ceil(len(train_set) / (config.batch_size * world))
 
     def save_state(epoch: int, step_in_epoch: int) -> None:
@@ -185,7 +188,8 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
             ).tolist()
         skip = start_step if epoch == start_epoch else 0
         loader = DataLoader(train_set, batch_size=config.batch_size, sampler=order[skip * config.batch_size :],
-                            collate_fn=collate_calibration, num_workers=config.num_workers)  # fmt: skip
+                            collate_fn=collate_calibration, num_workers=config.num_workers,
+                            generator=torch.Generator().manual_seed(config.seed + epoch))  # fmt: skip
         net.train()
         sums = {"loss": 0.0, "transformation": 0.0, "depth": 0.0, "point_cloud": 0.0}
         seen, epoch_start = 0, time.perf_counter()

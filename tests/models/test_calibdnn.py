@@ -1,0 +1,155 @@
+import math
+
+import pytest
+import torch
+
+from kcalib import CalibDNN, CalibDNNConfig, Cascade
+from kcalib.geometry import invert_transform, vec_to_transform
+from kcalib.models import ResNet18Trunk
+from tests.conftest import kitti_T, scan_points
+
+SMALL = CalibDNNConfig(image_size=(64, 192), width=8, aggregation_pool=1, head_grid=(2, 3))
+K = torch.tensor([[100.0, 0.0, 95.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+
+
+def torchvision_like_state(width=64):
+    """A state dict with torchvision resnet18's names and shapes, made by the test (no download)."""
+    trunk = ResNet18Trunk(3, width)
+    state = {k: torch.randn_like(v) if v.is_floating_point() else v for k, v in trunk.state_dict().items()}
+    state["fc.weight"], state["fc.bias"] = torch.randn(1000, 8 * width), torch.randn(1000)
+    return state
+
+
+def test_trunk_parameter_names_match_torchvision():
+    names = set(ResNet18Trunk(3).state_dict())
+    for expected in ("conv1.weight", "bn1.running_mean", "layer1.0.conv1.weight", "layer2.0.downsample.0.weight",
+                     "layer4.1.bn2.weight", "layer3.0.downsample.1.running_var"):  # fmt: skip
+        assert expected in names
+    assert sum(p.numel() for p in ResNet18Trunk(3).parameters()) == 11_176_512  # torchvision resnet18 minus fc
+
+
+def test_backbone_weights_load_into_both_branches(tmp_path):
+    state = torchvision_like_state()
+    path = tmp_path / "resnet18.pth"
+    torch.save(state, path)
+    model = CalibDNN(CalibDNNConfig(image_size=(64, 192)), backbone_weights=path)
+    assert torch.equal(model.rgb.layer3[1].conv2.weight, state["layer3.1.conv2.weight"])
+    assert torch.equal(model.depth.layer1[0].bn1.running_mean, state["layer1.0.bn1.running_mean"])
+    assert torch.allclose(model.depth.conv1.weight, state["conv1.weight"].mean(1, keepdim=True))
+    with pytest.raises(ValueError, match="width 8"):
+        CalibDNN(SMALL).load_backbone_weights(state)
+    with pytest.raises(FileNotFoundError, match="backbone weights not found"):
+        CalibDNN(SMALL, backbone_weights=tmp_path / "none.pth")
+
+
+@pytest.mark.parametrize("batch", [1, 2, 5])
+def test_forward_shapes(batch):
+    model = CalibDNN(SMALL).eval()
+    rvec, tvec = model(torch.rand(batch, 3, 64, 192), torch.rand(batch, 1, 64, 192) * 40)
+    assert rvec.shape == tvec.shape == (batch, 3) and torch.isfinite(rvec).all() and torch.isfinite(tvec).all()
+
+
+def test_paper_default_configuration():
+    model = CalibDNN()
+    assert model.config.image_size == (375, 1242) and model.config.width == 64 and model.config.dropout == 0.5
+    assert 25e6 < model.num_parameters < 40e6
+    assert isinstance(model.rotation_head.dropout, torch.nn.Dropout)
+
+
+def test_forward_bad_inputs():
+    model = CalibDNN(SMALL)
+    with pytest.raises(ValueError, match="image must have shape"):
+        model(torch.rand(1, 1, 64, 192), torch.rand(1, 1, 64, 192))
+    with pytest.raises(ValueError, match="depth must have shape"):
+        model(torch.rand(1, 3, 64, 192), torch.rand(1, 1, 32, 192))
+
+
+def test_calibrate_batches_unbatched_and_restores_mode():
+    model = CalibDNN(SMALL)
+    model.train()
+    pts = torch.cat([scan_points(800, 1)[0], torch.rand(800, 1)], 1)
+    T = model.calibrate(torch.rand(3, 64, 192), pts, K, kitti_T())
+    assert T.shape == (4, 4) and model.training and not T.requires_grad
+    T_b = model.calibrate(
+        torch.rand(2, 3, 64, 192), pts.expand(2, -1, -1), K.expand(2, 3, 3), kitti_T().expand(2, 4, 4)
+    )
+    assert T_b.shape == (2, 4, 4)
+    assert model.calibrate(torch.rand(3, 64, 192), pts, K, kitti_T(), grad=True).requires_grad
+
+
+def test_calibrate_prediction_matches_forward_on_prepared_inputs():
+    torch.manual_seed(0)
+    model = CalibDNN(SMALL).eval()
+    pts = torch.cat([scan_points(800, 1)[0], torch.rand(800, 1)], 1)
+    image = torch.rand(3, 64, 192)
+    T_init = kitti_T()
+    net_image, net_depth = model.prepare_inputs(image[None], pts[None], K[None], T_init[None])
+    assert (net_depth > 0).sum() > 100
+    with torch.no_grad():
+        rvec, tvec = model(net_image, net_depth)
+    assert torch.allclose(model.calibrate(image, pts, K, T_init), vec_to_transform(rvec, tvec)[0] @ T_init, atol=1e-6)
+
+
+def test_calibrate_resizes_with_k():
+    model = CalibDNN(SMALL).eval()
+    pts = torch.cat([scan_points(800, 1)[0], torch.rand(800, 1)], 1)
+    big_K = torch.tensor([[200.0, 0.0, 191.5], [0.0, 200.0, 63.5], [0.0, 0.0, 1.0]])
+    small_img, small_depth = model.prepare_inputs(torch.rand(1, 3, 64, 192), pts[None], K[None], kitti_T()[None])
+    big_img, big_depth = model.prepare_inputs(torch.rand(1, 3, 128, 384), pts[None], big_K[None], kitti_T()[None])
+    assert big_img.shape == small_img.shape and torch.allclose(big_depth, small_depth)
+
+
+def test_calibrate_bad_inputs():
+    model = CalibDNN(SMALL)
+    pts = scan_points(100, 1)[0]
+    with pytest.raises(ValueError, match="T_init"):
+        model.calibrate(torch.rand(3, 64, 192), pts, K, torch.eye(4) * 2)
+    with pytest.raises(ValueError, match="K"):
+        model.calibrate(torch.rand(3, 64, 192), pts, torch.eye(4), kitti_T())
+    with pytest.raises(ValueError, match="image must have shape"):
+        model.calibrate(torch.rand(64, 192), pts, K, kitti_T())
+
+
+def test_save_load_roundtrip(tmp_path):
+    model = CalibDNN(SMALL)
+    for p in model.parameters():
+        p.data.normal_()
+    path = tmp_path / "m.pt"
+    model.save(path)
+    with pytest.raises(FileExistsError):
+        model.save(path)
+    loaded = CalibDNN.load(path)
+    assert loaded.config == model.config
+    x, d = torch.rand(2, 3, 64, 192), torch.rand(2, 1, 64, 192) * 30
+    model.eval(), loaded.eval()
+    assert all(torch.equal(a, b) for a, b in zip(model(x, d), loaded(x, d), strict=True))
+    torch.save({"format": "other"}, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="not a CalibDNN checkpoint"):
+        CalibDNN.load(tmp_path / "bad.pt")
+
+
+def test_cascade_composes_stages(tmp_path):
+    stages = [CalibDNN(SMALL).eval() for _ in range(2)]
+    cascade = Cascade(stages)
+    pts = torch.cat([scan_points(800, 1)[0], torch.rand(800, 1)], 1)
+    image = torch.rand(3, 64, 192)
+    T_final, history = cascade.calibrate(image, pts, K, kitti_T(), return_stages=True)
+    T0 = stages[0].calibrate(image, pts, K, kitti_T())
+    assert torch.allclose(history[0], T0) and torch.allclose(T_final, stages[1].calibrate(image, pts, K, T0))
+    # The paper's composition: T_final^-1-style product of the stage corrections.
+    dT0 = T0 @ invert_transform(kitti_T())
+    dT1 = T_final @ invert_transform(T0)
+    assert torch.allclose(dT1 @ dT0 @ kitti_T(), T_final, atol=1e-5)
+    cascade.save(tmp_path / "c.pt")
+    again = Cascade.load(tmp_path / "c.pt")
+    assert len(again) == 2 and torch.allclose(again.calibrate(image, pts, K, kitti_T()), T_final, atol=1e-6)
+    with pytest.raises(ValueError, match="at least one"):
+        Cascade([])
+
+
+def test_gradients_reach_both_branches():
+    model = CalibDNN(SMALL)
+    rvec, tvec = model(torch.rand(2, 3, 64, 192), torch.rand(2, 1, 64, 192) * 30)
+    (rvec.square().sum() + tvec.square().sum()).backward()
+    assert model.rgb.conv1.weight.grad.abs().sum() > 0 and model.depth.conv1.weight.grad.abs().sum() > 0
+    assert math.isfinite(float(model.translation_head.fc.weight.grad.abs().sum()))
