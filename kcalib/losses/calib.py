@@ -76,9 +76,17 @@ def _depth_term(pred: torch.Tensor, gt: torch.Tensor, max_depth: float) -> torch
 
 
 def _cloud_term(
-    pred: tuple[torch.Tensor, torch.Tensor], gt: tuple[torch.Tensor, torch.Tensor], K: torch.Tensor, min_coverage: float
-) -> torch.Tensor:
-    """Chamfer between the back-projections of soft renders ``(depth, alpha)``; see :func:`point_cloud_loss`."""
+    pred: tuple[torch.Tensor, torch.Tensor],
+    gt: tuple[torch.Tensor, torch.Tensor],
+    K: torch.Tensor,
+    min_coverage: float,
+    skip_empty: bool = False,
+) -> tuple[torch.Tensor, int]:
+    """Chamfer between the back-projections of soft renders ``(depth, alpha)``; see :func:`point_cloud_loss`.
+
+    Returns the mean over the samples that have points in both clouds, and the number of samples without
+    (``skip_empty=True``; otherwise such a sample raises ``ValueError``).
+    """
 
     def cloud(depth: torch.Tensor, alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         covered = alpha.detach() > min_coverage
@@ -87,12 +95,18 @@ def _cloud_term(
 
     pred_pts, pred_len = cloud(*pred)
     gt_pts, gt_len = cloud(gt[0].detach(), gt[1].detach())
-    if bool((pred_len == 0).any()) or bool((gt_len == 0).any()):
+    usable = (pred_len > 0) & (gt_len > 0)
+    skipped = int((~usable).sum())
+    if skipped and not skip_empty:
         raise ValueError(
             f"point_cloud_loss: a depth map has no covered pixel (predicted {pred_len.tolist()}, truth "
             f"{gt_len.tolist()}); the prediction may have moved every point out of the image"
         )
-    return chamfer_distance(pred_pts, gt_pts, pred_len, gt_len)
+    if not bool(usable.any()):
+        return pred[0].sum() * 0.0, skipped
+    keep = usable.nonzero().squeeze(1)
+    value = chamfer_distance(pred_pts[keep], gt_pts[keep], pred_len[keep], gt_len[keep])
+    return value, skipped
 
 
 def point_cloud_loss(
@@ -120,7 +134,7 @@ def point_cloud_loss(
     pred = soft_depth_map(pts, K, T_pred, image_size, sigma=sigma, tau=tau, lengths=lengths)
     with torch.no_grad():
         gt = soft_depth_map(pts, K, T_gt, image_size, sigma=sigma, tau=tau, lengths=lengths)
-    return _cloud_term(pred, gt, K, min_coverage)
+    return _cloud_term(pred, gt, K, min_coverage)[0]
 
 
 class CalibLoss(nn.Module):
@@ -184,7 +198,9 @@ class CalibLoss(nn.Module):
         and ``K``, and the rendered size is that of ``batch["depth"]``.
 
         Returns:
-            ``{"loss", "transformation", "depth", "point_cloud"}`` (terms with weight 0 are reported as 0).
+            ``{"loss", "transformation", "depth", "point_cloud", "point_cloud_skipped"}`` (terms with weight 0 are
+            reported as 0). A sample whose predicted depth map has no covered pixel (every point moved out of the
+            image, which happens early in training) has no point-cloud term; ``point_cloud_skipped`` counts them.
         """
         weights = self.weights
         r_gt, t_gt = transform_to_vec(batch["T_target"].to(rvec.dtype))
@@ -205,7 +221,8 @@ class CalibLoss(nn.Module):
             if weights["d"] > 0:
                 terms["depth"] = _depth_term(pred[0], gt[0], self.max_depth)
             if weights["p"] > 0:
-                terms["point_cloud"] = _cloud_term(pred, gt, K, self.min_coverage)
+                terms["point_cloud"], skipped = _cloud_term(pred, gt, K, self.min_coverage, skip_empty=True)
+                terms["point_cloud_skipped"] = torch.tensor(float(skipped))
         terms["loss"] = (
             weights["t"] * terms["transformation"] + weights["d"] * terms["depth"] + weights["p"] * terms["point_cloud"]
         )

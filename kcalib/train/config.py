@@ -23,6 +23,7 @@ class TrainConfig:
         epochs, batch_size, lr, lr_step, lr_gamma, weight_decay: Adam (0.9, 0.999, 1e-8) and step decay.
         max_rot_deg, max_trans_m: miscalibration range (paper: 10 deg, 0.25 m).
         lambda_t, lambda_d, lambda_p, alpha, lambda_decay: loss weights and schedule (see :class:`CalibLoss`).
+        grad_clip: clip the gradient norm to this value (0: off).
         checkpoint_every: also checkpoint every this many steps (0: only at epoch ends).
         num_workers: DataLoader workers.
         seed: seed of everything random in the run.
@@ -50,6 +51,7 @@ class TrainConfig:
     lambda_p: float = 40.0
     alpha: float = 1.0
     lambda_decay: float = 0.9
+    grad_clip: float = 0.0
     checkpoint_every: int = 0
     num_workers: int = 0
     seed: int = 0
@@ -83,7 +85,10 @@ PRESETS: dict[str, TrainConfig] = {
         epochs=5,
         batch_size=8,
         lr_step=2,
-        lambda_p=4.0,
+        # The Chamfer term is in squared metres and dominates early, when predictions are far off; at this size a
+        # lower weight and clipped gradients kept training stable (lambda_p = 4 without clipping diverged).
+        lambda_p=1.0,
+        grad_clip=10.0,
         num_workers=0,
         amp=False,
     ),

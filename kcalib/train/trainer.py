@@ -28,7 +28,8 @@ from kcalib.train.config import TrainConfig
 
 TRAIN_CHECKPOINT_FORMAT = "kcalib.TrainState"
 METRIC_COLUMNS = (
-    "epoch", "step", "lr", "loss", "transformation", "depth", "point_cloud", "samples_per_s", "elapsed_s",
+    "epoch", "step", "lr", "loss", "transformation", "depth", "point_cloud", "point_cloud_skipped", "samples_per_s",
+    "elapsed_s",
     "val_roll_deg", "val_pitch_deg", "val_yaw_deg", "val_x_m", "val_y_m", "val_z_m", "val_angle_deg",
     "val_translation_m", "val_input_angle_deg", "val_input_translation_m",
 )  # fmt: skip
@@ -192,6 +193,7 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
                             generator=torch.Generator().manual_seed(config.seed + epoch))  # fmt: skip
         net.train()
         sums = {"loss": 0.0, "transformation": 0.0, "depth": 0.0, "point_cloud": 0.0}
+        skipped = 0
         seen, epoch_start = 0, time.perf_counter()
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=rank != 0, initial=skip,
                    total=steps_per_epoch, unit="batch", leave=False)  # fmt: skip
@@ -209,7 +211,10 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
             terms = criterion(rvec.float(), tvec.float(), batch)
             optimizer.zero_grad(set_to_none=True)
             terms["loss"].backward()
+            if config.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
             optimizer.step()
+            skipped += int(terms["point_cloud_skipped"].item())
             global_step += 1
             step_in_epoch += 1
             seen += len(rvec)
@@ -227,6 +232,7 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
         if rank == 0:
             row = {"epoch": epoch + 1, "step": global_step, "lr": optimizer.param_groups[0]["lr"],
                    **{k: v / max(seen, 1) for k, v in sums.items()},
+                   "point_cloud_skipped": skipped,
                    "samples_per_s": seen * world / max(time.perf_counter() - epoch_start, 1e-9),
                    "elapsed_s": time.perf_counter() - started, **validate(model, val_loader, device)}  # fmt: skip
             new_file = not metrics_path.exists()

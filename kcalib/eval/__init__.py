@@ -1,0 +1,19 @@
+"""Evaluation with the paper's metrics and figures."""
+
+from kcalib.eval.evaluate import EvalReport, evaluate, format_table, save_report
+from kcalib.eval.figures import depth_overlay, plot_error_histograms, plot_error_vs_miscalibration, plot_overlays
+from kcalib.eval.metrics import SUCCESS_THRESHOLDS, concat_errors, summarize_errors
+
+__all__ = [
+    "SUCCESS_THRESHOLDS",
+    "EvalReport",
+    "concat_errors",
+    "depth_overlay",
+    "evaluate",
+    "format_table",
+    "plot_error_histograms",
+    "plot_error_vs_miscalibration",
+    "plot_overlays",
+    "save_report",
+    "summarize_errors",
+]

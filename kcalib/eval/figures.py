@@ -1,0 +1,106 @@
+"""The paper's figures: error against miscalibration magnitude, error histograms, depth-over-image overlays."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from kcalib.eval.evaluate import EvalReport  # noqa: E402
+
+
+def _refuse_overwrite(path: Path, overwrite: bool) -> Path:
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists; pass --force to overwrite")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def depth_overlay(image: torch.Tensor, depth: torch.Tensor, max_depth: float = 50.0) -> np.ndarray:
+    """Colour the pixels hit by a point over a dimmed image (jet colormap: near blue, far red).
+
+    Args:
+        image: RGB ``(3, H, W)`` in ``[0, 1]``.
+        depth: depth map ``(1, H, W)`` in metres, 0 = no return.
+        max_depth: depth mapped to the end of the colormap.
+
+    Returns:
+        ``(H, W, 3)`` uint8 RGB.
+    """
+    rgb = image.detach().permute(1, 2, 0).cpu().numpy() * 0.55
+    d = depth.detach()[0].cpu().numpy()
+    hit = d > 0
+    rgb[hit] = plt.get_cmap("jet")(np.clip(d[hit] / max_depth, 0.0, 1.0))[:, :3]
+    return (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
+
+
+def plot_overlays(
+    image: torch.Tensor, depths: dict[str, torch.Tensor], path: str | Path, overwrite: bool = False
+) -> Path:
+    """Draw the paper's Figure 4: the input image, then each named depth map (input, predicted, truth) over it."""
+    path = _refuse_overwrite(path, overwrite)
+    panels = [("RGB input", (image.detach().permute(1, 2, 0).cpu().numpy() * 255).astype(np.uint8))]
+    panels += [(name, depth_overlay(image, depth)) for name, depth in depths.items()]
+    height, width = image.shape[1:]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(10, 10 * height / width * len(panels) + 0.3 * len(panels)))
+    for ax, (title, picture) in zip(np.atleast_1d(axes), panels, strict=True):
+        ax.imshow(picture)
+        ax.set_title(title, fontsize=9)
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_error_vs_miscalibration(report: EvalReport, path: str | Path, overwrite: bool = False, bins: int = 8) -> Path:
+    """Plot the paper's Figure 5 (top): rotation and translation error against the input miscalibration size."""
+    path = _refuse_overwrite(path, overwrite)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    pairs = [
+        (report.initial.angle, report.predicted.angle, "input rotation error (deg)", "rotation error (deg)"),
+        (100 * report.initial.translation, 100 * report.predicted.translation, "input translation error (cm)",
+         "translation error (cm)"),
+    ]  # fmt: skip
+    for ax, (x, y, xlabel, ylabel) in zip(axes, pairs, strict=True):
+        x, y = x.double().cpu().numpy(), y.double().cpu().numpy()
+        ax.scatter(x, y, s=6, alpha=0.4, label="samples")
+        edges = np.linspace(x.min(), x.max(), bins + 1)
+        which = np.clip(np.digitize(x, edges) - 1, 0, bins - 1)
+        centres = [(edges[i] + edges[i + 1]) / 2 for i in range(bins) if (which == i).any()]
+        medians = [np.median(y[which == i]) for i in range(bins) if (which == i).any()]
+        ax.plot(centres, medians, "r-o", label="median per bin")
+        ax.plot([0, x.max()], [0, x.max()], "k--", lw=0.8, label="no correction")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_error_histograms(report: EvalReport, path: str | Path, overwrite: bool = False) -> Path:
+    """Plot the paper's Figure 5 (bottom): histograms of the per-axis rotation and translation errors."""
+    path = _refuse_overwrite(path, overwrite)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    e = report.predicted
+    for name, values in (("roll", e.roll), ("pitch", e.pitch), ("yaw", e.yaw)):
+        axes[0].hist(values.double().cpu().numpy(), bins=30, alpha=0.5, label=name)
+    for name, values in (("X", e.x), ("Y", e.y), ("Z", e.z)):
+        axes[1].hist(100 * values.double().cpu().numpy(), bins=30, alpha=0.5, label=name)
+    axes[0].set_xlabel("absolute rotation error (deg)")
+    axes[1].set_xlabel("absolute translation error (cm)")
+    for ax in axes:
+        ax.set_ylabel("samples")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
