@@ -22,18 +22,9 @@ from skimage import io
 
 import kcalib
 from kcalib.data import KittiObjectFrames, SyntheticFrames
+from kcalib.eval import depth_overlay
 from kcalib.geometry import random_miscalibration, vec_to_transform
 from kcalib.render import densify_depth, depth_map, soft_depth_map
-
-
-def overlay(image: torch.Tensor, depth: torch.Tensor, max_depth: float = 50.0) -> np.ndarray:
-    """Paint the pixels hit by a point over the image, near = red, far = blue; returns (H, W, 3) uint8."""
-    rgb = image.permute(1, 2, 0).numpy().copy() * 0.6
-    d = depth[0].numpy()
-    hit = d > 0
-    x = np.clip(d[hit] / max_depth, 0.0, 1.0)
-    rgb[hit] = np.stack([1.0 - x, 1.0 - np.abs(2 * x - 1), x], axis=1)
-    return (rgb * 255).astype(np.uint8)
 
 
 def main() -> None:
@@ -83,7 +74,9 @@ def main() -> None:
     path = args.out.with_name(args.out.stem + "_overlay.png")
     if path.exists() and not args.force:
         raise SystemExit(f"{path} exists; pass --force to overwrite it")
-    io.imsave(path, np.concatenate([overlay(image, hard), overlay(image, wrong)], axis=0), check_contrast=False)
+    io.imsave(
+        path, np.concatenate([depth_overlay(image, hard), depth_overlay(image, wrong)], axis=0), check_contrast=False
+    )
     print(f"wrote {path} (top: ground-truth T_cam_lidar, bottom: a random +-10 deg / +-0.25 m miscalibration)")
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -44,6 +45,166 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+DEFAULT_MODEL = Path(__file__).resolve().parent / "checkpoints" / "cpu-small.pt"
+TEST_SEED_OFFSET = 2_000_000  # simulated test scenes never overlap training (seed) or validation (1,000,000 + seed)
+
+
+def _load_model(path: str | None):
+    from kcalib.models import CalibDNN, Cascade
+
+    checkpoint = Path(path) if path else DEFAULT_MODEL
+    if not checkpoint.is_file():
+        raise FileNotFoundError(f"model checkpoint not found: {checkpoint}")
+    import torch
+
+    data = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    if isinstance(data, dict) and data.get("format") == "kcalib.Cascade":
+        return Cascade.load(checkpoint), checkpoint
+    return CalibDNN.load(checkpoint), checkpoint
+
+
+def _image_size(model) -> tuple[int, int]:
+    first = model.stages[0] if hasattr(model, "stages") else model
+    return first.config.image_size
+
+
+def _test_frames(data: str, count: int, seed: int, image_size: tuple[int, int]):
+    from kcalib.data import KittiObjectFrames, SimulatorConfig, SyntheticFrames
+    from kcalib.data.folder import FolderFrames
+
+    if data == "synthetic":
+        sim = SimulatorConfig(image_size=image_size, focal=721.5 * image_size[1] / 1242.0)
+        scenes = SyntheticFrames(count, seed=TEST_SEED_OFFSET + seed, config=sim)
+        return [scenes[i] for i in range(count)]
+    root = Path(data)
+    if not root.exists():
+        raise FileNotFoundError(f"data folder not found: {root}")
+    return KittiObjectFrames(root) if (root / "velodyne").is_dir() else FolderFrames(root)
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from kcalib.data import CalibrationDataset, save_perturbations
+    from kcalib.eval import evaluate, format_table, plot_error_histograms, plot_error_vs_miscalibration, save_report
+
+    model, checkpoint = _load_model(args.model)
+    size = _image_size(model)
+    frames = _test_frames(args.data, args.scenes, args.seed, size)
+    first = model.stages[0] if hasattr(model, "stages") else model
+    common = dict(image_size=size, densify_kernel=first.config.densify_kernel, densify_mode=first.config.densify_mode)
+    if args.perturbations:
+        dataset = CalibrationDataset(frames, perturbations=args.perturbations, **common)
+    else:
+        probe = CalibrationDataset(frames, max_rot_deg=args.max_rot_deg, max_trans_m=args.max_trans_m)
+        fixed = probe.fixed_perturbations(args.samples, seed=args.seed)
+        dataset = CalibrationDataset(frames, perturbations=fixed, **common)
+    out = Path(args.out)
+    report = evaluate(model, dataset, batch_size=args.batch_size)
+    written = save_report(report, out, overwrite=args.force)
+    if not args.perturbations:
+        save_perturbations(out / "perturbations.csv", *dataset.fixed, overwrite=args.force)
+        written.append(out / "perturbations.csv")
+    written.append(plot_error_vs_miscalibration(report, out / "error_vs_miscalibration.png", overwrite=args.force))
+    written.append(plot_error_histograms(report, out / "error_histograms.png", overwrite=args.force))
+    print(f"model {checkpoint}, data {args.data}")
+    print(format_table(report))
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _overlay_figure(model, image, pts, K, T_init, T_pred, T_gt, path: Path, force: bool) -> Path:
+    from kcalib.eval import plot_overlays
+    from kcalib.render import depth_map
+
+    size = tuple(image.shape[-2:])
+    depths = {"input (T_init)": depth_map(pts, K, T_init, size), "predicted": depth_map(pts, K, T_pred, size)}
+    if T_gt is not None:
+        depths["ground truth"] = depth_map(pts, K, T_gt, size)
+    return plot_overlays(image, depths, path, overwrite=force)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    import torch
+
+    from kcalib.data import SimulatorConfig, SyntheticFrames, write_calibration
+    from kcalib.eval import format_table
+    from kcalib.eval.evaluate import EvalReport
+    from kcalib.eval.metrics import summarize_errors
+    from kcalib.geometry import pose_errors, random_miscalibration
+
+    model, checkpoint = _load_model(args.model)
+    size = _image_size(model)
+    frame = SyntheticFrames(1, seed=TEST_SEED_OFFSET + 10_000 + args.seed,
+                            config=SimulatorConfig(image_size=size, focal=721.5 * size[1] / 1242.0))[0]  # fmt: skip
+    T_rand = random_miscalibration(1, 10.0, 0.25, generator=torch.Generator().manual_seed(args.seed))[0]
+    T_init = T_rand @ frame.T_cam_lidar
+    start = time.perf_counter()
+    T_pred = model.calibrate(frame.image, frame.points, frame.K, T_init)
+    seconds = time.perf_counter() - start
+    before, after = (
+        pose_errors(T_init[None], frame.T_cam_lidar[None]),
+        pose_errors(T_pred[None], frame.T_cam_lidar[None]),
+    )
+    report = EvalReport(after, before, {"initial": summarize_errors(before), "predicted": summarize_errors(after)},
+                        seconds, [frame.name], T_pred[None], T_rand[None])  # fmt: skip
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    figure = _overlay_figure(model, frame.image, frame.points, frame.K, T_init, T_pred, frame.T_cam_lidar,
+                             out / "demo_overlay.png", args.force)  # fmt: skip
+    result = write_calibration(out / "demo_calibration.json", T_pred, overwrite=args.force)
+    print(f"kcalib demo: simulated scene {frame.name}, a random +-10 deg / +-0.25 m miscalibration (seed {args.seed}),")
+    print(f"calibrated with {checkpoint}")
+    print(format_table(report))
+    print(f"wrote {figure} (RGB; depth with T_init, predicted, ground truth) and {result}")
+    return 0
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from kcalib.data import read_extrinsic, write_calibration
+    from kcalib.data.folder import IMAGE_SUFFIXES, SCAN_SUFFIXES, read_calibration, read_scan
+    from kcalib.data.kitti import read_image, read_object_calib
+
+    model, checkpoint = _load_model(args.model)
+    calib = Path(args.calib)
+    K, T_file = read_object_calib(calib) if calib.suffix.lower() == ".txt" else read_calibration(calib)
+    T_init = read_extrinsic(args.init) if args.init else T_file
+    image_path, points_path = Path(args.image), Path(args.points)
+    if image_path.is_dir() != points_path.is_dir():
+        raise ValueError("--image and --points must both be files or both be folders")
+    if image_path.is_dir():
+        images = {p.stem: p for p in sorted(image_path.iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES}
+        scans = {p.stem: p for p in sorted(points_path.iterdir()) if p.suffix.lower() in SCAN_SUFFIXES}
+        unpaired = sorted(set(images) ^ set(scans))
+        if unpaired:
+            raise ValueError(f"{len(unpaired)} images/scans have no partner: {unpaired[:10]}")
+        pairs = [(images[k], scans[k]) for k in sorted(images)]
+    else:
+        pairs = [(image_path, points_path)]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for img_file, scan_file in pairs:
+        image, pts = read_image(img_file), read_scan(scan_file)
+        T_pred = model.calibrate(image, pts, K, T_init)
+        stem = img_file.stem
+        written = [write_calibration(out / f"{stem}_T_cam_lidar{ext}", T_pred, overwrite=args.force)
+                   for ext in (".json", ".yaml", ".txt")]  # fmt: skip
+        written.append(_overlay_figure(model, image, pts, K, T_init, T_pred, None, out / f"{stem}_overlay.png",
+                                       args.force))  # fmt: skip
+        print(f"{stem}: wrote " + ", ".join(str(p) for p in written))
+    print(f"model {checkpoint}")
+    return 0
+
+
+def _cmd_synth(args: argparse.Namespace) -> int:
+    from kcalib.data import SimulatorConfig, SyntheticFrames, write_kitti_object
+
+    size = tuple(args.image_size)
+    frames = SyntheticFrames(args.frames, seed=args.seed,
+                             config=SimulatorConfig(image_size=size, focal=721.5 * size[1] / 1242.0))  # fmt: skip
+    ids = write_kitti_object([frames[i] for i in range(len(frames))], args.out, overwrite=args.force)
+    print(f"wrote {len(ids)} simulated frames to {args.out} (KITTI object layout: image_2/, velodyne/, calib/)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of every ``kcalib`` command."""
     parser = argparse.ArgumentParser(prog="kcalib", description="CalibDNN LiDAR-camera extrinsic calibration.")
@@ -71,6 +232,58 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=int, help="also checkpoint every N steps")
     p.add_argument("--max-steps", type=int, help="stop after this many optimizer steps in total")
     p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("eval", help="evaluate a model on a fixed test set (paper metrics, JSON/CSV, figures)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter, epilog="""examples:
+  kcalib eval --out runs/eval-sim                                  # shipped checkpoint, 200 simulated samples
+  kcalib eval --data ../shared/data/kitti_object/training --samples 70 --out runs/eval-kitti
+  kcalib eval --model runs/cpu-small/model.pt --perturbations runs/eval-sim/perturbations.csv --out runs/eval2
+""")  # fmt: skip
+    p.add_argument("--model", help="CalibDNN or Cascade checkpoint (default: the shipped cpu-small model)")
+    p.add_argument("--data", default="synthetic", help='"synthetic" (held-out scenes), a KITTI split or a folder')
+    p.add_argument("--scenes", type=int, default=40, help="simulated test scenes")
+    p.add_argument("--samples", type=int, default=200, help="test pairs (frames taken in turn)")
+    p.add_argument("--perturbations", help="CSV of fixed perturbations (as written by a previous eval)")
+    p.add_argument("--max-rot-deg", type=float, default=10.0)
+    p.add_argument("--max-trans-m", type=float, default=0.25)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch-size", type=int, default=4)
+    p.add_argument("--out", required=True)
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    p.set_defaults(func=_cmd_eval)
+
+    raw = argparse.RawDescriptionHelpFormatter
+    p = sub.add_parser("demo", help="calibrate a simulated, randomly miscalibrated frame with the shipped model",
+                       epilog="example:\n  kcalib demo --seed 3 --out demo", formatter_class=raw)  # fmt: skip
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="kcalib-demo")
+    p.add_argument("--model")
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("calibrate", help="calibrate your own frame(s)", formatter_class=raw, epilog="""examples:
+  kcalib calibrate --image 000001.png --points 000001.bin --calib calib/000001.txt --out result
+  kcalib calibrate --image images/ --points scans/ --calib calib.yaml --init T_init.json --out results
+""")  # fmt: skip
+    p.add_argument("--image", required=True, help="image file, or a folder of images")
+    p.add_argument("--points", required=True, help="scan (.bin/.npy/.pcd), or a folder of scans (matched by name)")
+    p.add_argument(
+        "--calib", required=True, help="KITTI calib .txt (P2, R0_rect, Tr_velo_to_cam) or YAML/JSON with K, T"
+    )
+    p.add_argument("--init", help="initial T_cam_lidar (JSON/YAML/KITTI txt); default: the one in --calib")
+    p.add_argument("--model")
+    p.add_argument("--out", default="kcalib-calibration")
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=_cmd_calibrate)
+
+    p = sub.add_parser("synth", help="write simulated frames in the KITTI object layout", formatter_class=raw,
+                       epilog="example:\n  kcalib synth --frames 10 --out sim/training")  # fmt: skip
+    p.add_argument("--frames", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--image-size", type=int, nargs=2, default=(375, 1242), metavar=("H", "W"))
+    p.add_argument("--out", required=True)
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=_cmd_synth)
     return parser
 
 

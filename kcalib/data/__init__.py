@@ -1,6 +1,7 @@
 """Frames (KITTI object/raw, generic folders) and the miscalibration dataset CalibDNN trains on."""
 
 from kcalib.data.dataset import CalibrationDataset, collate_calibration, load_perturbations, save_perturbations
+from kcalib.data.export import calibration_record, read_extrinsic, write_calibration
 from kcalib.data.folder import FolderFrames, read_calibration, read_pcd, read_scan
 from kcalib.data.frame import Frame, kitti_cam2_extrinsic
 from kcalib.data.kitti import (
@@ -24,12 +25,14 @@ __all__ = [
     "KittiRawFrames",
     "SimulatorConfig",
     "SyntheticFrames",
+    "calibration_record",
     "collate_calibration",
     "kitti_cam2_extrinsic",
     "load_perturbations",
     "pad_frame",
     "read_calib_file",
     "read_calibration",
+    "read_extrinsic",
     "read_image",
     "read_object_calib",
     "read_pcd",
@@ -38,5 +41,6 @@ __all__ = [
     "read_velodyne_bin",
     "resize_frame",
     "save_perturbations",
+    "write_calibration",
     "write_kitti_object",
 ]

@@ -1,0 +1,55 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from scipy.spatial.transform import Rotation
+
+from kcalib.data import calibration_record, read_extrinsic, write_calibration
+from kcalib.geometry import vec_to_transform
+
+
+@pytest.fixture
+def T():
+    return vec_to_transform(
+        torch.tensor([0.1, -0.2, 0.3], dtype=torch.float64), torch.tensor([0.5, -0.1, 0.2], dtype=torch.float64)
+    )
+
+
+def test_record_states_frames_and_conventions(T):
+    record = calibration_record(T)
+    forward, inverse = record["T_cam_lidar"], record["T_lidar_cam"]
+    assert forward["parent_frame"] == "camera" and forward["child_frame"] == "lidar"
+    assert inverse["parent_frame"] == "lidar" and "p_camera = T @ p_lidar" in forward["maps"]
+    np.testing.assert_allclose(
+        np.array(inverse["matrix_row_major"]) @ np.array(forward["matrix_row_major"]), np.eye(4), atol=1e-12
+    )
+    ref = Rotation.from_matrix(T[:3, :3].numpy())
+    np.testing.assert_allclose(forward["quaternion_xyzw"], ref.as_quat(), atol=1e-9)
+    np.testing.assert_allclose(forward["roll_pitch_yaw_rad"], ref.as_euler("xyz"), atol=1e-9)
+    assert "xyz" in forward["euler_convention"]
+
+
+@pytest.mark.parametrize("suffix", [".json", ".yaml", ".txt"])
+def test_write_and_read_back(tmp_path, T, suffix):
+    path = write_calibration(tmp_path / f"calib{suffix}", T)
+    assert torch.allclose(read_extrinsic(path), T.float(), atol=1e-6)
+    with pytest.raises(FileExistsError, match="--force"):
+        write_calibration(path, T)
+    write_calibration(path, T, overwrite=True)
+
+
+def test_read_other_layouts(tmp_path, T):
+    (tmp_path / "inv.yaml").write_text(yaml.safe_dump({"T_lidar_cam": torch.linalg.inv(T).flatten().tolist()}))
+    assert torch.allclose(read_extrinsic(tmp_path / "inv.yaml"), T.float(), atol=1e-6)
+    (tmp_path / "bad.json").write_text(json.dumps({"K": [1, 2, 3]}))
+    with pytest.raises(ValueError, match="no T_cam_lidar"):
+        read_extrinsic(tmp_path / "bad.json")
+    (tmp_path / "shape.json").write_text(json.dumps({"T_cam_lidar": [1, 2, 3]}))
+    with pytest.raises(ValueError, match="4x4"):
+        read_extrinsic(tmp_path / "shape.json")
+    with pytest.raises(ValueError, match="unknown calibration format"):
+        write_calibration(tmp_path / "x.csv", T)
+    with pytest.raises(FileNotFoundError):
+        read_extrinsic(tmp_path / "none.json")

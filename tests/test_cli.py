@@ -1,0 +1,97 @@
+import json
+
+import pytest
+import torch
+
+from kcalib import CalibDNN, CalibDNNConfig
+from kcalib.cli import main
+from kcalib.data import write_calibration
+from tests.conftest import SHARED_DATA
+
+SIZE = (48, 160)
+
+
+@pytest.fixture(scope="module")
+def model_path(tmp_path_factory):
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("model") / "tiny.pt"
+    CalibDNN(CalibDNNConfig(image_size=SIZE, width=4, aggregation_pool=1, head_grid=(1, 2), densify_kernel=3)).save(
+        path
+    )
+    return path
+
+
+def test_help_of_every_command(capsys):
+    for command in ("train", "eval", "demo", "calibrate", "synth"):
+        with pytest.raises(SystemExit) as done:
+            main([command, "--help"])
+        assert done.value.code == 0
+        assert "example" in capsys.readouterr().out
+
+
+def test_demo(tmp_path, model_path, capsys):
+    assert main(["demo", "--model", str(model_path), "--out", str(tmp_path), "--seed", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "initial" in out and "predicted" in out and "demo_overlay.png" in out
+    assert (tmp_path / "demo_overlay.png").stat().st_size > 5000
+    assert json.loads((tmp_path / "demo_calibration.json").read_text())["T_cam_lidar"]["child_frame"] == "lidar"
+    assert main(["demo", "--model", str(model_path), "--out", str(tmp_path)]) == 2  # refuses to overwrite
+    assert "--force" in capsys.readouterr().err
+
+
+def test_eval_writes_report_and_reuses_perturbations(tmp_path, model_path, capsys):
+    args = ["eval", "--model", str(model_path), "--scenes", "2", "--samples", "4", "--out", str(tmp_path / "a")]
+    assert main(args) == 0
+    assert "ms per frame" in capsys.readouterr().out
+    for name in (
+        "metrics.json",
+        "samples.csv",
+        "perturbations.csv",
+        "error_vs_miscalibration.png",
+        "error_histograms.png",
+    ):
+        assert (tmp_path / "a" / name).exists()
+    again = ["eval", "--model", str(model_path), "--scenes", "2", "--out", str(tmp_path / "b"),
+             "--perturbations", str(tmp_path / "a" / "perturbations.csv")]  # fmt: skip
+    assert main(again) == 0
+    a = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert a["initial"] == b["initial"] and a["predicted"]["angle_mean_deg"] == pytest.approx(
+        b["predicted"]["angle_mean_deg"]
+    )
+
+
+def test_synth_then_calibrate_a_folder(tmp_path, model_path, capsys):
+    assert main(["synth", "--frames", "2", "--image-size", "48", "160", "--out", str(tmp_path / "sim")]) == 0
+    split = tmp_path / "sim"
+    init = write_calibration(
+        tmp_path / "init.json", torch.eye(4)[[1, 2, 0, 3]] * torch.tensor([-1.0, -1.0, 1.0, 1.0])[:, None]
+    )
+    args = ["calibrate", "--image", str(split / "image_2"), "--points", str(split / "velodyne"),
+            "--calib", str(split / "calib" / "000000.txt"), "--init", str(init), "--model", str(model_path),
+            "--out", str(tmp_path / "result")]  # fmt: skip
+    assert main(args) == 0
+    for stem in ("000000", "000001"):
+        for ext in ("json", "yaml", "txt"):
+            assert (tmp_path / "result" / f"{stem}_T_cam_lidar.{ext}").exists()
+        assert (tmp_path / "result" / f"{stem}_overlay.png").exists()
+    capsys.readouterr()
+
+
+def test_calibrate_real_kitti_frame(tmp_path, model_path):
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip(f"real KITTI sample data not found at {split}")
+    args = ["calibrate", "--image", str(split / "image_2" / "000001.png"),
+            "--points", str(split / "velodyne" / "000001.bin"), "--calib", str(split / "calib" / "000001.txt"),
+            "--model", str(model_path), "--out", str(tmp_path)]  # fmt: skip
+    assert main(args) == 0 and (tmp_path / "000001_T_cam_lidar.json").exists()
+
+
+def test_user_errors_are_one_line(tmp_path, model_path, capsys):
+    assert main(["calibrate", "--image", "missing.png", "--points", "x.bin", "--calib", str(tmp_path / "c.txt"),
+                 "--model", str(model_path)]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not found" in err and "Traceback" not in err
+    assert main(["demo", "--model", str(tmp_path / "none.pt")]) == 2
+    assert "model checkpoint not found" in capsys.readouterr().err
