@@ -24,3 +24,27 @@ def test_render_depth_example_runs(frame, tmp_path):
     assert "pitch error 0.05 deg" in done.stdout
     again = subprocess.run(args, capture_output=True, text=True, timeout=120)
     assert again.returncode != 0 and "exists" in again.stderr
+
+
+def test_train_and_evaluate_example_fast(tmp_path):
+    script = ROOT / "examples" / "train_and_evaluate.py"
+    done = subprocess.run([sys.executable, str(script), "--out", str(tmp_path), "--fast"], capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "predicted" in done.stdout and (tmp_path / "eval" / "error_histograms.png").exists()
+
+
+def test_calibrate_kitti_example(tmp_path):
+    from tests.conftest import SHARED_DATA
+
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip(f"real KITTI sample data not found under {SHARED_DATA}")
+    from kcalib import CalibDNN, CalibDNNConfig
+
+    model = tmp_path / "tiny.pt"
+    CalibDNN(CalibDNNConfig(image_size=(48, 160), width=4, aggregation_pool=1, head_grid=(1, 2))).save(model)
+    done = subprocess.run([sys.executable, str(ROOT / "examples" / "calibrate_kitti.py"), "--split", str(split),
+                           "--model", str(model)], capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "before" in done.stdout and "after" in done.stdout
