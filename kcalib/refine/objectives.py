@@ -1,0 +1,141 @@
+"""Training-free image/LiDAR agreement scores, differentiable w.r.t. the extrinsic.
+
+Each objective is built once per frame (its image-side maps and LiDAR-side features do not depend on the pose)
+and then scored for any ``T_cam_lidar``; higher is better aligned.
+
+- ``"edges"``: LiDAR depth-discontinuity points (range jumps between neighbours of the scan's range image, the
+  nearer point of each jump) sampled, bilinearly, on a smoothed image-edge map (Canny edges' distance transform,
+  ``exp(-d / scale)``). Coarse-to-fine through ``scale``.
+- ``"soft_edges"``: the same edge map correlated with the gradient magnitude of the depth map rendered by the soft
+  splatting rasterizer, so the gradient w.r.t. the pose flows through :func:`kcalib.render.soft_depth_map`.
+- ``"nmi"``: normalised mutual information (kornia) between LiDAR reflectance and the image intensity sampled at
+  the projected points, on a Gaussian pyramid of the image (``scale / 4`` pixels).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from kornia.filters import gaussian_blur2d, spatial_gradient
+from kornia.losses import normalized_mutual_information_loss
+from scipy.ndimage import distance_transform_edt
+from skimage import feature
+
+from kcalib.data.frame import Frame
+from kcalib.geometry import lidar_to_pixels
+from kcalib.render import soft_depth_map
+
+OBJECTIVES = ("edges", "soft_edges", "nmi")
+
+
+def image_edge_distance(image: torch.Tensor, sigma: float = 2.0) -> torch.Tensor:
+    """Distance in pixels to the nearest Canny edge of the grey image, ``(H, W)`` float32."""
+    gray = image.mean(0).cpu().numpy()
+    edges = feature.canny(gray, sigma=sigma)
+    return torch.from_numpy(distance_transform_edt(~edges).astype(np.float32))
+
+
+def lidar_edge_points(
+    points: torch.Tensor, min_jump_m: float = 0.5, beams: int = 64, columns: int = 2048
+) -> torch.Tensor:
+    """LiDAR points on the near side of a depth discontinuity, found in the scan's range image.
+
+    The scan is binned by elevation (``beams`` rows between its lowest and highest elevation) and azimuth
+    (``columns``); a point is an edge point when a horizontal neighbour in the range image is at least
+    ``min_jump_m`` farther. This does not depend on the order of the points in the file.
+
+    Args:
+        points: ``(N, 3|4)`` LiDAR points.
+        min_jump_m: smallest range jump, metres.
+        beams, columns: range-image size.
+
+    Returns:
+        ``(M, 3)`` edge points.
+    """
+    xyz = points[:, :3].float()
+    rng = xyz.norm(dim=1)
+    elevation = torch.atan2(xyz[:, 2], xyz[:, :2].norm(dim=1))
+    azimuth = torch.atan2(xyz[:, 1], xyz[:, 0])
+    lo, hi = float(elevation.min()), float(elevation.max())
+    row = ((elevation - lo) / max(hi - lo, 1e-6) * (beams - 1)).round().long()
+    col = ((azimuth + math.pi) / (2 * math.pi) * columns).long().clamp(0, columns - 1)
+    cell = row * columns + col
+    image = torch.full((beams * columns,), math.inf).scatter_reduce(0, cell, rng, "amin")
+    winner = image[cell] == rng
+    grid = image.view(beams, columns)
+    left, right = torch.roll(grid, 1, dims=1), torch.roll(grid, -1, dims=1)
+    # An empty neighbouring cell (no return, or a gap in the binning) is not a discontinuity.
+    jump = (torch.isfinite(left) & ((left - grid) >= min_jump_m)) | (
+        torch.isfinite(right) & ((right - grid) >= min_jump_m)
+    )
+    jump &= torch.isfinite(grid)
+    return xyz[winner & jump.view(-1)[cell]]
+
+
+@dataclass
+class FrameObjective:
+    """Pose-independent data of one frame for the objectives (built by :func:`prepare_frame`)."""
+
+    frame: Frame
+    edge_distance: torch.Tensor  # (H, W) pixels
+    edge_points: torch.Tensor  # (M, 3)
+    gray: torch.Tensor  # (H, W) in [0, 1]
+    blurred: dict = field(default_factory=dict)  # scale -> gray image blurred for that scale
+
+    def gray_at(self, scale: float) -> torch.Tensor:
+        """Return the grey image blurred with a Gaussian of ``scale / 4`` pixels (the NMI pyramid)."""
+        if scale not in self.blurred:
+            sigma = max(scale / 4.0, 0.5)
+            size = 2 * math.ceil(3 * sigma) + 1
+            self.blurred[scale] = gaussian_blur2d(self.gray[None, None], (size, size), (sigma, sigma))[0, 0]
+        return self.blurred[scale]
+
+
+def prepare_frame(frame: Frame, canny_sigma: float = 2.0, min_jump_m: float = 0.5) -> FrameObjective:
+    """Compute the image-edge distance map and the LiDAR edge points of one frame."""
+    return FrameObjective(frame, image_edge_distance(frame.image, canny_sigma),
+                          lidar_edge_points(frame.points, min_jump_m), frame.image.mean(0))  # fmt: skip
+
+
+def _sample(image: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+    """Bilinear samples of ``image (H, W)`` at pixel coordinates ``uv (N, 2)`` (centres on integers), 0 outside."""
+    height, width = image.shape
+    grid = torch.stack([(uv[:, 0] + 0.5) / width * 2 - 1, (uv[:, 1] + 0.5) / height * 2 - 1], dim=-1)
+    return F.grid_sample(image[None, None], grid[None, None], align_corners=False, padding_mode="zeros")[0, 0, 0]
+
+
+def score(obj: FrameObjective, T_cam_lidar: torch.Tensor, objective: str, scale: float) -> torch.Tensor:
+    """Agreement of one frame at ``T_cam_lidar (4, 4)`` (higher is better), differentiable w.r.t. ``T_cam_lidar``.
+
+    Args:
+        obj: the frame's prepared data.
+        T_cam_lidar: extrinsic, LiDAR -> camera.
+        objective: one of :data:`OBJECTIVES`.
+        scale: edge-map smoothing in pixels (``exp(-distance / scale)``); the coarse-to-fine schedule lowers it.
+    """
+    frame = obj.frame
+    T = T_cam_lidar.to(frame.points.dtype)
+    edge_map = torch.exp(-obj.edge_distance / scale)
+    if objective == "edges":
+        uv, _, valid = lidar_to_pixels(obj.edge_points[None], frame.K[None], T[None])
+        uv = torch.where(valid[0, :, None], uv[0], torch.full_like(uv[0], -1e4))
+        return _sample(edge_map, uv).mean()
+    if objective == "soft_edges":
+        depth, alpha = soft_depth_map(frame.points, frame.K, T, frame.image_size, sigma=0.5, tau=0.5)
+        inverse = torch.where(alpha > 1e-3, alpha / (depth + 1e-3), torch.zeros_like(depth))  # inverse depth
+        smooth = gaussian_blur2d(inverse[None], (7, 7), (1.5, 1.5))
+        magnitude = spatial_gradient(smooth).square().sum(2).add(1e-12).sqrt()[0, 0]
+        return (magnitude * edge_map).sum() / magnitude.sum().clamp_min(1e-9)
+    if objective == "nmi":
+        uv, _, valid = lidar_to_pixels(frame.points[None], frame.K[None], T[None])
+        h, w = frame.image_size
+        inside = valid[0] & (uv[0, :, 0] > 0) & (uv[0, :, 0] < w - 1) & (uv[0, :, 1] > 0) & (uv[0, :, 1] < h - 1)
+        gray = _sample(obj.gray_at(scale), torch.where(inside[:, None], uv[0], torch.zeros_like(uv[0])))
+        reflectance = frame.points[:, 3].clamp(0, 1)
+        return -normalized_mutual_information_loss(gray[None], reflectance[None], input_mask=inside, target_mask=inside,
+                                                   num_bins=32)[0]  # fmt: skip
+    raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")

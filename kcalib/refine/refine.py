@@ -1,0 +1,153 @@
+"""Test-time refinement of an extrinsic over one or many frames, by gradient ascent of an agreement score."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import torch
+from kornia.geometry.liegroup import Se3
+
+from kcalib._checks import check_transform
+from kcalib.data.frame import Frame
+from kcalib.refine.objectives import OBJECTIVES, FrameObjective, prepare_frame, score
+
+
+@dataclass
+class RefineResult:
+    """The refined extrinsic and how much to trust it.
+
+    Attributes:
+        T_cam_lidar: refined ``(4, 4)`` extrinsic (LiDAR -> camera).
+        score: objective at the result (mean over frames, finest scale; higher is better).
+        initial_score: objective at ``T_init``.
+        curvature: ``(6,)`` negative second derivative of the score along each se(3) axis at the result
+            (translation x, y, z per metre^2, then rotation x, y, z per rad^2): large = sharply determined, near
+            zero or negative = flat or not at a maximum.
+        restart_spread_deg, restart_spread_m: largest rotation (deg) and translation (m) distance between the
+            results of the restarts (0 without restarts): a large spread means the optimum is not well defined.
+        seconds: wall time.
+        history: score after each scale.
+    """
+
+    T_cam_lidar: torch.Tensor
+    score: float
+    initial_score: float
+    curvature: torch.Tensor
+    restart_spread_deg: float
+    restart_spread_m: float
+    seconds: float
+    history: list[float] = field(default_factory=list)
+
+
+def _total(objs: Sequence[FrameObjective], T: torch.Tensor, objective: str, scale: float) -> torch.Tensor:
+    return torch.stack([score(o, T, objective, scale) for o in objs]).mean()
+
+
+def _ascend(objs, T_init, objective, scales, steps, lr) -> tuple[torch.Tensor, list[float]]:
+    T_init = T_init.detach()
+    xi = torch.zeros(6, dtype=torch.float64, requires_grad=True)
+    history = []
+    for scale in scales:
+        optimizer = torch.optim.Adam([xi], lr=lr)
+        for _ in range(steps):
+            T = Se3.exp(xi[None]).matrix()[0] @ T_init
+            loss = -_total(objs, T.float(), objective, scale)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        history.append(-loss.item())
+        lr *= 0.5
+    with torch.no_grad():
+        return Se3.exp(xi[None]).matrix()[0] @ T_init, history
+
+
+_CURVATURE_STEP_RAD = math.radians(0.2)
+
+
+def _curvature(objs, T, objective, scale, step_rad=_CURVATURE_STEP_RAD, step_m=0.01) -> torch.Tensor:
+    center = float(_total(objs, T.float(), objective, scale))
+    out = torch.zeros(6, dtype=torch.float64)
+    for axis in range(6):
+        h = step_m if axis < 3 else step_rad
+        values = []
+        for sign in (1.0, -1.0):
+            xi = torch.zeros(1, 6, dtype=torch.float64)
+            xi[0, axis] = sign * h
+            values.append(float(_total(objs, (Se3.exp(xi).matrix()[0] @ T).float(), objective, scale)))
+        out[axis] = -(values[0] + values[1] - 2 * center) / (h * h)
+    return out
+
+
+def refine(
+    frames: Sequence[Frame],
+    T_init: torch.Tensor,
+    objective: str = "edges",
+    scales: Sequence[float] = (16.0, 8.0, 4.0, 2.0),
+    steps_per_scale: int = 40,
+    lr: float = 3e-3,
+    restarts: int = 0,
+    restart_deg: float = 0.5,
+    restart_m: float = 0.05,
+    seed: int = 0,
+) -> RefineResult:
+    """Refine ``T_init`` so that the LiDAR agrees with the images of ``frames``, which share one extrinsic.
+
+    The correction ``T = exp(xi) @ T_init`` (kornia ``Se3``, ``xi`` = translation then rotation vector, in the camera
+    frame as everywhere in kcalib) maximises the mean of the objective over the frames, coarse to fine over
+    ``scales`` (pixels of edge-map smoothing), with Adam. No training and no ground truth: the frames' own
+    ``T_cam_lidar`` is ignored.
+
+    Args:
+        frames: frames (image, points, K) of one rig; more frames make the objective better conditioned.
+        T_init: ``(4, 4)`` start, e.g. the output of :meth:`kcalib.CalibDNN.calibrate`.
+        objective: ``"edges"``, ``"soft_edges"`` or ``"nmi"`` (see :mod:`kcalib.refine.objectives`).
+        scales: coarse-to-fine smoothing schedule in pixels.
+        steps_per_scale: Adam steps per scale.
+        lr: Adam step (radians and metres); halved at each scale.
+        restarts: extra runs from ``T_init`` perturbed by up to ``restart_deg`` / ``restart_m``; the best score wins
+            and their spread is reported.
+        restart_deg, restart_m: size of the restart perturbations.
+        seed: seed of the restart perturbations.
+
+    Returns:
+        :class:`RefineResult`.
+    """
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    if len(frames) == 0:
+        raise ValueError("frames is empty")
+    check_transform(T_init, "T_init")
+    if T_init.shape != (4, 4):
+        raise ValueError(f"T_init must be one (4, 4) transform, got {tuple(T_init.shape)}")
+    start = time.perf_counter()
+    objs = [prepare_frame(f) for f in frames]
+    T0 = T_init.double()
+    with torch.no_grad():
+        initial = float(_total(objs, T0.float(), objective, scales[-1]))
+    generator = torch.Generator().manual_seed(seed)
+    candidates = []
+    for attempt in range(restarts + 1):
+        T_start = T0
+        if attempt:
+            noise = torch.rand(6, generator=generator, dtype=torch.float64) * 2 - 1
+            noise[:3] *= restart_m
+            noise[3:] *= math.radians(restart_deg)
+            with torch.no_grad():
+                T_start = Se3.exp(noise[None]).matrix()[0] @ T0
+        T, history = _ascend(objs, T_start, objective, scales, steps_per_scale, lr)
+        with torch.no_grad():
+            candidates.append((float(_total(objs, T.float(), objective, scales[-1])), T, history))
+    best_score, best_T, history = max(candidates, key=lambda c: c[0])
+    spread_deg = spread_m = 0.0
+    for _, T_a, _ in candidates:
+        for _, T_b, _ in candidates:
+            rel = T_a @ torch.linalg.inv(T_b)
+            angle = math.degrees(math.acos(max(-1.0, min(1.0, (float(rel[:3, :3].trace()) - 1) / 2))))
+            spread_deg, spread_m = max(spread_deg, angle), max(spread_m, float(rel[:3, 3].norm()))
+    with torch.no_grad():
+        curvature = _curvature(objs, best_T, objective, scales[-1])
+    return RefineResult(best_T.to(T_init.dtype), best_score, initial, curvature, spread_deg, spread_m,
+                        time.perf_counter() - start, history)  # fmt: skip

@@ -1,0 +1,89 @@
+import math
+
+import pytest
+import torch
+
+from kcalib.data import SimulatorConfig, SyntheticFrames
+from kcalib.geometry import pose_errors, vec_to_transform
+from kcalib.refine import OBJECTIVES, lidar_edge_points, prepare_frame, refine, score
+
+
+@pytest.fixture(scope="module")
+def frame():
+    config = SimulatorConfig(image_size=(120, 400), focal=232.0, beams=48, azimuth_step_deg=0.25)
+    return SyntheticFrames(1, seed=42, config=config)[0]
+
+
+def perturbed(T, degrees, metres):
+    r = torch.tensor([0.6, -0.5, 0.4]) * math.radians(degrees)
+    t = torch.tensor([0.5, -0.6, 0.4]) * metres
+    return vec_to_transform(r, t) @ T
+
+
+def test_nmi_is_highest_at_the_truth_on_a_simulated_frame(frame):
+    # Only NMI has this property on the textured simulated scenes: brick textures give Canny edges everywhere, so
+    # the edge objectives score some 4-degree errors above the truth (measured; see the refinement report).
+    obj = prepare_frame(frame)
+    truth = float(score(obj, frame.T_cam_lidar, "nmi", 4.0))
+    for degrees in (1.0, 2.0, 4.0):
+        assert float(score(obj, perturbed(frame.T_cam_lidar, degrees, 0.0), "nmi", 4.0)) < truth
+
+
+def test_nmi_peaks_at_the_truth_on_real_kitti_frames():
+    from kcalib.data import KittiObjectFrames
+    from tests.conftest import require_shared_data
+
+    kitti = KittiObjectFrames(require_shared_data() / "kitti_object" / "training", ids=["000001", "000002", "000003"])
+    objs = [prepare_frame(kitti[i]) for i in range(3)]
+    T = objs[0].frame.T_cam_lidar
+
+    def total(T_):
+        with torch.no_grad():
+            return float(torch.stack([score(o, T_, "nmi", 4.0) for o in objs]).mean())
+
+    truth = total(T)
+    for axis in range(3):
+        for degrees in (-1.0, 1.0):
+            r = torch.zeros(3)
+            r[axis] = math.radians(degrees)
+            assert total(vec_to_transform(r, torch.zeros(3)) @ T) < truth
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
+def test_scores_are_differentiable_wrt_the_pose(frame, objective):
+    obj = prepare_frame(frame)
+    r = torch.zeros(3, requires_grad=True)
+    value = score(obj, vec_to_transform(r, torch.zeros(3)) @ perturbed(frame.T_cam_lidar, 1.0, 0.0), objective, 4.0)
+    value.backward()
+    assert torch.isfinite(r.grad).all() and r.grad.abs().sum() > 0
+
+
+def test_refine_nmi_reduces_a_small_error(frame):
+    T_init = perturbed(frame.T_cam_lidar, 1.5, 0.0)
+    result = refine([frame], T_init, objective="nmi", scales=(8.0, 4.0), steps_per_scale=25, lr=2e-3, restarts=1)
+    before = pose_errors(T_init[None], frame.T_cam_lidar[None])
+    after = pose_errors(result.T_cam_lidar[None], frame.T_cam_lidar[None])
+    assert float(after.angle) < 0.5 * float(before.angle)
+    assert result.score > result.initial_score and len(result.history) == 2
+    assert result.curvature.shape == (6,) and float(result.curvature[3:].min()) > 0  # a peak in every rotation axis
+    assert result.restart_spread_deg >= 0.0 and result.seconds > 0
+
+
+def test_lidar_edge_points_are_near_side_of_jumps():
+    # Two walls: a near one at 5 m covering azimuths [-10, 10] deg, a far one at 20 m elsewhere.
+    az = torch.deg2rad(torch.linspace(-30, 30, 601))
+    el = torch.deg2rad(torch.linspace(-5, 5, 8))
+    A, E = torch.meshgrid(az, el, indexing="ij")
+    rng = torch.where(A.abs() <= math.radians(10), torch.tensor(5.0), torch.tensor(20.0))
+    pts = torch.stack([rng * E.cos() * A.cos(), rng * E.cos() * A.sin(), rng * E.sin()], -1).reshape(-1, 3)
+    edges = lidar_edge_points(pts, beams=8, columns=3600)
+    assert len(edges) > 0 and torch.allclose(edges.norm(dim=1), torch.tensor(5.0), atol=1e-4)
+
+
+def test_refine_bad_inputs(frame):
+    with pytest.raises(ValueError, match="objective"):
+        refine([frame], frame.T_cam_lidar, objective="sift")
+    with pytest.raises(ValueError, match="frames is empty"):
+        refine([], frame.T_cam_lidar)
+    with pytest.raises(ValueError, match="T_init"):
+        refine([frame], torch.eye(4) * 2)
