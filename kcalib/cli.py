@@ -181,9 +181,20 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         pairs = [(image_path, points_path)]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    refined = None
+    if args.refine:
+        from kcalib.data import Frame
+        from kcalib.refine import refine
+
+        # The frames share one extrinsic: refine it over all of them, from the network's estimate on the first.
+        frames = [Frame(read_image(i), read_scan(p), K, T_init, name=i.stem) for i, p in pairs]
+        start = model.calibrate(frames[0].image, frames[0].points, K, T_init)
+        result = refine(frames, start, objective=args.refine, steps_per_scale=args.refine_steps)
+        _print_refinement(result)
+        refined = result.T_cam_lidar
     for img_file, scan_file in pairs:
         image, pts = read_image(img_file), read_scan(scan_file)
-        T_pred = model.calibrate(image, pts, K, T_init)
+        T_pred = refined if refined is not None else model.calibrate(image, pts, K, T_init)
         stem = img_file.stem
         written = [write_calibration(out / f"{stem}_T_cam_lidar{ext}", T_pred, overwrite=args.force)
                    for ext in (".json", ".yaml", ".txt")]  # fmt: skip
@@ -191,6 +202,85 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
                                        args.force))  # fmt: skip
         print(f"{stem}: wrote " + ", ".join(str(p) for p in written))
     print(f"model {checkpoint}")
+    return 0
+
+
+def _print_refinement(result) -> None:
+    curvature = ", ".join(f"{v:.3g}" for v in result.curvature.tolist())
+    print(f"refinement: score {result.initial_score:.4f} -> {result.score:.4f} in {result.seconds:.1f} s; "
+          f"curvature (tx, ty, tz, rx, ry, rz) [{curvature}]; restart spread {result.restart_spread_deg:.2f} deg / "
+          f"{100 * result.restart_spread_m:.1f} cm")  # fmt: skip
+
+
+def _cmd_refine(args: argparse.Namespace) -> int:
+    from kcalib.data import KittiObjectFrames, read_extrinsic, write_calibration
+    from kcalib.data.folder import FolderFrames
+    from kcalib.refine import refine
+
+    root = Path(args.data)
+    if not root.exists():
+        raise FileNotFoundError(f"data folder not found: {root}")
+    source = KittiObjectFrames(root, ids=args.ids) if (root / "velodyne").is_dir() else FolderFrames(root)
+    frames = [source[i] for i in range(len(source))]
+    T_init = read_extrinsic(args.init) if args.init else frames[0].T_cam_lidar
+    if args.model:
+        model, _ = _load_model(args.model)
+        T_init = model.calibrate(frames[0].image, frames[0].points, frames[0].K, T_init)
+    result = refine(frames, T_init, objective=args.objective, restarts=args.restarts, steps_per_scale=args.steps)
+    _print_refinement(result)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    quality = {"refinement": {"objective": args.objective, "frames": len(frames), "score": result.score,
+                              "initial_score": result.initial_score, "curvature": result.curvature.tolist(),
+                              "restart_spread_deg": result.restart_spread_deg,
+                              "restart_spread_m": result.restart_spread_m}}  # fmt: skip
+    written = [write_calibration(out / "T_cam_lidar.json", result.T_cam_lidar, overwrite=args.force, extra=quality),
+               write_calibration(out / "calib_velo_to_cam.txt", result.T_cam_lidar, overwrite=args.force)]  # fmt: skip
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _cmd_eval_refine(args: argparse.Namespace) -> int:
+    import json
+
+    from kcalib.data import KittiObjectFrames
+    from kcalib.data.folder import FolderFrames
+    from kcalib.refine import evaluate_refinement, group_by_calibration
+
+    root = Path(args.data)
+    if not root.exists():
+        raise FileNotFoundError(f"data folder not found: {root}")
+    source = KittiObjectFrames(root) if (root / "velodyne").is_dir() else FolderFrames(root)
+    group = max(group_by_calibration([source[i] for i in range(len(source))]), key=len)
+    initializer = None
+    if args.model:
+        model, _ = _load_model(args.model)
+
+        def initializer(frame, T):
+            return model.calibrate(frame.image, frame.points, frame.K, T)
+
+    out = Path(args.out)
+    path = out / "refine_metrics.json"
+    if path.exists() and not args.force:
+        raise FileExistsError(f"{path} exists; pass --force to overwrite")
+    report = evaluate_refinement(group, args.samples, args.max_rot_deg, args.max_trans_m, args.seed,
+                                 single_frame=not args.no_single, initializer=initializer, objective=args.objective,
+                                 restarts=args.restarts, steps_per_scale=args.steps)  # fmt: skip
+    header = f"{'':>13} {'roll':>6} {'pitch':>6} {'yaw':>6} {'X cm':>6} {'Y cm':>6} {'Z cm':>6} {'rot':>6} {'trans':>6}"
+    print(f"{len(group)} frames of one calibration, {args.samples} perturbations within +-{args.max_rot_deg} deg / "
+          f"+-{args.max_trans_m} m, objective {args.objective}")  # fmt: skip
+    print(header + "   (mean abs per axis; rot/trans: means of the per-axis means, deg / cm)")
+    for label, s in report.summary.items():
+        print(f"{label:>13} {s['roll_deg']:6.2f} {s['pitch_deg']:6.2f} {s['yaw_deg']:6.2f} {100 * s['x_m']:6.2f} "
+              f"{100 * s['y_m']:6.2f} {100 * s['z_m']:6.2f} {s['mean_rotation_deg']:6.2f} "
+              f"{100 * s['mean_translation_m']:6.2f}")  # fmt: skip
+    print(f"{report.seconds_per_refinement:.1f} s per multi-frame refinement")
+    out.mkdir(parents=True, exist_ok=True)
+    payload = {"frames": len(group), "samples": args.samples, "max_rot_deg": args.max_rot_deg,
+               "max_trans_m": args.max_trans_m, "objective": args.objective,
+               "seconds_per_refinement": report.seconds_per_refinement, **report.summary}  # fmt: skip
+    path.write_text(json.dumps(payload, indent=2))
+    print(f"wrote {path}")
     return 0
 
 
@@ -272,9 +362,53 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--init", help="initial T_cam_lidar (JSON/YAML/KITTI txt); default: the one in --calib")
     p.add_argument("--model")
+    p.add_argument(
+        "--refine",
+        nargs="?",
+        const="nmi",
+        choices=["nmi", "edges", "soft_edges"],
+        help="after the network, refine over all given frames (they share the extrinsic); default nmi",
+    )
+    p.add_argument("--refine-steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
     p.add_argument("--out", default="kcalib-calibration")
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=_cmd_calibrate)
+
+    p = sub.add_parser("refine", help="refine an extrinsic over frames that share it (no training)",
+                       formatter_class=raw, epilog="""examples:
+  kcalib refine --data ../shared/data/kitti_object/training --ids 000001 000002 000003 --init T.json --out r
+  kcalib refine --data my_rig_folder --model runs/cpu-small/model.pt --out r   # CalibDNN first, then refine
+""")  # fmt: skip
+    p.add_argument("--data", required=True, help="a KITTI object split or a folder (see kcalib.data.FolderFrames)")
+    p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all)")
+    p.add_argument("--init", help="initial T_cam_lidar (JSON/YAML/KITTI txt); default: the data's calibration")
+    p.add_argument("--model", help="run this CalibDNN on the first frame before refining")
+    p.add_argument("--objective", default="nmi", choices=["nmi", "edges", "soft_edges"])
+    p.add_argument("--restarts", type=int, default=2, help="extra perturbed starts (their spread is reported)")
+    p.add_argument("--steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
+    p.add_argument("--out", default="kcalib-refinement")
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=_cmd_refine)
+
+    p = sub.add_parser("eval-refine", help="measure refinement on fixed miscalibrations of one calibration",
+                       formatter_class=raw, epilog="""examples:
+  kcalib eval-refine --data ../shared/data/kitti_object/training --out runs/refine-small
+  kcalib eval-refine --data ../shared/data/kitti_object/training --max-rot-deg 10 --max-trans-m 0.25 \\
+      --model runs/cpu-small/model.pt --out runs/refine-paper
+""")  # fmt: skip
+    p.add_argument("--data", required=True)
+    p.add_argument("--samples", type=int, default=10)
+    p.add_argument("--max-rot-deg", type=float, default=2.0)
+    p.add_argument("--max-trans-m", type=float, default=0.1)
+    p.add_argument("--objective", default="nmi", choices=["nmi", "edges", "soft_edges"])
+    p.add_argument("--restarts", type=int, default=0)
+    p.add_argument("--steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
+    p.add_argument("--model", help="start from this CalibDNN's per-frame estimates")
+    p.add_argument("--no-single", action="store_true", help="skip the single-frame refinements")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=_cmd_eval_refine)
 
     p = sub.add_parser("synth", help="write simulated frames in the KITTI object layout", formatter_class=raw,
                        epilog="example:\n  kcalib synth --frames 10 --out sim/training")  # fmt: skip

@@ -95,3 +95,34 @@ def test_user_errors_are_one_line(tmp_path, model_path, capsys):
     assert err.count("\n") == 1 and "not found" in err and "Traceback" not in err
     assert main(["demo", "--model", str(tmp_path / "none.pt")]) == 2
     assert "model checkpoint not found" in capsys.readouterr().err
+
+
+def test_refine_and_eval_refine_on_real_frames(tmp_path, model_path, capsys):
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip(f"real KITTI sample data not found at {split}")
+    args = ["refine", "--data", str(split), "--ids", "000001", "000002", "--steps", "2", "--restarts", "1",
+            "--out", str(tmp_path / "r")]  # fmt: skip
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "curvature" in out and "restart spread" in out
+    record = json.loads((tmp_path / "r" / "T_cam_lidar.json").read_text())
+    assert record["refinement"]["frames"] == 2 and len(record["refinement"]["curvature"]) == 6
+    args = ["eval-refine", "--data", str(split), "--samples", "1", "--steps", "2", "--no-single", "--model",
+            str(model_path), "--out", str(tmp_path / "e")]  # fmt: skip
+    assert main(args) == 0
+    metrics = json.loads((tmp_path / "e" / "refine_metrics.json").read_text())
+    assert metrics["frames"] == 6 and set(metrics) >= {"initial", "network", "multi_frame"}
+
+
+def test_calibrate_with_refine(tmp_path, model_path, capsys):
+    assert main(["synth", "--frames", "2", "--image-size", "48", "160", "--out", str(tmp_path / "sim")]) == 0
+    split = tmp_path / "sim"
+    args = ["calibrate", "--image", str(split / "image_2"), "--points", str(split / "velodyne"),
+            "--calib", str(split / "calib" / "000000.txt"), "--model", str(model_path), "--refine",
+            "--refine-steps", "2", "--out", str(tmp_path / "result")]  # fmt: skip
+    assert main(args) == 0
+    assert "refinement: score" in capsys.readouterr().out
+    a = json.loads((tmp_path / "result" / "000000_T_cam_lidar.json").read_text())
+    b = json.loads((tmp_path / "result" / "000001_T_cam_lidar.json").read_text())
+    assert a["T_cam_lidar"]["matrix_row_major"] == b["T_cam_lidar"]["matrix_row_major"]  # one shared extrinsic

@@ -1,6 +1,18 @@
 """Training-free, multi-frame refinement of an extrinsic (edge alignment, soft-rasterized edges, NMI)."""
 
+from kcalib.refine.evaluate import RefineReport, evaluate_refinement, group_by_calibration
 from kcalib.refine.objectives import OBJECTIVES, lidar_edge_points, prepare_frame, score
-from kcalib.refine.refine import RefineResult, refine
+from kcalib.refine.refine import RefineResult, refine, score_frames
 
-__all__ = ["OBJECTIVES", "RefineResult", "lidar_edge_points", "prepare_frame", "refine", "score"]
+__all__ = [
+    "OBJECTIVES",
+    "RefineReport",
+    "RefineResult",
+    "evaluate_refinement",
+    "group_by_calibration",
+    "lidar_edge_points",
+    "prepare_frame",
+    "refine",
+    "score",
+    "score_frames",
+]

@@ -81,10 +81,27 @@ def _curvature(objs, T, objective, scale, step_rad=_CURVATURE_STEP_RAD, step_m=0
     return out
 
 
+def _prepared(frames: Sequence[Frame | FrameObjective]) -> list[FrameObjective]:
+    return [f if isinstance(f, FrameObjective) else prepare_frame(f) for f in frames]
+
+
+def score_frames(
+    frames: Sequence[Frame | FrameObjective], T_cam_lidar: torch.Tensor, objective: str = "nmi", scale: float = 2.0
+) -> float:
+    """Return the mean objective of ``frames`` at ``T_cam_lidar (4, 4)`` (higher is better); no optimisation.
+
+    ``frames`` may hold :func:`~kcalib.refine.objectives.prepare_frame` results to avoid recomputing image edges.
+    """
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    with torch.no_grad():
+        return float(_total(_prepared(frames), T_cam_lidar.float(), objective, scale))
+
+
 def refine(
-    frames: Sequence[Frame],
+    frames: Sequence[Frame | FrameObjective],
     T_init: torch.Tensor,
-    objective: str = "edges",
+    objective: str = "nmi",
     scales: Sequence[float] = (16.0, 8.0, 4.0, 2.0),
     steps_per_scale: int = 40,
     lr: float = 3e-3,
@@ -101,9 +118,11 @@ def refine(
     ``T_cam_lidar`` is ignored.
 
     Args:
-        frames: frames (image, points, K) of one rig; more frames make the objective better conditioned.
+        frames: frames (image, points, K) of one rig, or their :func:`~kcalib.refine.objectives.prepare_frame`
+            results; more frames make the objective better conditioned.
         T_init: ``(4, 4)`` start, e.g. the output of :meth:`kcalib.CalibDNN.calibrate`.
-        objective: ``"edges"``, ``"soft_edges"`` or ``"nmi"`` (see :mod:`kcalib.refine.objectives`).
+        objective: ``"nmi"`` (default, measured best), ``"edges"`` or ``"soft_edges"`` (see
+            :mod:`kcalib.refine.objectives`).
         scales: coarse-to-fine smoothing schedule in pixels.
         steps_per_scale: Adam steps per scale.
         lr: Adam step (radians and metres); halved at each scale.
@@ -123,7 +142,7 @@ def refine(
     if T_init.shape != (4, 4):
         raise ValueError(f"T_init must be one (4, 4) transform, got {tuple(T_init.shape)}")
     start = time.perf_counter()
-    objs = [prepare_frame(f) for f in frames]
+    objs = _prepared(frames)
     T0 = T_init.double()
     with torch.no_grad():
         initial = float(_total(objs, T0.float(), objective, scales[-1]))

@@ -1,0 +1,91 @@
+"""Measure refinement on frames that share one calibration: fixed random miscalibrations, multi- and single-frame."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import torch
+
+from kcalib.data.frame import Frame
+from kcalib.eval.metrics import concat_errors, summarize_errors
+from kcalib.geometry import pose_errors, random_miscalibration
+from kcalib.refine.objectives import prepare_frame
+from kcalib.refine.refine import refine, score_frames
+
+
+def group_by_calibration(frames: Sequence[Frame], atol: float = 1e-4) -> list[list[Frame]]:
+    """Group frames whose ``T_cam_lidar`` and ``K`` agree within ``atol`` (one group per rig / recording day)."""
+    groups: list[list[Frame]] = []
+    for frame in frames:
+        for group in groups:
+            ref = group[0]
+            if torch.allclose(ref.T_cam_lidar, frame.T_cam_lidar, atol=atol) and torch.allclose(
+                ref.K, frame.K, atol=atol
+            ):
+                group.append(frame)
+                break
+        else:
+            groups.append([frame])
+    return groups
+
+
+@dataclass
+class RefineReport:
+    """Summaries (see :func:`kcalib.eval.summarize_errors`) of the input, the optional network, and refinements."""
+
+    summary: dict
+    seconds_per_refinement: float
+    samples: int
+
+
+def evaluate_refinement(
+    frames: Sequence[Frame],
+    samples: int = 10,
+    max_rot_deg: float = 2.0,
+    max_trans_m: float = 0.1,
+    seed: int = 0,
+    single_frame: bool = True,
+    initializer: Callable[[Frame, torch.Tensor], torch.Tensor] | None = None,
+    **refine_kwargs: object,
+) -> RefineReport:
+    """Refine fixed miscalibrations of one calibration group and summarise the errors.
+
+    Each of ``samples`` perturbations is refined with all frames together and (optionally) with each frame alone.
+
+    Args:
+        frames: frames sharing one ``T_cam_lidar`` (the ground truth of the measurement).
+        samples: number of perturbations ``T_rand`` (drawn from ``seed``, as the paper draws them).
+        max_rot_deg, max_trans_m: their range.
+        seed: seed of the perturbations.
+        single_frame: also refine on each frame alone.
+        initializer: optional ``(frame, T_init) -> T`` run first on every frame (e.g. a CalibDNN's ``calibrate``);
+            the multi-frame refinement starts from the per-frame estimate with the best objective.
+        refine_kwargs: passed to :func:`kcalib.refine.refine`.
+    """
+    T_gt = frames[0].T_cam_lidar
+    prepared = [prepare_frame(f) for f in frames]  # image edges and LiDAR features once, not per refinement
+    T_rand = random_miscalibration(samples, max_rot_deg, max_trans_m, torch.Generator().manual_seed(seed))
+    rows: dict[str, list] = {"initial": [], "multi_frame": []}
+    if initializer is not None:
+        rows["network"] = []
+    if single_frame:
+        rows["single_frame"] = []
+    seconds, runs = 0.0, 0
+    for i in range(samples):
+        T_init = T_rand[i] @ T_gt
+        rows["initial"].append(pose_errors(T_init[None], T_gt[None]))
+        start = T_init
+        if initializer is not None:
+            estimates = [initializer(f, T_init) for f in frames]
+            rows["network"].append(pose_errors(torch.stack(estimates), T_gt.expand(len(frames), 4, 4)))
+            objective = str(refine_kwargs.get("objective", "nmi"))
+            start = max(estimates, key=lambda T: score_frames(prepared, T, objective))
+        result = refine(prepared, start, **refine_kwargs)
+        seconds, runs = seconds + result.seconds, runs + 1
+        rows["multi_frame"].append(pose_errors(result.T_cam_lidar[None], T_gt[None]))
+        if single_frame:
+            singles = [refine([p], start, **refine_kwargs).T_cam_lidar for p in prepared]
+            rows["single_frame"].append(pose_errors(torch.stack(singles), T_gt.expand(len(frames), 4, 4)))
+    summary = {key: summarize_errors(concat_errors(value)) for key, value in rows.items()}
+    return RefineReport(summary, seconds / max(runs, 1), samples)
