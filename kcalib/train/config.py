@@ -17,7 +17,8 @@ class TrainConfig:
             :class:`~kcalib.data.FolderFrames`.
         num_scenes: simulated scenes to generate for training (``data="synthetic"``); each is reused with fresh
             perturbations every epoch.
-        val_scenes: simulated scenes held out for validation (other seeds, other rigs).
+        val_scenes: simulated scenes held out for validation (other seeds, other rigs). With real data
+            (``data`` a folder) validation uses fixed perturbations of the training frames themselves.
         samples_per_epoch: training pairs per epoch (the paper: 24,000).
         val_samples: fixed validation pairs.
         epochs, batch_size, lr, lr_step, lr_gamma, weight_decay: Adam (0.9, 0.999, 1e-8) and step decay.
