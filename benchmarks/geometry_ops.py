@@ -16,12 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import statistics
-import time
 
 import numpy as np
 import torch
+from _common import camera, kitti_like_scan, timed_ms
 from kornia.geometry.linalg import transform_points as kornia_transform_points
 
 from kcalib.geometry import lidar_to_pixels, transform_points
@@ -30,40 +28,6 @@ from kcalib.render import depth_map, soft_depth_map
 from kcalib.render.splat import _axis_weights
 
 H, W = 375, 1242
-
-
-def kitti_like_scan(batch: int, device: torch.device, seed: int = 0) -> torch.Tensor:
-    g = torch.Generator().manual_seed(seed)
-    elevation = torch.deg2rad(torch.linspace(2.0, -24.8, 64))
-    azimuth = torch.linspace(-math.pi, math.pi, 1875)
-    el, az = torch.meshgrid(elevation, azimuth, indexing="ij")
-    ground = 1.73 / torch.clamp(-torch.sin(el), min=0.03)
-    rng = ground.clamp(max=60.0) * (0.6 + 0.4 * torch.rand(batch, *el.shape, generator=g))
-    pts = torch.stack(
-        [rng * torch.cos(el) * torch.cos(az), rng * torch.cos(el) * torch.sin(az), rng * torch.sin(el)], -1
-    )
-    return pts.reshape(batch, -1, 3).to(device)
-
-
-def camera(batch: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-    K = torch.tensor([[721.5377, 0.0, 609.5593], [0.0, 721.5377, 172.854], [0.0, 0.0, 1.0]])
-    T = torch.tensor([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, -0.08], [1.0, 0.0, 0.0, -0.27], [0.0, 0.0, 0.0, 1.0]])
-    return K.expand(batch, 3, 3).to(device), T.expand(batch, 4, 4).to(device)
-
-
-def timed(fn, device: torch.device, repeats: int) -> float:
-    """Median wall time in ms (synchronised on CUDA)."""
-    fn()
-    samples = []
-    for _ in range(repeats):
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        start = time.perf_counter()
-        fn()
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        samples.append((time.perf_counter() - start) * 1e3)
-    return statistics.median(samples)
 
 
 def numpy_zbuffer(pts: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> list[np.ndarray]:
@@ -128,14 +92,14 @@ def bench_batch(batch: int, device: torch.device, repeats: int, record) -> None:
     K, T = camera(batch, device)
     in_view = int((depth_map(pts, K, T, (H, W)) > 0).sum()) // batch
     note = f"{pts.shape[1]} pts, {in_view} px hit/frame"
-    ours = timed(lambda: depth_map(pts, K, T, (H, W)), device, repeats)
+    ours = timed_ms(lambda: depth_map(pts, K, T, (H, W)), device, repeats)
     if device.type == "cpu":
         record(
             "depth_map",
             batch,
             ours,
             "numpy minimum.at",
-            timed(lambda: numpy_zbuffer(pts, K, T), device, repeats),
+            timed_ms(lambda: numpy_zbuffer(pts, K, T), device, repeats),
             note,
         )
     record(
@@ -143,15 +107,15 @@ def bench_batch(batch: int, device: torch.device, repeats: int, record) -> None:
         batch,
         ours,
         "torch compact+scatter",
-        timed(lambda: naive_torch_zbuffer(pts, K, T), device, repeats),
+        timed_ms(lambda: naive_torch_zbuffer(pts, K, T), device, repeats),
         note,
     )
     record(
         "transform_points",
         batch,
-        timed(lambda: transform_points(T, pts), device, repeats),
+        timed_ms(lambda: transform_points(T, pts), device, repeats),
         "kornia transform_points",
-        timed(lambda: kornia_transform_points(T, pts), device, repeats),
+        timed_ms(lambda: kornia_transform_points(T, pts), device, repeats),
     )
     leaf = pts.clone().requires_grad_()
 
@@ -162,11 +126,11 @@ def bench_batch(batch: int, device: torch.device, repeats: int, record) -> None:
     def baseline_splat():
         autograd_splat(leaf, K, T).sum().backward()
 
-    base = timed(baseline_splat, device, repeats)
+    base = timed_ms(baseline_splat, device, repeats)
     record(
         "soft_depth_map fwd+bwd 2x2",
         batch,
-        timed(lambda: ours_splat(2), device, repeats),
+        timed_ms(lambda: ours_splat(2), device, repeats),
         "autograd index_add 2x2",
         base,
         note,
@@ -174,7 +138,7 @@ def bench_batch(batch: int, device: torch.device, repeats: int, record) -> None:
     record(
         "soft_depth_map fwd+bwd 4x4",
         batch,
-        timed(lambda: ours_splat(4), device, repeats),
+        timed_ms(lambda: ours_splat(4), device, repeats),
         "autograd index_add 2x2",
         base,
         note,
@@ -217,9 +181,9 @@ def main() -> None:
     record(
         "chamfer 20k x 20k fwd+bwd",
         1,
-        timed(lambda: chamfer("auto"), device, args.repeats),
+        timed_ms(lambda: chamfer("auto"), device, args.repeats),
         "chunked cdist",
-        timed(lambda: chamfer("cdist"), device, repeats),
+        timed_ms(lambda: chamfer("cdist"), device, repeats),
         "auto = KD-tree on CPU, cdist on GPU",
     )
 

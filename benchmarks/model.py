@@ -13,11 +13,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import statistics
-import time
 
 import torch
+from _common import camera, kitti_like_scan, timed_ms
 
 from kcalib import CalibDNN
 from kcalib.data import CalibrationDataset, Frame, collate_calibration
@@ -26,33 +24,15 @@ from kcalib.train import preset
 
 
 def kitti_like_frame(size: tuple[int, int] = (375, 1242)) -> Frame:
-    g = torch.Generator().manual_seed(0)
-    elevation = torch.deg2rad(torch.linspace(2.0, -24.8, 64))
-    azimuth = torch.linspace(-math.pi, math.pi, 1875)
-    el, az = torch.meshgrid(elevation, azimuth, indexing="ij")
-    rng = (1.73 / torch.clamp(-torch.sin(el), min=0.03)).clamp(max=60.0) * (
-        0.6 + 0.4 * torch.rand(el.shape, generator=g)
-    )
-    pts = torch.stack(
-        [rng * el.cos() * az.cos(), rng * el.cos() * az.sin(), rng * el.sin(), torch.rand(el.shape, generator=g)], -1
-    )
-    K = torch.tensor([[721.5377, 0.0, 609.5593], [0.0, 721.5377, 172.854], [0.0, 0.0, 1.0]])
-    T = torch.tensor([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, -0.08], [1.0, 0.0, 0.0, -0.27], [0.0, 0.0, 0.0, 1.0]])
-    return Frame(torch.rand(3, *size, generator=g), pts.reshape(-1, 4), K, T, "kitti-like")
+    pts = kitti_like_scan(1, torch.device("cpu"))[0]
+    intensity = torch.rand(len(pts), 1, generator=torch.Generator().manual_seed(1))
+    K, T = camera(1, torch.device("cpu"))
+    image = torch.rand(3, *size, generator=torch.Generator().manual_seed(2))
+    return Frame(image, torch.cat([pts, intensity], 1), K[0].clone(), T[0].clone(), "kitti-like")
 
 
-def timed(fn, device: torch.device, repeats: int) -> float:
-    fn()
-    samples = []
-    for _ in range(repeats):
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        start = time.perf_counter()
-        fn()
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        samples.append(time.perf_counter() - start)
-    return statistics.median(samples)
+def seconds(fn, device: torch.device, repeats: int) -> float:
+    return timed_ms(fn, device, repeats) / 1e3
 
 
 def main() -> None:
@@ -68,10 +48,10 @@ def main() -> None:
     for name in ("paper", "cpu-small"):
         config = preset(name)
         model = CalibDNN(config.model).to(device).eval()
-        latency = timed(lambda m=model: m.calibrate(image, pts, K, T), device, args.repeats)
+        latency = seconds(lambda m=model: m.calibrate(image, pts, K, T), device, args.repeats)
         net_image, net_depth = model.prepare_inputs(image[None], pts[None], K[None], T[None])
         with torch.no_grad():
-            bare = timed(lambda m=model, x=net_image, d=net_depth: m(x, d), device, args.repeats)
+            bare = seconds(lambda m=model, x=net_image, d=net_depth: m(x, d), device, args.repeats)
         rows.append({"config": name, "op": "calibrate() 1242x375 B=1", "seconds": latency, "baseline": "bare forward",
                      "baseline_seconds": bare, "ratio": latency / bare})  # fmt: skip
 
@@ -95,8 +75,8 @@ def main() -> None:
         def load(d=dataset, n=batch_size):
             collate_calibration([d[i] for i in range(n)])
 
-        step_s = timed(step, device, max(2, args.repeats // 2))
-        load_s = timed(load, torch.device("cpu"), max(2, args.repeats // 2))
+        step_s = seconds(step, device, max(2, args.repeats // 2))
+        load_s = seconds(load, torch.device("cpu"), max(2, args.repeats // 2))
         rows.append({"config": name, "op": f"train step B={batch_size}", "seconds": step_s, "baseline": "data loading",
                      "baseline_seconds": load_s, "ratio": step_s / load_s,
                      "samples_per_s": batch_size / step_s})  # fmt: skip
