@@ -184,12 +184,11 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     refined = None
     if args.refine:
         from kcalib.data import Frame
-        from kcalib.refine import refine
+        from kcalib.refine import calibrate_and_refine
 
-        # The frames share one extrinsic: refine it over all of them, from the network's estimate on the first.
+        # The frames share one extrinsic: refine it over all of them, from the network's best per-frame estimate.
         frames = [Frame(read_image(i), read_scan(p), K, T_init, name=i.stem) for i, p in pairs]
-        start = model.calibrate(frames[0].image, frames[0].points, K, T_init)
-        result = refine(frames, start, objective=args.refine, steps_per_scale=args.refine_steps)
+        result = calibrate_and_refine(model, frames, T_init, objective=args.refine, steps_per_scale=args.refine_steps)
         _print_refinement(result)
         refined = result.T_cam_lidar
     for img_file, scan_file in pairs:
@@ -215,7 +214,7 @@ def _print_refinement(result) -> None:
 def _cmd_refine(args: argparse.Namespace) -> int:
     from kcalib.data import KittiObjectFrames, read_extrinsic, write_calibration
     from kcalib.data.folder import FolderFrames
-    from kcalib.refine import refine
+    from kcalib.refine import calibrate_and_refine, refine
 
     root = Path(args.data)
     if not root.exists():
@@ -223,10 +222,12 @@ def _cmd_refine(args: argparse.Namespace) -> int:
     source = KittiObjectFrames(root, ids=args.ids) if (root / "velodyne").is_dir() else FolderFrames(root)
     frames = [source[i] for i in range(len(source))]
     T_init = read_extrinsic(args.init) if args.init else frames[0].T_cam_lidar
+    kwargs = {"objective": args.objective, "restarts": args.restarts, "steps_per_scale": args.steps}
     if args.model:
         model, _ = _load_model(args.model)
-        T_init = model.calibrate(frames[0].image, frames[0].points, frames[0].K, T_init)
-    result = refine(frames, T_init, objective=args.objective, restarts=args.restarts, steps_per_scale=args.steps)
+        result = calibrate_and_refine(model, frames, T_init, **kwargs)
+    else:
+        result = refine(frames, T_init, **kwargs)
     _print_refinement(result)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -382,7 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="a KITTI object split or a folder (see kcalib.data.FolderFrames)")
     p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all)")
     p.add_argument("--init", help="initial T_cam_lidar (JSON/YAML/KITTI txt); default: the data's calibration")
-    p.add_argument("--model", help="run this CalibDNN on the first frame before refining")
+    p.add_argument("--model", help="run this CalibDNN on every frame first and refine from its best estimate")
     p.add_argument("--objective", default="nmi", choices=["nmi", "edges", "soft_edges"])
     p.add_argument("--restarts", type=int, default=2, help="extra perturbed starts (their spread is reported)")
     p.add_argument("--steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")

@@ -2,12 +2,13 @@
 
 from kcalib.refine.evaluate import RefineReport, evaluate_refinement, group_by_calibration
 from kcalib.refine.objectives import OBJECTIVES, lidar_edge_points, prepare_frame, score
-from kcalib.refine.refine import RefineResult, refine, score_frames
+from kcalib.refine.refine import RefineResult, calibrate_and_refine, refine, score_frames
 
 __all__ = [
     "OBJECTIVES",
     "RefineReport",
     "RefineResult",
+    "calibrate_and_refine",
     "evaluate_refinement",
     "group_by_calibration",
     "lidar_edge_points",

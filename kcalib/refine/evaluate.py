@@ -77,7 +77,7 @@ def evaluate_refinement(
         rows["initial"].append(pose_errors(T_init[None], T_gt[None]))
         start = T_init
         if initializer is not None:
-            estimates = [initializer(f, T_init) for f in frames]
+            estimates = [initializer(p.frame, T_init) for p in prepared]
             rows["network"].append(pose_errors(torch.stack(estimates), T_gt.expand(len(frames), 4, 4)))
             objective = str(refine_kwargs.get("objective", "nmi"))
             start = max(estimates, key=lambda T: score_frames(prepared, T, objective))

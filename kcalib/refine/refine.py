@@ -170,3 +170,25 @@ def refine(
         curvature = _curvature(objs, best_T, objective, scales[-1])
     return RefineResult(best_T.to(T_init.dtype), best_score, initial, curvature, spread_deg, spread_m,
                         time.perf_counter() - start, history)  # fmt: skip
+
+
+def calibrate_and_refine(
+    model: object, frames: Sequence[Frame], T_init: torch.Tensor, **refine_kwargs: object
+) -> RefineResult:
+    """Run a network on every frame, then :func:`refine` over all ``frames`` (which share the extrinsic).
+
+    The network (a :class:`kcalib.CalibDNN` or :class:`kcalib.Cascade`, anything with ``calibrate``) runs on every
+    frame; refinement starts from the per-frame estimate with the best objective, which is robust to the network
+    failing on some frames.
+
+    Args:
+        model: object with ``calibrate(image, points, K, T_init) -> T_cam_lidar``.
+        frames: frames of one rig (their own ``T_cam_lidar`` is ignored).
+        T_init: ``(4, 4)`` initial extrinsic (LiDAR -> camera).
+        refine_kwargs: passed to :func:`refine` (``objective``, ``restarts``, ...).
+    """
+    objs = _prepared(frames)
+    estimates = [model.calibrate(o.frame.image, o.frame.points, o.frame.K, T_init) for o in objs]  # type: ignore[attr-defined]
+    objective = str(refine_kwargs.get("objective", "nmi"))
+    start = max(estimates, key=lambda T: score_frames(objs, T, objective))
+    return refine(objs, start, **refine_kwargs)  # type: ignore[arg-type]

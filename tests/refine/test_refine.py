@@ -87,3 +87,21 @@ def test_refine_bad_inputs(frame):
         refine([], frame.T_cam_lidar)
     with pytest.raises(ValueError, match="T_init"):
         refine([frame], torch.eye(4) * 2)
+
+
+def test_calibrate_and_refine_starts_from_the_best_network_estimate(frame):
+    from kcalib.refine import calibrate_and_refine
+
+    class FixedModel:
+        """Stands in for a network: returns a good estimate for frame 0 and a bad one for frame 1."""
+
+        def __init__(self, outputs):
+            self.outputs = iter(outputs)
+
+        def calibrate(self, image, points, K, T_init):
+            return next(self.outputs)
+
+    good, bad = perturbed(frame.T_cam_lidar, 0.5, 0.0), perturbed(frame.T_cam_lidar, 6.0, 0.0)
+    result = calibrate_and_refine(FixedModel([bad, good]), [frame, frame], frame.T_cam_lidar, steps_per_scale=3,
+                                  scales=(4.0,))  # fmt: skip
+    assert float(pose_errors(result.T_cam_lidar[None], frame.T_cam_lidar[None]).angle) < 1.0
