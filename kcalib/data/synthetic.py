@@ -1,7 +1,8 @@
 """A procedural street-scene simulator: a camera image and an HDL-64E-like scan of the same ray-cast scene.
 
 The scene (LiDAR frame: x forward, y left, z up, LiDAR at the origin) is a road with lane markings between raised
-sidewalks, building facades with windows along both sides, parked cars (a body box and a cabin box) and poles. The
+sidewalks, building facades with windows along both sides, parked cars (a body box and a cabin box), poles and
+trees (a trunk and a spherical crown). The
 camera image and the LiDAR scan are cast against the same primitives, so image edges fall where the depth jumps,
 as in real data. Textures come from scikit-image's bundled images (brick, grass, gravel) and procedural patterns;
 shading is Lambertian with an ambient term. Every scene varies its layout and its rig: LiDAR height, camera lever
@@ -48,10 +49,13 @@ def _texture(name: str) -> torch.Tensor:
     return torch.from_numpy(getattr(skdata, name)().astype(np.float32) / 255.0)
 
 
-class _Scene:
-    """Axis-aligned boxes and vertical cylinders over a ground plane, with per-primitive materials."""
+POLE, TRUNK, CROWN = 4, 5, 6  # materials of cylinders and spheres (boxes: 1 facade, 2 sidewalk, 3 car)
 
-    def __init__(self, rng: np.random.Generator, height: float) -> None:
+
+class _Scene:
+    """Axis-aligned boxes, vertical cylinders and spheres over a ground plane, with per-primitive materials."""
+
+    def __init__(self, rng: np.random.Generator, height: float, device: torch.device) -> None:
         self.ground_z = -height
         half_road = rng.uniform(3.5, 6.0)
         sidewalk = rng.uniform(2.0, 4.0)
@@ -77,79 +81,97 @@ class _Scene:
             boxes.append((x + 0.8, y - width / 2 + 0.1, self.ground_z + 0.95, x + length - 1.0, y + width / 2 - 0.1,
                           self.ground_z + 1.45))  # fmt: skip
             colors += [3, 3]
-        self.boxes = torch.tensor(boxes, dtype=torch.float64)
-        self.box_material = torch.tensor(colors)
-        self.box_tint = torch.from_numpy(rng.uniform(0.3, 1.0, size=(len(boxes), 3)))
-        poles = [(rng.uniform(2.0, 60.0), rng.choice([-1.0, 1.0]) * (half_road + 0.5), rng.uniform(0.08, 0.15))
-                 for _ in range(rng.integers(2, 7))]  # fmt: skip
-        self.poles = torch.tensor(poles, dtype=torch.float64)  # (x, y, radius), 7 m tall
-        self.pole_top = self.ground_z + 7.0
-        self.textures = {name: _texture(name) for name in ("brick", "grass", "gravel")}
-        self.sun = torch.tensor([0.4, 0.3, 0.85], dtype=torch.float64)
+        self.boxes = boxes
+        self.box_material = torch.tensor(colors, device=device)
+        self.box_tint = torch.from_numpy(rng.uniform(0.3, 1.0, size=(len(boxes), 3))).float().to(device)
+        # Vertical cylinders (x, y, radius, top z, material): poles by the kerb and tree trunks on the sidewalk.
+        self.cylinders = [(rng.uniform(2.0, 60.0), rng.choice([-1.0, 1.0]) * (half_road + 0.5), rng.uniform(0.08, 0.15),
+                           self.ground_z + 7.0, POLE) for _ in range(rng.integers(2, 7))]  # fmt: skip
+        self.spheres = []  # (x, y, z, radius): tree crowns
+        for _ in range(rng.integers(2, 8)):
+            x, side = rng.uniform(3.0, 70.0), rng.choice([-1.0, 1.0])
+            y, trunk = side * (half_road + rng.uniform(0.8, sidewalk)), rng.uniform(2.0, 3.5)
+            crown = rng.uniform(1.2, 2.5)
+            self.cylinders.append((x, y, rng.uniform(0.12, 0.25), self.ground_z + trunk + crown * 0.5, TRUNK))
+            self.spheres.append((x, y, self.ground_z + trunk + crown * 0.7, crown))
+        self.textures = {name: _texture(name).to(device) for name in ("brick", "grass", "gravel")}
+        self.sun = torch.tensor([0.4, 0.3, 0.85], device=device)
         self.sun = self.sun / self.sun.norm()
+        self.device = device
 
     def cast(self, origin: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Nearest hit of rays ``origin (3,) + t dirs (R, 3)``: ``(t (R,), primitive (R,), normal (R, 3))``.
 
-        ``t`` is ``inf`` for a miss; primitive ``-1`` is the ground, ``0..nb-1`` boxes, ``nb..`` poles.
+        ``t`` is ``inf`` for a miss; primitive ``-1`` is the ground, then boxes, cylinders and spheres in order.
         """
         # One primitive at a time with a running nearest hit: (R,) temporaries instead of (R, primitives, 3) ones.
+        o = [float(v) for v in origin]
+        n_rays = len(dirs)
+        best_t = torch.where(dirs[:, 2] < -1e-9, (self.ground_z - o[2]) / dirs[:, 2], math.inf)
+        best = torch.full((n_rays,), -1, dtype=torch.int64, device=dirs.device)
+
+        def keep_closer(t_hit: torch.Tensor, hit: torch.Tensor, index: int) -> None:
+            nonlocal best_t, best
+            closer = hit & (t_hit < best_t)
+            best_t = torch.where(closer, t_hit, best_t)
+            best = torch.where(closer, index, best)
+
         inv = 1.0 / torch.where(dirs.abs() < 1e-9, torch.full_like(dirs, 1e-9), dirs)
         inv_axes = [inv[:, k].contiguous() for k in range(3)]  # per-axis columns: elementwise ops, no reductions
-        best_box_t = torch.full((len(dirs),), math.inf, dtype=dirs.dtype)
-        best_box = torch.zeros(len(dirs), dtype=torch.int64)
-        for i, box in enumerate(self.boxes.tolist()):
+        for i, box in enumerate(self.boxes):
             t_near, t_far = None, None
             for k in range(3):
-                t_lo = (box[k] - float(origin[k])) * inv_axes[k]
-                t_hi = (box[k + 3] - float(origin[k])) * inv_axes[k]
+                t_lo, t_hi = (box[k] - o[k]) * inv_axes[k], (box[k + 3] - o[k]) * inv_axes[k]
                 lo, hi = torch.minimum(t_lo, t_hi), torch.maximum(t_lo, t_hi)
                 t_near = lo if t_near is None else torch.maximum(t_near, lo)
                 t_far = hi if t_far is None else torch.minimum(t_far, hi)
-            closer = (t_far >= t_near) & (t_far > 1e-4) & (t_near < best_box_t)
-            best_box_t = torch.where(closer, t_near.clamp_min(1e-4), best_box_t)
-            best_box = torch.where(closer, i, best_box)
+            keep_closer(t_near.clamp_min(1e-4), (t_far >= t_near) & (t_far > 1e-4), i)
 
-        best_pole_t = torch.full((len(dirs),), math.inf, dtype=dirs.dtype)
-        best_pole = torch.zeros(len(dirs), dtype=torch.int64)
         a = (dirs[:, :2] * dirs[:, :2]).sum(1).clamp_min(1e-12)
-        for i, (px, py, radius) in enumerate(self.poles.tolist()):
-            ox, oy = float(origin[0]) - px, float(origin[1]) - py
+        first = len(self.boxes)
+        for i, (px, py, radius, top, _) in enumerate(self.cylinders):
+            ox, oy = o[0] - px, o[1] - py
             b = 2.0 * (ox * dirs[:, 0] + oy * dirs[:, 1])
             disc = b * b - 4 * a * (ox * ox + oy * oy - radius * radius)
-            t_pole = (-b - disc.clamp_min(0).sqrt()) / (2 * a)
-            z_hit = origin[2] + t_pole * dirs[:, 2]
-            closer = (disc > 0) & (t_pole > 1e-4) & (z_hit < self.pole_top) & (z_hit > self.ground_z)
-            closer &= t_pole < best_pole_t
-            best_pole_t = torch.where(closer, t_pole, best_pole_t)
-            best_pole = torch.where(closer, i, best_pole)
+            t_hit = (-b - disc.clamp_min(0).sqrt()) / (2 * a)
+            z_hit = o[2] + t_hit * dirs[:, 2]
+            keep_closer(t_hit, (disc > 0) & (t_hit > 1e-4) & (z_hit < top) & (z_hit > self.ground_z), first + i)
 
-        t_ground = torch.where(dirs[:, 2] < -1e-9, (self.ground_z - origin[2]) / dirs[:, 2], math.inf)
-        t = torch.stack([t_ground, best_box_t, best_pole_t], dim=1)
-        t_min, kind = t.min(dim=1)
-        primitive = torch.where(kind == 0, -1, torch.where(kind == 1, best_box, len(self.boxes) + best_pole))
+        first += len(self.cylinders)
+        for i, (cx, cy, cz, radius) in enumerate(self.spheres):
+            oc = (o[0] - cx, o[1] - cy, o[2] - cz)
+            b = oc[0] * dirs[:, 0] + oc[1] * dirs[:, 1] + oc[2] * dirs[:, 2]
+            disc = b * b - (oc[0] ** 2 + oc[1] ** 2 + oc[2] ** 2 - radius * radius)
+            t_hit = -b - disc.clamp_min(0).sqrt()
+            keep_closer(t_hit, (disc > 0) & (t_hit > 1e-4), first + i)
 
-        point = origin + t_min.clamp(max=1e6)[:, None] * dirs
+        point = origin + best_t.clamp(max=1e6)[:, None] * dirs
         normal = torch.zeros_like(dirs)
         normal[:, 2] = 1.0
-        is_box = kind == 1
+        boxes = torch.tensor(self.boxes, dtype=dirs.dtype, device=dirs.device).view(-1, 6)
+        is_box = (best >= 0) & (best < len(self.boxes))
         if is_box.any():
-            box = self.boxes[best_box[is_box]].to(dirs.dtype)
-            p = point[is_box]
-            dist = torch.cat([(p - box[:, :3]).abs(), (p - box[:, 3:]).abs()], dim=1)
-            face = dist.argmin(dim=1)
+            box, p = boxes[best[is_box]], point[is_box]
+            face = torch.cat([(p - box[:, :3]).abs(), (p - box[:, 3:]).abs()], dim=1).argmin(dim=1)
             n = torch.zeros_like(p)
-            n[torch.arange(len(p)), face % 3] = torch.where(face < 3, -1.0, 1.0).to(p.dtype)
+            n[torch.arange(len(p), device=p.device), face % 3] = torch.where(face < 3, -1.0, 1.0).to(p.dtype)
             normal[is_box] = n
-        is_pole = kind == 2
-        if is_pole.any():
-            axis = self.poles[best_pole[is_pole], :2].to(dirs.dtype)
-            radial = point[is_pole, :2] - axis
-            normal[is_pole] = torch.cat([radial / radial.norm(dim=1, keepdim=True), torch.zeros_like(radial[:, :1])], 1)
-        return t_min, primitive, normal
+        is_cylinder = (best >= len(self.boxes)) & (best < first)
+        if is_cylinder.any():
+            axes = torch.tensor([c[:2] for c in self.cylinders], dtype=dirs.dtype, device=dirs.device)
+            radial = point[is_cylinder, :2] - axes[best[is_cylinder] - len(self.boxes)]
+            normal[is_cylinder] = torch.cat(
+                [radial / radial.norm(dim=1, keepdim=True), torch.zeros_like(radial[:, :1])], 1
+            )
+        is_sphere = best >= first
+        if is_sphere.any():
+            centres = torch.tensor([c[:3] for c in self.spheres], dtype=dirs.dtype, device=dirs.device)
+            radial = point[is_sphere] - centres[best[is_sphere] - first]
+            normal[is_sphere] = radial / radial.norm(dim=1, keepdim=True)
+        return best_t, best, normal
 
     def albedo(self, point: torch.Tensor, primitive: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
-        """RGB albedo ``(R, 3)`` of hit points: textured road, sidewalk, facades, cars and poles."""
+        """RGB albedo ``(R, 3)`` of hit points: textured road, sidewalk, facades, cars, poles and trees."""
 
         def sample(name: str, s: torch.Tensor, t: torch.Tensor, scale: float) -> torch.Tensor:
             tex = self.textures[name]
@@ -184,8 +206,16 @@ class _Scene:
         out[sidewalk] = (0.45 + 0.3 * sample("gravel", x, y, 80.0))[sidewalk, None].expand(-1, 3)
         car = is_box & (material == 3)
         out[car] = (tint.to(out.dtype) * torch.where(normal[:, 2] > 0.5, 0.9, 0.6)[:, None])[car]
-        pole = primitive >= n_boxes
-        out[pole] = 0.35
+        n_cylinders = len(self.cylinders)
+        cylinder_material = torch.tensor([c[4] for c in self.cylinders] or [POLE], device=point.device)
+        is_cylinder = (primitive >= n_boxes) & (primitive < n_boxes + n_cylinders)
+        kind = cylinder_material[(primitive - n_boxes).clamp(0, max(n_cylinders - 1, 0))]
+        out[is_cylinder & (kind == POLE)] = 0.35
+        trunk = is_cylinder & (kind == TRUNK)
+        out[trunk] = torch.tensor([0.35, 0.25, 0.15], dtype=out.dtype, device=out.device)
+        crown = primitive >= n_boxes + n_cylinders
+        leaves = 0.2 + 0.3 * sample("grass", x + z, y - z, 25.0)
+        out[crown] = torch.stack([leaves * 0.5, leaves, leaves * 0.35], 1)[crown]
         return out
 
     def shade(self, point: torch.Tensor, primitive: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
@@ -204,8 +234,10 @@ class SyntheticFrames(Sequence[Frame]):
         length: number of frames.
         seed: seed of frame 0.
         config: camera, LiDAR and rig settings.
+        device: where the ray casting runs (float32; a GPU when given one). Frames are returned on the CPU, like
+            the loaders'. The random draws are made on the CPU, so a seed gives the same scene on every device.
 
-    Ray casting runs on the CPU in float32 (``benchmarks/simulator.py`` times it).
+    ``benchmarks/simulator.py`` times it.
 
     Example:
         >>> frames = SyntheticFrames(2, config=SimulatorConfig(image_size=(60, 200), focal=120.0, beams=16))
@@ -214,10 +246,13 @@ class SyntheticFrames(Sequence[Frame]):
         (torch.Size([3, 60, 200]), 4)
     """
 
-    def __init__(self, length: int, seed: int = 0, config: SimulatorConfig | None = None) -> None:
+    def __init__(
+        self, length: int, seed: int = 0, config: SimulatorConfig | None = None, device: str | torch.device = "cpu"
+    ) -> None:
         if length < 0:
             raise ValueError(f"length must be >= 0, got {length}")
         self.length, self.seed, self.config = length, seed, config or SimulatorConfig()
+        self.device = torch.device(device)
 
     def __len__(self) -> int:
         return self.length
@@ -228,7 +263,8 @@ class SyntheticFrames(Sequence[Frame]):
         cfg, seed = self.config, self.seed + index
         rng = np.random.default_rng(seed)
         height, width = cfg.image_size
-        scene = _Scene(rng, rng.uniform(*cfg.lidar_height))
+        device = self.device
+        scene = _Scene(rng, rng.uniform(*cfg.lidar_height), device)
         mount = vec_to_transform(
             torch.from_numpy(np.radians(rng.uniform(-cfg.mount_rot_deg, cfg.mount_rot_deg, 3))),
             torch.from_numpy(rng.uniform(-cfg.lever_arm_m, cfg.lever_arm_m, 3)),
@@ -244,25 +280,27 @@ class SyntheticFrames(Sequence[Frame]):
                                     indexing="ij")  # fmt: skip
         rays_cam = torch.stack([(cols - K[0, 2]) / focal, (rows - K[1, 2]) / focal, torch.ones_like(cols)], -1)
         dirs = rays_cam.reshape(-1, 3) @ T_lidar_cam[:3, :3].T
-        dirs = (dirs / dirs.norm(dim=1, keepdim=True)).float()
-        origin = T_lidar_cam[:3, 3].float()
+        dirs = (dirs / dirs.norm(dim=1, keepdim=True)).float().to(device)
+        origin = T_lidar_cam[:3, 3].float().to(device)
         t, prim, normal = scene.cast(origin, dirs)
-        sky = torch.tensor([0.55, 0.7, 0.9]).expand(len(dirs), 3)
+        sky = torch.tensor([0.55, 0.7, 0.9], device=device).expand(len(dirs), 3)
         point = origin + t.clamp(max=1e6)[:, None] * dirs
         rgb = torch.where(torch.isinf(t)[:, None], sky, scene.shade(point, prim, normal))
-        noise = torch.from_numpy(rng.normal(0.0, 0.01, size=rgb.shape).astype(np.float32))
-        image = (rgb + noise).clamp(0, 1).reshape(height, width, 3).permute(2, 0, 1).float()
+        noise = torch.from_numpy(rng.normal(0.0, 0.01, size=tuple(rgb.shape)).astype(np.float32)).to(device)
+        image = (rgb + noise).clamp(0, 1).reshape(height, width, 3).permute(2, 0, 1).float().cpu()
 
         # The spinning LiDAR at the origin of its own frame.
         elevation = torch.deg2rad(torch.linspace(*cfg.elevation_deg, cfg.beams, dtype=torch.float64))
         azimuth = torch.deg2rad(torch.arange(-180.0, 180.0, cfg.azimuth_step_deg, dtype=torch.float64))
         el, az = torch.meshgrid(elevation, azimuth, indexing="ij")
-        beams = torch.stack([el.cos() * az.cos(), el.cos() * az.sin(), el.sin()], -1).reshape(-1, 3).float()
-        t, prim, normal = scene.cast(torch.zeros(3), beams)
-        keep = torch.isfinite(t) & (t < cfg.max_range) & torch.from_numpy(rng.random(len(t)) >= cfg.dropout)
-        rng_m = t[keep] + torch.from_numpy(rng.normal(0.0, cfg.range_noise_m, size=int(keep.sum())).astype(np.float32))
+        beams = torch.stack([el.cos() * az.cos(), el.cos() * az.sin(), el.sin()], -1).reshape(-1, 3).float().to(device)
+        t, prim, normal = scene.cast(torch.zeros(3, device=device), beams)
+        returned = torch.from_numpy(rng.random(len(t)) >= cfg.dropout).to(device)
+        keep = torch.isfinite(t) & (t < cfg.max_range) & returned
+        noise_m = rng.normal(0.0, cfg.range_noise_m, size=int(keep.sum())).astype(np.float32)
+        rng_m = t[keep] + torch.from_numpy(noise_m).to(device)
         xyz = beams[keep] * rng_m[:, None]
         albedo = scene.albedo(xyz, prim[keep], normal[keep]).mean(1)
         intensity = (albedo * (normal[keep] * -beams[keep]).sum(1).abs()).clamp(0, 1)
-        points = torch.cat([xyz, intensity[:, None]], dim=1).float()
+        points = torch.cat([xyz, intensity[:, None]], dim=1).float().cpu()
         return Frame(image, points, K.float(), T_cam_lidar.float(), name=f"synthetic/{seed}")

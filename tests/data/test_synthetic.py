@@ -50,12 +50,13 @@ def test_points_project_into_the_image(frames):
 
 
 def test_image_edges_line_up_with_depth_jumps_at_the_truth(frames):
-    frame = frames[2]
-    truth = edge_distance(frame, frame.T_cam_lidar)
+    # Summed over frames, as for real data: a single frame's edge score is unreliable (textured tree crowns give
+    # edges everywhere; scene 12 alone prefers two of these perturbations to the truth).
+    truth = sum(edge_distance(frames[i], frames[i].T_cam_lidar) for i in range(3))
     g = torch.Generator().manual_seed(0)
     for _ in range(4):
-        r = (torch.rand(3, generator=g) * 2 - 1) * np.radians(5.0)
-        assert edge_distance(frame, vec_to_transform(r, torch.zeros(3)) @ frame.T_cam_lidar) > truth
+        dT = vec_to_transform((torch.rand(3, generator=g) * 2 - 1) * np.radians(5.0), torch.zeros(3))
+        assert sum(edge_distance(frames[i], dT @ frames[i].T_cam_lidar) for i in range(3)) > truth
 
 
 def test_simulated_frames_feed_the_dataset(frames):
