@@ -99,10 +99,21 @@ class _Scene:
         self.sun = self.sun / self.sun.norm()
         self.device = device
 
-    def cast(self, origin: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def bounds(self) -> list[tuple[float, ...]]:
+        """Axis-aligned bounds ``(xmin, ymin, zmin, xmax, ymax, zmax)`` of every primitive, in ``cast``'s order."""
+        out = list(self.boxes)
+        out += [(x - r, y - r, self.ground_z, x + r, y + r, top) for x, y, r, top, _ in self.cylinders]
+        out += [(x - r, y - r, z - r, x + r, y + r, z + r) for x, y, z, r in self.spheres]
+        return out
+
+    def cast(
+        self, origin: torch.Tensor, dirs: torch.Tensor, candidates: list[torch.Tensor | None] | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Nearest hit of rays ``origin (3,) + t dirs (R, 3)``: ``(t (R,), primitive (R,), normal (R, 3))``.
 
         ``t`` is ``inf`` for a miss; primitive ``-1`` is the ground, then boxes, cylinders and spheres in order.
+        ``candidates[i]``, when given, holds the indices of the only rays that can hit primitive ``i`` (a culling
+        the caller derives from :meth:`bounds`); ``None`` tests every ray.
         """
         # One primitive at a time with a running nearest hit: (R,) temporaries instead of (R, primitives, 3) ones.
         o = [float(v) for v in origin]
@@ -110,40 +121,63 @@ class _Scene:
         best_t = torch.where(dirs[:, 2] < -1e-9, (self.ground_z - o[2]) / dirs[:, 2], math.inf)
         best = torch.full((n_rays,), -1, dtype=torch.int64, device=dirs.device)
 
-        def keep_closer(t_hit: torch.Tensor, hit: torch.Tensor, index: int) -> None:
-            nonlocal best_t, best
-            closer = hit & (t_hit < best_t)
-            best_t = torch.where(closer, t_hit, best_t)
-            best = torch.where(closer, index, best)
-
         inv = 1.0 / torch.where(dirs.abs() < 1e-9, torch.full_like(dirs, 1e-9), dirs)
-        inv_axes = [inv[:, k].contiguous() for k in range(3)]  # per-axis columns: elementwise ops, no reductions
+        columns = [dirs[:, k].contiguous() for k in range(3)] + [inv[:, k].contiguous() for k in range(3)]
+
+        def rays(index: int) -> tuple[torch.Tensor | None, list[torch.Tensor]]:
+            subset = None if candidates is None else candidates[index]
+            if subset is None:
+                return None, columns
+            return subset, [c.index_select(0, subset) for c in columns]
+
+        def keep_closer(subset: torch.Tensor | None, t_hit: torch.Tensor, hit: torch.Tensor, index: int) -> None:
+            nonlocal best_t, best
+            current = best_t if subset is None else best_t.index_select(0, subset)
+            closer = hit & (t_hit < current)
+            if subset is None:
+                best_t = torch.where(closer, t_hit, best_t)
+                best = torch.where(closer, index, best)
+            else:
+                chosen = subset[closer]
+                best_t = best_t.index_copy(0, chosen, t_hit[closer])
+                best = best.index_fill(0, chosen, index)
+
         for i, box in enumerate(self.boxes):
+            subset, (_, _, _, *inv_axes) = rays(i)
+            if subset is not None and subset.numel() == 0:
+                continue
             t_near, t_far = None, None
             for k in range(3):
                 t_lo, t_hi = (box[k] - o[k]) * inv_axes[k], (box[k + 3] - o[k]) * inv_axes[k]
                 lo, hi = torch.minimum(t_lo, t_hi), torch.maximum(t_lo, t_hi)
                 t_near = lo if t_near is None else torch.maximum(t_near, lo)
                 t_far = hi if t_far is None else torch.minimum(t_far, hi)
-            keep_closer(t_near.clamp_min(1e-4), (t_far >= t_near) & (t_far > 1e-4), i)
+            keep_closer(subset, t_near.clamp_min(1e-4), (t_far >= t_near) & (t_far > 1e-4), i)
 
-        a = (dirs[:, :2] * dirs[:, :2]).sum(1).clamp_min(1e-12)
         first = len(self.boxes)
         for i, (px, py, radius, top, _) in enumerate(self.cylinders):
+            subset, (dx, dy, dz, *_) = rays(first + i)
+            if subset is not None and subset.numel() == 0:
+                continue
+            a = (dx * dx + dy * dy).clamp_min(1e-12)
             ox, oy = o[0] - px, o[1] - py
-            b = 2.0 * (ox * dirs[:, 0] + oy * dirs[:, 1])
+            b = 2.0 * (ox * dx + oy * dy)
             disc = b * b - 4 * a * (ox * ox + oy * oy - radius * radius)
             t_hit = (-b - disc.clamp_min(0).sqrt()) / (2 * a)
-            z_hit = o[2] + t_hit * dirs[:, 2]
-            keep_closer(t_hit, (disc > 0) & (t_hit > 1e-4) & (z_hit < top) & (z_hit > self.ground_z), first + i)
+            z_hit = o[2] + t_hit * dz
+            hit = (disc > 0) & (t_hit > 1e-4) & (z_hit < top) & (z_hit > self.ground_z)
+            keep_closer(subset, t_hit, hit, first + i)
 
         first += len(self.cylinders)
         for i, (cx, cy, cz, radius) in enumerate(self.spheres):
+            subset, (dx, dy, dz, *_) = rays(first + i)
+            if subset is not None and subset.numel() == 0:
+                continue
             oc = (o[0] - cx, o[1] - cy, o[2] - cz)
-            b = oc[0] * dirs[:, 0] + oc[1] * dirs[:, 1] + oc[2] * dirs[:, 2]
+            b = oc[0] * dx + oc[1] * dy + oc[2] * dz
             disc = b * b - (oc[0] ** 2 + oc[1] ** 2 + oc[2] ** 2 - radius * radius)
             t_hit = -b - disc.clamp_min(0).sqrt()
-            keep_closer(t_hit, (disc > 0) & (t_hit > 1e-4), first + i)
+            keep_closer(subset, t_hit, (disc > 0) & (t_hit > 1e-4), first + i)
 
         point = origin + best_t.clamp(max=1e6)[:, None] * dirs
         normal = torch.zeros_like(dirs)
@@ -224,6 +258,61 @@ class _Scene:
         return self.albedo(point, primitive, normal) * light[:, None]
 
 
+def _corners(bound: tuple[float, ...]) -> torch.Tensor:
+    ends = (bound[:3], bound[3:])
+    corners = [[ends[i][0], ends[j][1], ends[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)]
+    return torch.tensor(corners, dtype=torch.float64)
+
+
+def _camera_candidates(bounds, T_cam_lidar, K, size, device) -> list[torch.Tensor | None]:
+    """Pixel rays that can hit each primitive: the image rectangle of its projected bounding-box corners.
+
+    Exact for a convex shape whose corners all lie in front of the camera; otherwise every ray is kept.
+    """
+    height, width = size
+    out: list[torch.Tensor | None] = []
+    for bound in bounds:
+        cam = _corners(bound) @ T_cam_lidar[:3, :3].T + T_cam_lidar[:3, 3]
+        if bool((cam[:, 2] <= 0.05).any()):
+            out.append(None)
+            continue
+        uv = cam @ K.T
+        u, v = uv[:, 0] / uv[:, 2], uv[:, 1] / uv[:, 2]
+        c0, c1 = max(int(math.floor(float(u.min()))) - 1, 0), min(int(math.ceil(float(u.max()))) + 2, width)
+        r0, r1 = max(int(math.floor(float(v.min()))) - 1, 0), min(int(math.ceil(float(v.max()))) + 2, height)
+        if c0 >= c1 or r0 >= r1:
+            out.append(torch.zeros(0, dtype=torch.int64, device=device))
+            continue
+        rows = torch.arange(r0, r1, device=device)[:, None] * width
+        out.append((rows + torch.arange(c0, c1, device=device)[None, :]).reshape(-1))
+    return out
+
+
+def _lidar_candidates(bounds, azimuth: torch.Tensor, beams: int, device) -> list[torch.Tensor | None]:
+    """Beam rays that can hit each primitive: the azimuth columns between its corners' azimuths (all rows).
+
+    Exact for a convex shape away from the vertical axis through the LiDAR that spans less than 180 degrees of
+    azimuth; otherwise every ray is kept. ``azimuth`` holds the increasing column azimuths in radians.
+    """
+    columns = len(azimuth)
+    out: list[torch.Tensor | None] = []
+    for bound in bounds:
+        if bound[0] <= 0.0 <= bound[3] and bound[1] <= 0.0 <= bound[4]:
+            out.append(None)
+            continue
+        corners = _corners(bound)
+        angles = torch.atan2(corners[:, 1], corners[:, 0])
+        lo, hi = float(angles.min()), float(angles.max())
+        if hi - lo > math.pi:
+            out.append(None)
+            continue
+        c0 = max(int(torch.searchsorted(azimuth, torch.tensor(lo, dtype=azimuth.dtype))) - 1, 0)
+        c1 = min(int(torch.searchsorted(azimuth, torch.tensor(hi, dtype=azimuth.dtype))) + 1, columns)
+        cols = torch.arange(c0, c1, device=device)
+        out.append((torch.arange(beams, device=device)[:, None] * columns + cols[None, :]).reshape(-1))
+    return out
+
+
 class SyntheticFrames(Sequence[Frame]):
     """Procedural street scenes as :class:`~kcalib.data.frame.Frame` objects, one per index, reproducible per seed.
 
@@ -282,7 +371,9 @@ class SyntheticFrames(Sequence[Frame]):
         dirs = rays_cam.reshape(-1, 3) @ T_lidar_cam[:3, :3].T
         dirs = (dirs / dirs.norm(dim=1, keepdim=True)).float().to(device)
         origin = T_lidar_cam[:3, 3].float().to(device)
-        t, prim, normal = scene.cast(origin, dirs)
+        t, prim, normal = scene.cast(
+            origin, dirs, _camera_candidates(scene.bounds(), T_cam_lidar, K, (height, width), device)
+        )
         sky = torch.tensor([0.55, 0.7, 0.9], device=device).expand(len(dirs), 3)
         point = origin + t.clamp(max=1e6)[:, None] * dirs
         rgb = torch.where(torch.isinf(t)[:, None], sky, scene.shade(point, prim, normal))
@@ -294,7 +385,8 @@ class SyntheticFrames(Sequence[Frame]):
         azimuth = torch.deg2rad(torch.arange(-180.0, 180.0, cfg.azimuth_step_deg, dtype=torch.float64))
         el, az = torch.meshgrid(elevation, azimuth, indexing="ij")
         beams = torch.stack([el.cos() * az.cos(), el.cos() * az.sin(), el.sin()], -1).reshape(-1, 3).float().to(device)
-        t, prim, normal = scene.cast(torch.zeros(3, device=device), beams)
+        lidar_candidates = _lidar_candidates(scene.bounds(), azimuth, cfg.beams, device)
+        t, prim, normal = scene.cast(torch.zeros(3, device=device), beams, lidar_candidates)
         returned = torch.from_numpy(rng.random(len(t)) >= cfg.dropout).to(device)
         keep = torch.isfinite(t) & (t < cfg.max_range) & returned
         noise_m = rng.normal(0.0, cfg.range_noise_m, size=int(keep.sum())).astype(np.float32)

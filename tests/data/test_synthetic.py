@@ -81,3 +81,35 @@ def test_write_kitti_object_roundtrip(frames, tmp_path):
         write_kitti_object([frames[0]], tmp_path / "split")
     write_kitti_object([frames[2]], tmp_path / "split", overwrite=True)
     assert torch.equal(KittiObjectFrames(tmp_path / "split")[0].points, frames[2].points)
+
+
+def test_culling_gives_the_same_hits_as_testing_every_ray():
+    from kcalib.data.synthetic import _camera_candidates, _lidar_candidates, _Scene
+    from kcalib.geometry import invert_transform
+
+    frame = SyntheticFrames(1, seed=3, config=SMALL)[0]
+    scene = _Scene(np.random.default_rng(3), 1.73, torch.device("cpu"))
+    h, w = SMALL.image_size
+    rows, cols = torch.meshgrid(
+        torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij"
+    )
+    K = frame.K.double()
+    rays = torch.stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], torch.ones_like(cols)], -1).reshape(
+        -1, 3
+    )
+    T_lidar_cam = invert_transform(frame.T_cam_lidar.double())
+    dirs = rays @ T_lidar_cam[:3, :3].T
+    dirs = (dirs / dirs.norm(dim=1, keepdim=True)).float()
+    origin = T_lidar_cam[:3, 3].float()
+    culled = scene.cast(origin, dirs, _camera_candidates(scene.bounds(), frame.T_cam_lidar.double(), K, (h, w), "cpu"))
+    full = scene.cast(origin, dirs)
+    assert torch.equal(culled[1], full[1]) and torch.allclose(culled[0], full[0])
+    assert (full[1] >= 0).sum() > 1000  # the camera sees primitives, not only ground and sky
+    azimuth = torch.deg2rad(torch.arange(-180.0, 180.0, SMALL.azimuth_step_deg, dtype=torch.float64))
+    elevation = torch.deg2rad(torch.linspace(*SMALL.elevation_deg, SMALL.beams, dtype=torch.float64))
+    el, az = torch.meshgrid(elevation, azimuth, indexing="ij")
+    beams = torch.stack([el.cos() * az.cos(), el.cos() * az.sin(), el.sin()], -1).reshape(-1, 3).float()
+    culled = scene.cast(torch.zeros(3), beams, _lidar_candidates(scene.bounds(), azimuth, SMALL.beams, "cpu"))
+    full = scene.cast(torch.zeros(3), beams)
+    assert torch.equal(culled[1], full[1]) and torch.allclose(culled[0], full[0])
+    assert (full[1] >= 0).sum() > 1000
