@@ -32,7 +32,10 @@ class CalibDNNConfig:
         head_grid: spatial grid the heads pool to before their fully connected layer. The paper flattens a
             fixed-size map; an adaptive pool to a fixed grid keeps that while allowing any input size.
         dropout: dropout before the fully connected layers (paper: 0.5).
-        max_depth: depth normalisation, the network sees ``depth / max_depth`` (metres).
+        max_depth: depth normalisation for ``depth_encoding="linear"``: the network sees ``depth / max_depth``.
+        depth_encoding: ``"linear"`` (``depth / max_depth``) or ``"inverse"`` (``min(1, near_depth / depth)``, 0 where
+            empty), which weights near structure, where translation errors move points the most.
+        near_depth: metres mapped to 1 by the inverse encoding.
         densify_kernel: max-pool window that makes the semi-sparse depth map (1 disables).
         densify_mode: ``"max"`` (paper) or ``"min"``, see :func:`kcalib.render.densify_depth`.
     """
@@ -44,6 +47,8 @@ class CalibDNNConfig:
     head_grid: tuple[int, int] = (2, 6)
     dropout: float = 0.5
     max_depth: float = 80.0
+    depth_encoding: str = "linear"
+    near_depth: float = 2.0
     densify_kernel: int = 5
     densify_mode: str = "max"
     extra: dict = field(default_factory=dict)
@@ -53,6 +58,8 @@ class CalibDNNConfig:
         self.head_grid = tuple(int(v) for v in self.head_grid)  # type: ignore[assignment]
         if self.width < 1 or self.aggregation_pool < 1 or not 0.0 <= self.dropout < 1.0 or self.max_depth <= 0:
             raise ValueError(f"invalid CalibDNNConfig: {self}")
+        if self.depth_encoding not in ("linear", "inverse") or self.near_depth <= 0:
+            raise ValueError(f'depth_encoding must be "linear" or "inverse" (near_depth > 0), got {self}')
 
 
 class _Head(nn.Module):
@@ -155,9 +162,16 @@ class CalibDNN(nn.Module):
                 f"depth must have shape (B, 1, H, W) matching image {tuple(image.shape)}, got {tuple(depth.shape)}"
             )
         x = self.rgb((image - self.image_mean) / self.image_std)
-        d = self.depth(depth / self.config.max_depth)
+        d = self.depth(self.encode_depth(depth))
         features = self.aggregate(torch.cat([x, d], dim=1))
         return self.rotation_head(features), self.translation_head(features)
+
+    def encode_depth(self, depth: torch.Tensor) -> torch.Tensor:
+        """Encode ``depth (B, 1, H, W)`` in metres as the depth branch sees it (see :class:`CalibDNNConfig`)."""
+        if self.config.depth_encoding == "linear":
+            return depth / self.config.max_depth
+        inverse = self.config.near_depth / depth.clamp_min(1e-3)
+        return torch.where(depth > 0, inverse.clamp_max(1.0), torch.zeros_like(depth))
 
     def prepare_inputs(
         self,

@@ -78,7 +78,14 @@ PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
     # Small enough to train on simulated data on 2 CPU cores in <= 30 minutes.
     "cpu-small": TrainConfig(
-        model=CalibDNNConfig(image_size=(96, 320), width=16, aggregation_pool=1, head_grid=(2, 5), densify_kernel=3),
+        model=CalibDNNConfig(
+            image_size=(96, 320),
+            width=16,
+            aggregation_pool=1,
+            head_grid=(2, 5),
+            densify_kernel=3,
+            depth_encoding="inverse",
+        ),  # fmt: skip
         num_scenes=150,
         val_scenes=10,
         samples_per_epoch=4_000,
