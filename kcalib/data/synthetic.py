@@ -1,8 +1,8 @@
 """A procedural street-scene simulator: a camera image and an HDL-64E-like scan of the same ray-cast scene.
 
 The scene (LiDAR frame: x forward, y left, z up, LiDAR at the origin) is a road with lane markings between raised
-sidewalks, building facades with windows along both sides, parked cars (a body box and a cabin box), poles and
-trees (a trunk and a spherical crown). The
+sidewalks, building facades with windows and doors along both sides, parked cars (a body box and a cabin box),
+poles with signs and trees (a trunk and a spherical crown). The
 camera image and the LiDAR scan are cast against the same primitives, so image edges fall where the depth jumps,
 as in real data. Textures come from scikit-image's bundled images (brick, grass, gravel) and procedural patterns;
 shading is Lambertian with an ambient term. Every scene varies its layout and its rig: LiDAR height, camera lever
@@ -49,7 +49,7 @@ def _texture(name: str) -> torch.Tensor:
     return torch.from_numpy(getattr(skdata, name)().astype(np.float32) / 255.0)
 
 
-POLE, TRUNK, CROWN = 4, 5, 6  # materials of cylinders and spheres (boxes: 1 facade, 2 sidewalk, 3 car)
+POLE, TRUNK, CROWN, SIGN = 4, 5, 6, 7  # materials (boxes: 1 facade, 2 sidewalk, 3 car, 7 sign)
 
 
 class _Scene:
@@ -94,6 +94,14 @@ class _Scene:
             crown = rng.uniform(1.2, 2.5)
             self.cylinders.append((x, y, rng.uniform(0.12, 0.25), self.ground_z + trunk + crown * 0.5, TRUNK))
             self.spheres.append((x, y, self.ground_z + trunk + crown * 0.7, crown))
+        # Signs on about half of the poles: thin boxes facing the road, red or white (drawn last so that adding them
+        # left the rest of each scene unchanged).
+        for x, y, _, top, kind in list(self.cylinders):
+            if kind == POLE and rng.random() < 0.5:
+                self.boxes.append((x - 0.03, y - 0.35, top - 1.2, x + 0.03, y + 0.35, top - 0.5))
+                colour = (0.8, 0.1, 0.1) if rng.random() < 0.5 else (0.9, 0.9, 0.9)
+                self.box_material = torch.cat([self.box_material, torch.tensor([SIGN], device=device)])
+                self.box_tint = torch.cat([self.box_tint, torch.tensor([colour], device=device)])
         self.textures = {name: _texture(name).to(device) for name in ("brick", "grass", "gravel")}
         self.sun = torch.tensor([0.4, 0.3, 0.85], device=device)
         self.sun = self.sun / self.sun.norm()
@@ -235,11 +243,15 @@ class _Scene:
         window = (torch.remainder(along, 3.0) < 1.4) & (torch.remainder(z - self.ground_z, 3.2) > 1.2)
         window &= (z - self.ground_z) > 1.0
         wall = torch.where(window, torch.full_like(brick, 0.08), 0.3 + 0.6 * brick)
+        door = (torch.remainder(along, 12.0) > 5.0) & (torch.remainder(along, 12.0) < 6.3) & (z - self.ground_z < 2.2)
+        wall = torch.where(door, torch.full_like(brick, 0.18), wall)
         out[facade] = (wall[:, None] * (0.5 + 0.5 * tint.to(out.dtype)))[facade]
         sidewalk = is_box & (material == 2)
         out[sidewalk] = (0.45 + 0.3 * sample("gravel", x, y, 80.0))[sidewalk, None].expand(-1, 3)
         car = is_box & (material == 3)
         out[car] = (tint.to(out.dtype) * torch.where(normal[:, 2] > 0.5, 0.9, 0.6)[:, None])[car]
+        sign = is_box & (material == SIGN)
+        out[sign] = tint.to(out.dtype)[sign]
         n_cylinders = len(self.cylinders)
         cylinder_material = torch.tensor([c[4] for c in self.cylinders] or [POLE], device=point.device)
         is_cylinder = (primitive >= n_boxes) & (primitive < n_boxes + n_cylinders)
