@@ -111,7 +111,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _overlay_figure(model, image, pts, K, T_init, T_pred, T_gt, path: Path, force: bool) -> Path:
+def _overlay_figure(image, pts, K, T_init, T_pred, T_gt, path: Path, force: bool) -> Path:
     from kcalib.eval import plot_overlays
     from kcalib.render import depth_map
 
@@ -148,7 +148,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
                         seconds, [frame.name], T_pred[None], T_rand[None])  # fmt: skip
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    figure = _overlay_figure(model, frame.image, frame.points, frame.K, T_init, T_pred, frame.T_cam_lidar,
+    figure = _overlay_figure(frame.image, frame.points, frame.K, T_init, T_pred, frame.T_cam_lidar,
                              out / "demo_overlay.png", args.force)  # fmt: skip
     result = write_calibration(out / "demo_calibration.json", T_pred, overwrite=args.force)
     print(f"kcalib demo: simulated scene {frame.name}, a random +-10 deg / +-0.25 m miscalibration (seed {args.seed}),")
@@ -197,7 +197,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         stem = img_file.stem
         written = [write_calibration(out / f"{stem}_T_cam_lidar{ext}", T_pred, overwrite=args.force)
                    for ext in (".json", ".yaml", ".txt")]  # fmt: skip
-        written.append(_overlay_figure(model, image, pts, K, T_init, T_pred, None, out / f"{stem}_overlay.png",
+        written.append(_overlay_figure(image, pts, K, T_init, T_pred, None, out / f"{stem}_overlay.png",
                                        args.force))  # fmt: skip
         print(f"{stem}: wrote " + ", ".join(str(p) for p in written))
     print(f"model {checkpoint}")
