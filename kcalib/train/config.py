@@ -78,8 +78,8 @@ PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
     # Small enough to train on simulated data on 2 CPU cores in <= 30 minutes.
     "cpu-small": TrainConfig(
-        # depth_encoding="inverse" was tried too (same command otherwise): translation still not learned (24.7 ->
-        # 24.5 cm after 4 epochs) and rotation a little worse (2.53 vs 2.24 deg), so the preset keeps "linear".
+        # depth_encoding="inverse" was tried too (same command otherwise, 24 min): translation still not learned
+        # (24.7 -> 24.4 cm) and rotation worse (2.11 vs 1.65 deg validation angle), so the preset keeps "linear".
         model=CalibDNNConfig(image_size=(96, 320), width=16, aggregation_pool=1, head_grid=(2, 5), densify_kernel=3),
         num_scenes=150,
         val_scenes=10,
