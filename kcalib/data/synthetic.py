@@ -213,7 +213,10 @@ class _Scene:
         return best_t, best, normal
 
     def albedo(self, point: torch.Tensor, primitive: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
-        """RGB albedo ``(R, 3)`` of hit points: textured road, sidewalk, facades, cars, poles and trees."""
+        """RGB albedo ``(R, 3)`` of hit points: textured road, sidewalk, facades, cars, poles and trees.
+
+        Each material is computed on its own points only (index subsets), so texture lookups cost what is visible.
+        """
 
         def sample(name: str, s: torch.Tensor, t: torch.Tensor, scale: float) -> torch.Tensor:
             tex = self.textures[name]
@@ -221,47 +224,52 @@ class _Scene:
             j = ((s * scale).floor().long() % tex.shape[1]).clamp(0, tex.shape[1] - 1)
             return tex[i, j].to(s.dtype)
 
-        out = torch.full((len(point), 3), 0.5, dtype=point.dtype)
-        x, y, z = point.unbind(1)
-        ground = primitive < 0
-        road = ground & (y.abs() <= self.half_road)
-        asphalt = 0.25 + 0.25 * sample("gravel", x, y, 40.0)
-        lane = ((y.abs() - 0.0).abs() < 0.08) & (torch.remainder(x, 6.0) < 3.0)
-        edge = (y.abs() - (self.half_road - 0.3)).abs() < 0.08
-        value = torch.where(lane | edge, torch.full_like(asphalt, 0.9), asphalt)
-        grass = 0.2 + 0.5 * sample("grass", x, y, 60.0)
-        out[ground] = torch.stack([grass * 0.6, grass, grass * 0.4], 1)[ground]
-        out[road] = value[road, None].expand(-1, 3)
-        n_boxes = len(self.boxes)
-        is_box = (primitive >= 0) & (primitive < n_boxes)
-        idx = primitive.clamp(0, n_boxes - 1)
-        material = self.box_material[idx]
-        tint = self.box_tint[idx]
-        facade = is_box & (material == 1)
-        along = torch.where(normal[:, 0].abs() > 0.5, y, x)
-        brick = sample("brick", along, z, 60.0)
-        window = (torch.remainder(along, 3.0) < 1.4) & (torch.remainder(z - self.ground_z, 3.2) > 1.2)
-        window &= (z - self.ground_z) > 1.0
-        wall = torch.where(window, torch.full_like(brick, 0.08), 0.3 + 0.6 * brick)
-        door = (torch.remainder(along, 12.0) > 5.0) & (torch.remainder(along, 12.0) < 6.3) & (z - self.ground_z < 2.2)
-        wall = torch.where(door, torch.full_like(brick, 0.18), wall)
-        out[facade] = (wall[:, None] * (0.5 + 0.5 * tint.to(out.dtype)))[facade]
-        sidewalk = is_box & (material == 2)
-        out[sidewalk] = (0.45 + 0.3 * sample("gravel", x, y, 80.0))[sidewalk, None].expand(-1, 3)
-        car = is_box & (material == 3)
-        out[car] = (tint.to(out.dtype) * torch.where(normal[:, 2] > 0.5, 0.9, 0.6)[:, None])[car]
-        sign = is_box & (material == SIGN)
-        out[sign] = tint.to(out.dtype)[sign]
-        n_cylinders = len(self.cylinders)
-        cylinder_material = torch.tensor([c[4] for c in self.cylinders] or [POLE], device=point.device)
+        out = torch.full((len(point), 3), 0.5, dtype=point.dtype, device=point.device)
+        n_boxes, n_cylinders = len(self.boxes), len(self.cylinders)
+        box_index = primitive.clamp(0, n_boxes - 1)
+        material = torch.where((primitive >= 0) & (primitive < n_boxes), self.box_material[box_index], -1)
+        cylinder_kind = torch.tensor([c[4] for c in self.cylinders] or [POLE], device=point.device)
         is_cylinder = (primitive >= n_boxes) & (primitive < n_boxes + n_cylinders)
-        kind = cylinder_material[(primitive - n_boxes).clamp(0, max(n_cylinders - 1, 0))]
-        out[is_cylinder & (kind == POLE)] = 0.35
-        trunk = is_cylinder & (kind == TRUNK)
-        out[trunk] = torch.tensor([0.35, 0.25, 0.15], dtype=out.dtype, device=out.device)
-        crown = primitive >= n_boxes + n_cylinders
+        kind = torch.where(is_cylinder, cylinder_kind[(primitive - n_boxes).clamp(0, max(n_cylinders - 1, 0))], -1)
+
+        def subset(mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+            index = mask.nonzero().squeeze(1)
+            x, y, z = point.index_select(0, index).unbind(1)
+            return index, x, y, z
+
+        index, x, y, z = subset(primitive < 0)  # ground: grass, or the road with its markings
+        grass = 0.2 + 0.5 * sample("grass", x, y, 60.0)
+        ground = torch.stack([grass * 0.6, grass, grass * 0.4], 1)
+        road = y.abs() <= self.half_road
+        asphalt = 0.25 + 0.25 * sample("gravel", x, y, 40.0)
+        lane = (y.abs() < 0.08) & (torch.remainder(x, 6.0) < 3.0)
+        edge = (y.abs() - (self.half_road - 0.3)).abs() < 0.08
+        asphalt = torch.where(lane | edge, torch.full_like(asphalt, 0.9), asphalt)
+        out[index] = torch.where(road[:, None], asphalt[:, None].expand(-1, 3), ground)
+
+        index, x, y, z = subset(material == 1)  # facades: brick, windows, doors
+        along = torch.where(normal.index_select(0, index)[:, 0].abs() > 0.5, y, x)
+        brick = sample("brick", along, z, 60.0)
+        height = z - self.ground_z
+        window = (torch.remainder(along, 3.0) < 1.4) & (torch.remainder(height, 3.2) > 1.2) & (height > 1.0)
+        wall = torch.where(window, torch.full_like(brick, 0.08), 0.3 + 0.6 * brick)
+        door = (torch.remainder(along, 12.0) > 5.0) & (torch.remainder(along, 12.0) < 6.3) & (height < 2.2)
+        wall = torch.where(door, torch.full_like(brick, 0.18), wall)
+        tint = self.box_tint.to(out.dtype)[box_index.index_select(0, index)]
+        out[index] = wall[:, None] * (0.5 + 0.5 * tint)
+
+        index, x, y, _ = subset(material == 2)  # sidewalks
+        out[index] = (0.45 + 0.3 * sample("gravel", x, y, 80.0))[:, None].expand(-1, 3)
+        index = (material == 3).nonzero().squeeze(1)  # cars: tinted, lighter roofs
+        roof = torch.where(normal.index_select(0, index)[:, 2] > 0.5, 0.9, 0.6)
+        out[index] = self.box_tint.to(out.dtype)[box_index.index_select(0, index)] * roof[:, None]
+        index = (material == SIGN).nonzero().squeeze(1)
+        out[index] = self.box_tint.to(out.dtype)[box_index.index_select(0, index)]
+        out[kind == POLE] = 0.35
+        out[kind == TRUNK] = torch.tensor([0.35, 0.25, 0.15], dtype=out.dtype, device=out.device)
+        index, x, y, z = subset(primitive >= n_boxes + n_cylinders)  # tree crowns
         leaves = 0.2 + 0.3 * sample("grass", x + z, y - z, 25.0)
-        out[crown] = torch.stack([leaves * 0.5, leaves, leaves * 0.35], 1)[crown]
+        out[index] = torch.stack([leaves * 0.5, leaves, leaves * 0.35], 1)
         return out
 
     def shade(self, point: torch.Tensor, primitive: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
