@@ -61,7 +61,8 @@ class _SoftSplat(torch.autograd.Function):
     """Splat points given by pixel coordinates and depths; forward and backward written out for speed.
 
     Inputs are the compacted near-image points ``u, v, z (M,)``, their frame index ``frame (M,)``, and the settings.
-    Out-of-image taps are routed to private scratch slots after the image buffer (no masking, no contention).
+    Out-of-image taps point at pixel 0 with a weight of exactly 0 (logit -inf), so every buffer is image-sized and
+    the backward pass gathers without masking.
     """
 
     @staticmethod
@@ -75,21 +76,21 @@ class _SoftSplat(torch.autograd.Function):
         rows = row0[:, None] + offsets
         in_image = ((rows >= 0) & (rows < height))[:, :, None] & ((cols >= 0) & (cols < width))[:, None, :]
         pixel = (rows[:, :, None] * width + cols[:, None, :]) + (frame * (height * width))[:, None, None]
-        scratch = n_pixels + torch.arange(pixel.numel(), device=u.device).view_as(pixel)
-        pixel = torch.where(in_image, pixel, scratch).view(-1)  # (M k^2,)
+        in_image = in_image.view(-1)
+        pixel = torch.where(in_image, pixel.view(-1), 0)  # (M k^2,)
         log_w = (log_wy[:, :, None] + log_wx[:, None, :]).view(-1, k2)  # (M, k^2)
 
-        n_slots = n_pixels + pixel.numel()
         z_taps = z[:, None].expand(-1, k2).reshape(-1)
-        logits = log_w.view(-1) - z_taps / tau
-        shift = torch.full((n_slots,), -torch.inf, dtype=z.dtype, device=z.device)
+        logits = torch.where(in_image, log_w.view(-1) - z_taps / tau, -torch.inf)
+        shift = torch.full((n_pixels,), -torch.inf, dtype=z.dtype, device=z.device)
         shift.scatter_reduce_(0, pixel, logits, reduce="amax", include_self=True)
+        shift = shift.nan_to_num_(neginf=0.0)  # pixels without taps
         # Relative to the pixel's largest logit: a <= 1, and = 1 for one tap, so the sums neither overflow nor vanish.
         a = torch.exp(logits - shift.index_select(0, pixel))
-        w = torch.exp(log_w.view(-1)).clamp_max(1.0 - 1e-6)
+        w = torch.where(in_image, torch.exp(log_w.view(-1)), 0.0).clamp_max(1.0 - 1e-6)
         # Three flat scatter_add_ calls measured faster than one index_add_ of an (M k^2, 3) tensor.
         den, num, log_free = (
-            torch.zeros(n_slots, dtype=z.dtype, device=z.device).scatter_add_(0, pixel, src)[:n_pixels]
+            torch.zeros(n_pixels, dtype=z.dtype, device=z.device).scatter_add_(0, pixel, src)
             for src in (a, a * z_taps, torch.log1p(-w))
         )
         soft = num / den.clamp_min(torch.finfo(z.dtype).tiny)
@@ -105,12 +106,11 @@ class _SoftSplat(torch.autograd.Function):
         pixel, a, w, z, den, soft, alpha = ctx.saved_tensors
         wx, dlog_wx, wy, dlog_wy = ctx.derivs
         n_pixels, stencil, tau = ctx.settings
-        # Per-pixel upstream terms; scratch slots (out-of-image taps) read zeros.
+        # Per-pixel upstream terms gathered at the taps; out-of-image taps have a = w = 0 and contribute nothing.
         g_soft = grad_depth * alpha
         g_alpha = (grad_alpha + grad_depth * soft) * (1.0 - alpha)
-        scratch = grad_depth.new_zeros(pixel.numel())
         g_soft_over_den, soft_t, g_alpha_t = (
-            torch.cat([x, scratch]).index_select(0, pixel.view(-1)).view(pixel.shape)
+            x.reshape(-1).index_select(0, pixel.view(-1)).view(pixel.shape)
             for x in (g_soft / den.clamp_min(torch.finfo(z.dtype).tiny), soft, g_alpha)
         )
         g_logit = g_soft_over_den * a * (z[:, None] - soft_t)  # (M, k^2)
