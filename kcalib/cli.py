@@ -69,17 +69,13 @@ def _image_size(model) -> tuple[int, int]:
 
 
 def _test_frames(data: str, count: int, seed: int, image_size: tuple[int, int]):
-    from kcalib.data import KittiObjectFrames, SimulatorConfig, SyntheticFrames
-    from kcalib.data.folder import FolderFrames
+    from kcalib.data import SimulatorConfig, SyntheticFrames, open_frames
 
     if data == "synthetic":
-        sim = SimulatorConfig(image_size=image_size, focal=721.5 * image_size[1] / 1242.0)
+        sim = SimulatorConfig.kitti_like(image_size)
         scenes = SyntheticFrames(count, seed=TEST_SEED_OFFSET + seed, config=sim)
         return [scenes[i] for i in range(count)]
-    root = Path(data)
-    if not root.exists():
-        raise FileNotFoundError(f"data folder not found: {root}")
-    return KittiObjectFrames(root) if (root / "velodyne").is_dir() else FolderFrames(root)
+    return open_frames(data)
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -134,7 +130,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     model, checkpoint = _load_model(args.model)
     size = _image_size(model)
     frame = SyntheticFrames(1, seed=TEST_SEED_OFFSET + 10_000 + args.seed,
-                            config=SimulatorConfig(image_size=size, focal=721.5 * size[1] / 1242.0))[0]  # fmt: skip
+                            config=SimulatorConfig.kitti_like(size))[0]  # fmt: skip
     T_rand = random_miscalibration(1, 10.0, 0.25, generator=torch.Generator().manual_seed(args.seed))[0]
     T_init = T_rand @ frame.T_cam_lidar
     start = time.perf_counter()
@@ -212,14 +208,10 @@ def _print_refinement(result) -> None:
 
 
 def _cmd_refine(args: argparse.Namespace) -> int:
-    from kcalib.data import KittiObjectFrames, read_extrinsic, write_calibration
-    from kcalib.data.folder import FolderFrames
+    from kcalib.data import open_frames, read_extrinsic, write_calibration
     from kcalib.refine import calibrate_and_refine, refine
 
-    root = Path(args.data)
-    if not root.exists():
-        raise FileNotFoundError(f"data folder not found: {root}")
-    source = KittiObjectFrames(root, ids=args.ids) if (root / "velodyne").is_dir() else FolderFrames(root)
+    source = open_frames(args.data, ids=args.ids)
     frames = [source[i] for i in range(len(source))]
     T_init = read_extrinsic(args.init) if args.init else frames[0].T_cam_lidar
     kwargs = {"objective": args.objective, "restarts": args.restarts, "steps_per_scale": args.steps}
@@ -244,14 +236,10 @@ def _cmd_refine(args: argparse.Namespace) -> int:
 def _cmd_eval_refine(args: argparse.Namespace) -> int:
     import json
 
-    from kcalib.data import KittiObjectFrames
-    from kcalib.data.folder import FolderFrames
+    from kcalib.data import open_frames
     from kcalib.refine import evaluate_refinement, group_by_calibration
 
-    root = Path(args.data)
-    if not root.exists():
-        raise FileNotFoundError(f"data folder not found: {root}")
-    source = KittiObjectFrames(root) if (root / "velodyne").is_dir() else FolderFrames(root)
+    source = open_frames(args.data)
     group = max(group_by_calibration([source[i] for i in range(len(source))]), key=len)
     initializer = None
     if args.model:
@@ -290,7 +278,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
     size = tuple(args.image_size)
     frames = SyntheticFrames(args.frames, seed=args.seed,
-                             config=SimulatorConfig(image_size=size, focal=721.5 * size[1] / 1242.0))  # fmt: skip
+                             config=SimulatorConfig.kitti_like(size))  # fmt: skip
     ids = write_kitti_object([frames[i] for i in range(len(frames))], args.out, overwrite=args.force)
     print(f"wrote {len(ids)} simulated frames to {args.out} (KITTI object layout: image_2/, velodyne/, calib/)")
     return 0

@@ -2,7 +2,7 @@
 
 from kcalib.data.dataset import CalibrationDataset, collate_calibration, load_perturbations, save_perturbations
 from kcalib.data.export import calibration_record, read_extrinsic, write_calibration
-from kcalib.data.folder import FolderFrames, read_calibration, read_pcd, read_scan
+from kcalib.data.folder import FolderFrames, open_frames, read_calibration, read_pcd, read_scan
 from kcalib.data.frame import Frame, kitti_cam2_extrinsic
 from kcalib.data.kitti import (
     KittiObjectFrames,
@@ -29,6 +29,7 @@ __all__ = [
     "collate_calibration",
     "kitti_cam2_extrinsic",
     "load_perturbations",
+    "open_frames",
     "pad_frame",
     "read_calib_file",
     "read_calibration",

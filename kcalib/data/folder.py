@@ -12,7 +12,7 @@ import torch
 import yaml
 
 from kcalib.data.frame import Frame
-from kcalib.data.kitti import check_principal_point, read_image, read_velodyne_bin
+from kcalib.data.kitti import KittiObjectFrames, check_principal_point, read_image, read_velodyne_bin
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 SCAN_SUFFIXES = (".bin", ".npy", ".pcd")
@@ -187,3 +187,20 @@ class FolderFrames(Sequence[Frame]):
         check_principal_point(self.K, image, str(self.images[stem]))
         points = read_scan(self.scans[stem])
         return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), name=stem)
+
+
+def open_frames(root: str | Path, ids: Sequence[str] | None = None) -> Sequence[Frame]:
+    """Open a data folder: a KITTI object split when it has ``velodyne/``, else a :class:`FolderFrames` folder.
+
+    Args:
+        root: the folder.
+        ids: KITTI frame ids to keep (KITTI splits only); ``None`` keeps all.
+    """
+    root = Path(root)
+    if not root.exists():
+        raise FileNotFoundError(f"data folder not found: {root}")
+    if (root / "velodyne").is_dir():
+        return KittiObjectFrames(root, ids=ids)
+    if ids:
+        raise ValueError(f"{root}: frame ids select KITTI frames, but this is not a KITTI split (no velodyne/)")
+    return FolderFrames(root)

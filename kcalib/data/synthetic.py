@@ -44,6 +44,11 @@ class SimulatorConfig:
     mount_rot_deg: float = 3.0
     focal_jitter: float = 0.05
 
+    @classmethod
+    def kitti_like(cls, image_size: tuple[int, int]) -> SimulatorConfig:
+        """KITTI camera 2's field of view at another image size (focal 721.5 px scaled by ``W / 1242``)."""
+        return cls(image_size=tuple(image_size), focal=721.5 * image_size[1] / 1242.0)
+
 
 def _texture(name: str) -> torch.Tensor:
     return torch.from_numpy(getattr(skdata, name)().astype(np.float32) / 255.0)

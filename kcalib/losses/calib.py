@@ -65,10 +65,16 @@ def depth_map_loss(
     Returns:
         Scalar: mean over pixels and batch of the squared normalised depth difference.
     """
-    pred, _ = soft_depth_map(pts, K, T_pred, image_size, sigma=sigma, tau=tau, lengths=lengths)
+    pred, gt = _render_pair(pts, K, T_pred, T_gt, image_size, lengths, sigma, tau)
+    return _depth_term(pred[0], gt[0], max_depth)
+
+
+def _render_pair(pts, K, T_pred, T_gt, image_size, lengths, sigma, tau):
+    """Soft renders ``(depth, alpha)`` with the prediction (differentiable) and with the truth (no gradient)."""
+    pred = soft_depth_map(pts, K, T_pred, image_size, sigma=sigma, tau=tau, lengths=lengths)
     with torch.no_grad():
-        gt, _ = soft_depth_map(pts, K, T_gt, image_size, sigma=sigma, tau=tau, lengths=lengths)
-    return _depth_term(pred, gt, max_depth)
+        gt = soft_depth_map(pts, K, T_gt, image_size, sigma=sigma, tau=tau, lengths=lengths)
+    return pred, gt
 
 
 def _depth_term(pred: torch.Tensor, gt: torch.Tensor, max_depth: float) -> torch.Tensor:
@@ -131,9 +137,7 @@ def point_cloud_loss(
     Returns:
         Scalar: mean over the batch of the Chamfer distance (squared metres).
     """
-    pred = soft_depth_map(pts, K, T_pred, image_size, sigma=sigma, tau=tau, lengths=lengths)
-    with torch.no_grad():
-        gt = soft_depth_map(pts, K, T_gt, image_size, sigma=sigma, tau=tau, lengths=lengths)
+    pred, gt = _render_pair(pts, K, T_pred, T_gt, image_size, lengths, sigma, tau)
     return _cloud_term(pred, gt, K, min_coverage)[0]
 
 
@@ -215,9 +219,7 @@ class CalibLoss(nn.Module):
             T_pred = vec_to_transform(rvec, tvec) @ batch["T_init"].to(rvec.dtype)
             size = tuple(batch["depth"].shape[-2:])
             pts, K, lengths = batch["points"], batch["K"].to(rvec.dtype), batch.get("lengths")
-            pred = soft_depth_map(pts, K, T_pred, size, sigma=self.sigma, tau=self.tau, lengths=lengths)
-            with torch.no_grad():
-                gt = soft_depth_map(pts, K, batch["T_cam_lidar"], size, sigma=self.sigma, tau=self.tau, lengths=lengths)
+            pred, gt = _render_pair(pts, K, T_pred, batch["T_cam_lidar"], size, lengths, self.sigma, self.tau)
             if weights["d"] > 0:
                 terms["depth"] = _depth_term(pred[0], gt[0], self.max_depth)
             if weights["p"] > 0:

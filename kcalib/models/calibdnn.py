@@ -15,6 +15,7 @@ from kcalib.models.resnet import BasicBlock, ResNet18Trunk, read_torchvision_wei
 from kcalib.render import densify_depth, depth_map
 
 CHECKPOINT_FORMAT = "kcalib.CalibDNN"
+TRAIN_STATE_FORMAT = "kcalib.TrainState"  # written by kcalib.train; its "model" entry is a CalibDNN checkpoint
 _IMAGENET_MEAN = (0.485, 0.456, 0.406)
 _IMAGENET_STD = (0.229, 0.224, 0.225)
 
@@ -284,13 +285,13 @@ class CalibDNN(nn.Module):
 
     @classmethod
     def load(cls, path: str | Path, map_location: str | torch.device = "cpu") -> CalibDNN:
-        """Rebuild a model saved with :meth:`save` (configuration included)."""
+        """Rebuild a model saved with :meth:`save` (configuration included), or the model of a training ``last.pt``."""
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"checkpoint not found: {path}")
         checkpoint = torch.load(path, map_location=map_location, weights_only=False)
-        if isinstance(checkpoint, dict) and "model" in checkpoint and "format" not in checkpoint:
-            checkpoint = checkpoint["model"]  # a training checkpoint holds the model under "model"
+        if isinstance(checkpoint, dict) and checkpoint.get("format") == TRAIN_STATE_FORMAT:
+            checkpoint = checkpoint["model"]  # a training checkpoint (last.pt) holds the model under "model"
         return cls.from_checkpoint(checkpoint)
 
     @property
@@ -299,4 +300,4 @@ class CalibDNN(nn.Module):
         return sum(p.numel() for p in self.parameters() if p.requires_grad)
 
 
-__all__ = ["CHECKPOINT_FORMAT", "CalibDNN", "CalibDNNConfig"]
+__all__ = ["CHECKPOINT_FORMAT", "TRAIN_STATE_FORMAT", "CalibDNN", "CalibDNNConfig"]

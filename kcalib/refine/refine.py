@@ -12,6 +12,7 @@ from kornia.geometry.liegroup import Se3
 
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
+from kcalib.geometry import geodesic_error
 from kcalib.refine.objectives import OBJECTIVES, FrameObjective, prepare_frame, score
 
 
@@ -163,9 +164,8 @@ def refine(
     spread_deg = spread_m = 0.0
     for _, T_a, _ in candidates:
         for _, T_b, _ in candidates:
-            rel = T_a @ torch.linalg.inv(T_b)
-            angle = math.degrees(math.acos(max(-1.0, min(1.0, (float(rel[:3, :3].trace()) - 1) / 2))))
-            spread_deg, spread_m = max(spread_deg, angle), max(spread_m, float(rel[:3, 3].norm()))
+            angle = float(geodesic_error(T_a[:3, :3], T_b[:3, :3]))
+            spread_deg, spread_m = max(spread_deg, angle), max(spread_m, float((T_a[:3, 3] - T_b[:3, 3]).norm()))
     with torch.no_grad():
         curvature = _curvature(objs, best_T, objective, scales[-1])
     return RefineResult(best_T.to(T_init.dtype), best_score, initial, curvature, spread_deg, spread_m,

@@ -19,14 +19,14 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
-from kcalib.data import CalibrationDataset, FolderFrames, Frame, KittiObjectFrames, SimulatorConfig, SyntheticFrames
+from kcalib.data import CalibrationDataset, Frame, SimulatorConfig, SyntheticFrames, open_frames
 from kcalib.data.dataset import collate_calibration
 from kcalib.geometry import pose_errors, vec_to_transform
 from kcalib.losses import CalibLoss
 from kcalib.models import CalibDNN
+from kcalib.models.calibdnn import TRAIN_STATE_FORMAT
 from kcalib.train.config import TrainConfig
 
-TRAIN_CHECKPOINT_FORMAT = "kcalib.TrainState"
 METRIC_COLUMNS = (
     "epoch", "step", "lr", "loss", "transformation", "depth", "point_cloud", "point_cloud_skipped", "samples_per_s",
     "elapsed_s",
@@ -38,13 +38,11 @@ METRIC_COLUMNS = (
 def load_frames(config: TrainConfig, validation: bool) -> Sequence[Frame]:
     """Load the frames of a run: simulated scenes (validation scenes have other seeds), or a KITTI/folder dataset."""
     if config.data == "synthetic":
-        height, width = config.model.image_size
-        sim = SimulatorConfig(image_size=(height, width), focal=721.5 * width / 1242.0)
+        sim = SimulatorConfig.kitti_like(config.model.image_size)
         count, seed = (config.val_scenes, 1_000_000 + config.seed) if validation else (config.num_scenes, config.seed)
         scenes = SyntheticFrames(count, seed=seed, config=sim)
         return [scenes[i] for i in range(count)]  # simulate once; every epoch re-perturbs these
-    root = Path(config.data)
-    return KittiObjectFrames(root) if (root / "velodyne").is_dir() else FolderFrames(root)
+    return open_frames(config.data)
 
 
 def _resolve_device(name: str) -> torch.device:
@@ -136,7 +134,7 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
     start_epoch, start_step, global_step = 0, 0, 0
     if resume:
         state = torch.load(last, map_location=device, weights_only=False)
-        if state.get("format") != TRAIN_CHECKPOINT_FORMAT:
+        if state.get("format") != TRAIN_STATE_FORMAT:
             raise ValueError(f"{last} is not a kcalib training checkpoint")
         model.load_state_dict(state["model"]["state_dict"])
         optimizer.load_state_dict(state["optimizer"])
@@ -161,7 +159,7 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
     def save_state(epoch: int, step_in_epoch: int) -> None:
         if rank == 0:
             state = {
-                "format": TRAIN_CHECKPOINT_FORMAT,
+                "format": TRAIN_STATE_FORMAT,
                 "model": model.checkpoint(),
                 "optimizer": optimizer.state_dict(),
                 "scheduler": scheduler.state_dict(),

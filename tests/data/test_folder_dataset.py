@@ -206,3 +206,20 @@ def test_collate_rejects_mixed_sizes():
     with pytest.raises(ValueError, match="share a size"):
         collate_calibration([ds[0], ds[1]])
     assert collate_calibration([CalibrationDataset(frames, image_size=(60, 200))[1]])["image"].shape == (1, 3, 60, 200)
+
+
+def test_open_frames_picks_the_layout(tmp_path):
+    from kcalib.data import KittiObjectFrames, open_frames
+
+    frame = synthetic_frames(1)[0]
+    write_folder(tmp_path / "folder", frame, "npy")
+    (tmp_path / "folder" / "calib.yaml").write_text(
+        f"K: {frame.K.tolist()}\nT_cam_lidar: {frame.T_cam_lidar.tolist()}\n"
+    )
+    assert isinstance(open_frames(tmp_path / "folder"), FolderFrames)
+    with pytest.raises(ValueError, match="not a KITTI split"):
+        open_frames(tmp_path / "folder", ids=["a"])
+    with pytest.raises(FileNotFoundError, match="data folder not found"):
+        open_frames(tmp_path / "none")
+    kitti = require_shared_data() / "kitti_object" / "training"
+    assert isinstance(open_frames(kitti, ids=["000001"]), KittiObjectFrames)

@@ -52,6 +52,9 @@ def test_training_writes_metrics_and_a_loadable_model(tmp_path):
     ):
         assert float(rows[-1][key]) >= 0.0
     assert float(rows[0]["val_input_angle_deg"]) > 1.0
+    # A training checkpoint loads as a model too (its weights are those of the final model).
+    from_state = CalibDNN.load(tmp_path / "run" / "last.pt").state_dict()
+    assert all(torch.equal(from_state[k], model.state_dict()[k]) for k in from_state)
     with pytest.raises(FileExistsError, match="already holds a run"):
         train(tiny_config(), tmp_path / "run")
 
