@@ -19,7 +19,6 @@ from _common import camera, kitti_like_scan, timed_ms
 
 from kcalib import CalibDNN
 from kcalib.data import CalibrationDataset, Frame, collate_calibration
-from kcalib.losses import CalibLoss
 from kcalib.train import preset
 
 
@@ -63,7 +62,7 @@ def main() -> None:
         batch = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
         model.train()
         optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
-        criterion = CalibLoss(config.lambda_t, config.lambda_d, config.lambda_p, config.alpha)
+        criterion = config.make_loss()
 
         def step(m=model, opt=optimizer, crit=criterion, b=batch):
             rvec, tvec = m(b["image"], b["depth_dense"])

@@ -14,13 +14,14 @@ TRAIN_EXAMPLES = """examples:
   kcalib train --preset paper --data /data/kitti/training --out runs/paper --device cuda
   torchrun --nproc_per_node=2 -m kcalib.cli train --preset cpu-small --out runs/ddp
   kcalib train --preset cpu-small --max-rot-deg 2 --max-trans-m 0.1 --init-from runs/stage0/model.pt --out runs/stage1
+  kcalib train --preset cpu-small --set model.fusion_stage=4 --set lambda_p=0 --out runs/late-fusion  # any setting
 """
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
     import torch
 
-    from kcalib.train import TrainConfig, preset, train
+    from kcalib.train import TrainConfig, apply_overrides, preset, train
 
     if args.resume:
         state = torch.load(Path(args.out) / "last.pt", map_location="cpu", weights_only=False)
@@ -40,12 +41,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
         config = preset(args.preset, **overrides)
         if args.image_size is not None:
             config = replace(config, model=replace(config.model, image_size=tuple(args.image_size)))
+        config = apply_overrides(config, args.set or [])
     final = train(config, args.out, resume=args.resume, max_steps=args.max_steps)
     print(f"wrote {final}")
     return 0
 
 
-DEFAULT_MODEL = Path(__file__).resolve().parent / "checkpoints" / "cpu-small.pt"
+# The default is the late-fusion model: on real KITTI frames it beats the early-fusion cpu-small.pt (see MODEL_CARD.md).
+DEFAULT_MODEL = Path(__file__).resolve().parent / "checkpoints" / "cpu-small-late.pt"
 TEST_SEED_OFFSET = 2_000_000  # simulated test scenes never overlap training (seed) or validation (1,000,000 + seed)
 
 
@@ -291,7 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train a CalibDNN model", epilog=TRAIN_EXAMPLES,
                        formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    p.add_argument("--preset", default="cpu-small", help="paper or cpu-small (default)")
+    p.add_argument("--preset", default="cpu-small", help="paper, cpu-small (default) or cpu-small-late")
     p.add_argument("--out", required=True, help="output folder (metrics.csv, last.pt, model.pt)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
     p.add_argument("--data", help='"synthetic", a KITTI object split, or a folder (see kcalib.data.FolderFrames)')
@@ -310,6 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="DataLoader workers")
     p.add_argument("--checkpoint-every", type=int, help="also checkpoint every N steps")
     p.add_argument("--max-steps", type=int, help="stop after this many optimizer steps in total")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override any setting of kcalib.train.TrainConfig, or model.<setting> of CalibDNNConfig "
+                        "(value as JSON); repeatable")  # fmt: skip
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("eval", help="evaluate a model on a fixed test set (paper metrics, JSON/CSV, figures)",

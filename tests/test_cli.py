@@ -126,3 +126,15 @@ def test_calibrate_with_refine(tmp_path, model_path, capsys):
     a = json.loads((tmp_path / "result" / "000000_T_cam_lidar.json").read_text())
     b = json.loads((tmp_path / "result" / "000001_T_cam_lidar.json").read_text())
     assert a["T_cam_lidar"]["matrix_row_major"] == b["T_cam_lidar"]["matrix_row_major"]  # one shared extrinsic
+
+
+def test_shipped_checkpoints_match_their_presets():
+    from dataclasses import asdict
+
+    from kcalib.cli import DEFAULT_MODEL
+    from kcalib.train import preset
+
+    assert DEFAULT_MODEL.name == "cpu-small-late.pt"
+    for name in ("cpu-small", "cpu-small-late"):
+        model = CalibDNN.load(DEFAULT_MODEL.with_name(f"{name}.pt"))
+        assert asdict(model.config) == asdict(preset(name).model)

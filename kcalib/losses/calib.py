@@ -87,6 +87,7 @@ def _cloud_term(
     K: torch.Tensor,
     min_coverage: float,
     skip_empty: bool = False,
+    num_queries: int | None = None,
 ) -> tuple[torch.Tensor, int]:
     """Chamfer between the back-projections of soft renders ``(depth, alpha)``; see :func:`point_cloud_loss`.
 
@@ -111,7 +112,7 @@ def _cloud_term(
     if not bool(usable.any()):
         return pred[0].sum() * 0.0, skipped
     keep = usable.nonzero().squeeze(1)
-    value = chamfer_distance(pred_pts[keep], gt_pts[keep], pred_len[keep], gt_len[keep])
+    value = chamfer_distance(pred_pts[keep], gt_pts[keep], pred_len[keep], gt_len[keep], num_queries=num_queries)
     return value, skipped
 
 
@@ -125,6 +126,7 @@ def point_cloud_loss(
     sigma: float = 0.25,
     tau: float = 0.1,
     min_coverage: float = 0.5,
+    num_queries: int | None = None,
 ) -> torch.Tensor:
     """Chamfer distance between the back-projected predicted and ground-truth depth maps (paper, section 3.3).
 
@@ -132,13 +134,15 @@ def point_cloud_loss(
     ``depth / alpha`` (the softmin depth, not the coverage-scaled one) to camera-frame clouds, and
     :func:`kcalib.losses.chamfer_distance` compares them. Gradients reach ``T_pred`` through the predicted depths.
 
-    Args: as :func:`depth_map_loss`, plus ``min_coverage`` in ``(0, 1)``.
+    Args: as :func:`depth_map_loss`, plus ``min_coverage`` in ``(0, 1)`` and ``num_queries``, the query points per
+    cloud and direction of a stochastic (unbiased) Chamfer estimate (``None``: exact; see
+    :func:`kcalib.losses.chamfer_distance`).
 
     Returns:
         Scalar: mean over the batch of the Chamfer distance (squared metres).
     """
     pred, gt = _render_pair(pts, K, T_pred, T_gt, image_size, lengths, sigma, tau)
-    return _cloud_term(pred, gt, K, min_coverage)[0]
+    return _cloud_term(pred, gt, K, min_coverage, num_queries=num_queries)[0]
 
 
 class CalibLoss(nn.Module):
@@ -156,6 +160,8 @@ class CalibLoss(nn.Module):
         sigma, tau: soft rasterizer settings of ``L_d`` and ``L_p``.
         max_depth: depth normalisation of ``L_d`` (metres).
         min_coverage: coverage above which a soft-rendered pixel is back-projected for ``L_p``.
+        chamfer_queries: query points per cloud and direction of ``L_p`` (``None``: exact Chamfer); an unbiased
+            stochastic estimate that makes ``L_p`` several times cheaper on a CPU.
     """
 
     def __init__(
@@ -170,6 +176,7 @@ class CalibLoss(nn.Module):
         tau: float = 0.1,
         max_depth: float = 80.0,
         min_coverage: float = 0.5,
+        chamfer_queries: int | None = None,
     ) -> None:
         super().__init__()
         for name, value in (("lambda_t", lambda_t), ("lambda_d", lambda_d), ("lambda_p", lambda_p), ("alpha", alpha)):
@@ -178,6 +185,7 @@ class CalibLoss(nn.Module):
         self.initial = {"t": lambda_t, "d": lambda_d, "p": lambda_p}
         self.alpha, self.decay, self.floor = alpha, decay, floor
         self.sigma, self.tau, self.max_depth, self.min_coverage = sigma, tau, max_depth, min_coverage
+        self.chamfer_queries = chamfer_queries
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -213,6 +221,7 @@ class CalibLoss(nn.Module):
             "transformation": transformation_loss(rvec, tvec, r_gt, t_gt, self.alpha),
             "depth": zero,
             "point_cloud": zero,
+            "point_cloud_skipped": zero,
         }
         if weights["d"] > 0 or weights["p"] > 0:
             # Render the prediction and the truth once; both image-space terms share them.
@@ -223,7 +232,9 @@ class CalibLoss(nn.Module):
             if weights["d"] > 0:
                 terms["depth"] = _depth_term(pred[0], gt[0], self.max_depth)
             if weights["p"] > 0:
-                terms["point_cloud"], skipped = _cloud_term(pred, gt, K, self.min_coverage, skip_empty=True)
+                terms["point_cloud"], skipped = _cloud_term(
+                    pred, gt, K, self.min_coverage, skip_empty=True, num_queries=self.chamfer_queries
+                )
                 terms["point_cloud_skipped"] = torch.tensor(float(skipped))
         terms["loss"] = (
             weights["t"] * terms["transformation"] + weights["d"] * terms["depth"] + weights["p"] * terms["point_cloud"]

@@ -74,6 +74,17 @@ def nearest_neighbor_indices(
     return out
 
 
+def _draw_queries(
+    a: torch.Tensor, a_len: torch.Tensor, count: int, generator: torch.Generator | None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Up to ``count`` points of each cloud of ``a (B, N, 3)``, uniformly without replacement, zero-padded."""
+    # Sorting random keys of the valid points draws a uniform subset; padding gets keys above every valid one.
+    keys = torch.rand(a.shape[:2], generator=generator, device=a.device, dtype=torch.float32)
+    keys = keys.masked_fill(~valid_mask_from_lengths(a_len, a.shape[0], a.shape[1], a.device), 2.0)
+    picked = keys.topk(count, dim=1, largest=False).indices
+    return torch.gather(a, 1, picked[..., None].expand(-1, -1, 3)), a_len.clamp_max(count)
+
+
 def chamfer_distance(
     x: torch.Tensor,
     y: torch.Tensor,
@@ -81,11 +92,18 @@ def chamfer_distance(
     y_lengths: torch.Tensor | None = None,
     reduction: str = "mean",
     method: str = "auto",
+    num_queries: int | None = None,
+    generator: torch.Generator | None = None,
 ) -> torch.Tensor:
     """Symmetric Chamfer distance: mean squared distance to the nearest neighbour, each direction, summed.
 
     ``d(x, y) = 1/|x| sum_{p in x} min_{q in y} ||p - q||^2 + 1/|y| sum_{q in y} min_{p in x} ||p - q||^2``,
     the paper's point-cloud loss. Argument names follow PyTorch3D's ``chamfer_distance``.
+
+    With ``num_queries``, each direction averages over at most that many query points drawn uniformly without
+    replacement from the cloud (their neighbours are still searched in the *whole* other cloud), an unbiased estimate
+    of the exact value and of its gradient. The search dominates the cost when clouds are far apart, so this is the
+    knob for training on a CPU.
 
     Args:
         x: clouds ``(B, N, 3)``, zero-padded past ``x_lengths``.
@@ -94,6 +112,8 @@ def chamfer_distance(
         y_lengths: valid points per cloud of ``y``, ``(B,)``; ``None`` means all ``M``.
         reduction: ``"mean"`` over the batch, ``"sum"`` over the batch, or ``"none"`` for ``(B,)``.
         method: nearest-neighbour search, see :func:`nearest_neighbor_indices`.
+        num_queries: query points per cloud and direction (``None``: all, the exact distance).
+        generator: random generator of the query draws (on the clouds' device).
 
     Returns:
         Scalar (``"mean"``, ``"sum"``) or ``(B,)`` (``"none"``), in squared units of the points.
@@ -110,9 +130,13 @@ def chamfer_distance(
         raise ValueError(f"x and y must have the same batch size, got {x.shape[0]} and {y.shape[0]}")
     if reduction not in ("mean", "sum", "none"):
         raise ValueError(f'reduction must be "mean", "sum" or "none", got {reduction!r}')
+    if num_queries is not None and (not isinstance(num_queries, int) or num_queries < 1):
+        raise ValueError(f"num_queries must be a positive integer or None, got {num_queries!r}")
     y_lengths, x_lengths = y_lengths.to(x.device), x_lengths.to(x.device)
 
     def one_direction(a: torch.Tensor, b: torch.Tensor, a_len: torch.Tensor, b_len: torch.Tensor) -> torch.Tensor:
+        if num_queries is not None and int(a_len.max()) > num_queries:
+            a, a_len = _draw_queries(a, a_len, num_queries, generator)
         idx = nearest_neighbor_indices(a, b, a_len, b_len, method)
         matched = torch.gather(b, 1, idx[..., None].expand(-1, -1, 3))
         keep = valid_mask_from_lengths(a_len, a.shape[0], a.shape[1], a.device)[..., None]

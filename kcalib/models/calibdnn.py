@@ -11,7 +11,7 @@ from torch import nn
 
 from kcalib._checks import check_float_tensor, check_intrinsics, check_transform
 from kcalib.geometry import scale_intrinsics, vec_to_transform
-from kcalib.models.resnet import BasicBlock, ResNet18Trunk, read_torchvision_weights
+from kcalib.models.resnet import BasicBlock, ResNet18Trunk, read_torchvision_weights, resnet18_stage, stage_channels
 from kcalib.render import densify_depth, depth_map
 
 CHECKPOINT_FORMAT = "kcalib.CalibDNN"
@@ -27,6 +27,11 @@ class CalibDNNConfig:
     Attributes:
         image_size: network input ``(H, W)``; ``calibrate()`` resizes other images to it (K scaled to match).
         width: channels of the first ResNet stage (64 = ResNet-18, the paper).
+        fusion_stage: the two trunks are separate through this ResNet-18 stage and concatenated after it (4, the
+            paper: after the last stage; 0: after the stem). The remaining stages are shared, at twice the width so
+            they see both trunks' channels, and :meth:`CalibDNN.load_backbone_weights` leaves them He-initialised.
+            Fusing earlier lets the first layers compare image and depth edges pixel by pixel, where late fusion
+            must carry those positions through the whole trunk; translation needs that precision.
         aggregation_pool: average-pooling window after the two aggregation blocks (the paper adds pooling for large
             inputs); 1 disables it.
         matching_conv: the extra 3x3 "matching" convolution (the paper drops it for small inputs).
@@ -43,6 +48,7 @@ class CalibDNNConfig:
 
     image_size: tuple[int, int] = (375, 1242)
     width: int = 64
+    fusion_stage: int = 4
     aggregation_pool: int = 2
     matching_conv: bool = True
     head_grid: tuple[int, int] = (2, 6)
@@ -59,6 +65,8 @@ class CalibDNNConfig:
         self.head_grid = tuple(int(v) for v in self.head_grid)  # type: ignore[assignment]
         if self.width < 1 or self.aggregation_pool < 1 or not 0.0 <= self.dropout < 1.0 or self.max_depth <= 0:
             raise ValueError(f"invalid CalibDNNConfig: {self}")
+        if self.fusion_stage not in range(5):
+            raise ValueError(f"fusion_stage must be 0..4, got {self.fusion_stage!r}")
         if self.depth_encoding not in ("linear", "inverse") or self.near_depth <= 0:
             raise ValueError(f'depth_encoding must be "linear" or "inverse" (near_depth > 0), got {self}')
 
@@ -81,11 +89,11 @@ class CalibDNN(nn.Module):
     """The CalibDNN network (Zhao et al., SPIE 2021) and its one-shot ``calibrate()``.
 
     Two symmetric ResNet-18 trunks extract features of the RGB image and of the 1-channel miscalibrated depth map;
-    the concatenated features go through two ResNet-style blocks (the second with half the channels), optional
-    average pooling and a matching convolution, then two identical heads regress the rotation vector and the
-    translation of the correction ``dT`` such that ``dT @ T_init`` is the calibrated ``T_cam_lidar``. Choices the
-    paper leaves open are documented on :class:`CalibDNNConfig`. Without pretrained weights every convolution
-    is He-normal initialised.
+    the concatenated features (after the last stage as in the paper, or earlier with ``config.fusion_stage``) go
+    through two ResNet-style blocks (the second with half the channels), optional average pooling and a matching
+    convolution, then two identical heads regress the rotation vector and the translation of the correction ``dT``
+    such that ``dT @ T_init`` is the calibrated ``T_cam_lidar``. Choices the paper leaves open are documented on
+    :class:`CalibDNNConfig`. Without pretrained weights every convolution is He-normal initialised.
 
     Args:
         config: architecture and preprocessing; the paper's configuration by default.
@@ -103,9 +111,11 @@ class CalibDNN(nn.Module):
         super().__init__()
         self.config = config or CalibDNNConfig()
         cfg = self.config
-        self.rgb = ResNet18Trunk(3, cfg.width)
-        self.depth = ResNet18Trunk(1, cfg.width)
-        c = self.rgb.out_channels
+        self.rgb = ResNet18Trunk(3, cfg.width, cfg.fusion_stage)
+        self.depth = ResNet18Trunk(1, cfg.width, cfg.fusion_stage)
+        # Shared stages after an early fusion: those of a ResNet-18 of twice the width (identity for late fusion).
+        self.joint = nn.Sequential(*(resnet18_stage(2 * cfg.width, s) for s in range(cfg.fusion_stage + 1, 5)))
+        c = stage_channels(cfg.width, 4)
         layers: list[nn.Module] = [BasicBlock(2 * c, c), BasicBlock(c, c // 2)]
         if cfg.aggregation_pool > 1:
             layers.append(nn.AvgPool2d(cfg.aggregation_pool, ceil_mode=True))
@@ -164,7 +174,7 @@ class CalibDNN(nn.Module):
             )
         x = self.rgb((image - self.image_mean) / self.image_std)
         d = self.depth(self.encode_depth(depth))
-        features = self.aggregate(torch.cat([x, d], dim=1))
+        features = self.aggregate(self.joint(torch.cat([x, d], dim=1)))
         return self.rotation_head(features), self.translation_head(features)
 
     def encode_depth(self, depth: torch.Tensor) -> torch.Tensor:

@@ -37,8 +37,21 @@ class BasicBlock(nn.Module):
         return self.relu(self.bn2(self.conv2(out)) + identity)
 
 
+def stage_channels(width: int, stage: int) -> int:
+    """Output channels of ResNet-18 stage ``stage`` (0 = the stem) for first-stage width ``width``."""
+    return width * 2 ** max(stage - 1, 0)
+
+
+def resnet18_stage(width: int, stage: int) -> nn.Sequential:
+    """Stage ``stage`` (1..4) of a ResNet-18 of first-stage width ``width``: two basic blocks, stride 2 from stage 2."""
+    return nn.Sequential(
+        BasicBlock(stage_channels(width, stage - 1), stage_channels(width, stage), 1 if stage == 1 else 2),
+        BasicBlock(stage_channels(width, stage), stage_channels(width, stage)),
+    )
+
+
 class ResNet18Trunk(nn.Module):
-    """ResNet-18 without its classifier: ``(B, C, H, W) -> (B, 8 * width, H / 32, W / 32)``.
+    """ResNet-18 without its classifier: ``(B, C, H, W) -> (B, 8 * width, H / 32, W / 32)``, or its first stages.
 
     Parameter names match ``torchvision.models.resnet18`` (``conv1``, ``bn1``, ``layer1.0.conv1``, ...), so its
     state dict loads with :meth:`load_torchvision_state_dict`. ``width`` scales every layer (64 is ResNet-18).
@@ -46,6 +59,7 @@ class ResNet18Trunk(nn.Module):
     Args:
         in_channels: 3 for RGB, 1 for a depth map.
         width: channels of the first stage (64 in torchvision).
+        last_stage: build the stem and stages ``1..last_stage`` only (0: the stem alone).
 
     Example:
         >>> trunk = ResNet18Trunk(in_channels=1, width=8)
@@ -53,24 +67,26 @@ class ResNet18Trunk(nn.Module):
         torch.Size([2, 64, 2, 4])
     """
 
-    def __init__(self, in_channels: int = 3, width: int = 64) -> None:
+    def __init__(self, in_channels: int = 3, width: int = 64, last_stage: int = 4) -> None:
         super().__init__()
-        self.in_channels, self.width = in_channels, width
+        if last_stage not in range(5):
+            raise ValueError(f"last_stage must be 0..4, got {last_stage!r}")
+        self.in_channels, self.width, self.last_stage = in_channels, width, last_stage
+        self.stride = 4 * 2 ** max(last_stage - 1, 0)
         self.conv1 = nn.Conv2d(in_channels, width, 7, 2, 3, bias=False)
         self.bn1 = nn.BatchNorm2d(width)
         self.relu = nn.ReLU(inplace=True)
         self.maxpool = nn.MaxPool2d(3, 2, 1)
-        channels = [width, 2 * width, 4 * width, 8 * width]
-        self.layer1 = nn.Sequential(BasicBlock(width, width), BasicBlock(width, width))
-        self.layer2 = nn.Sequential(BasicBlock(channels[0], channels[1], 2), BasicBlock(channels[1], channels[1]))
-        self.layer3 = nn.Sequential(BasicBlock(channels[1], channels[2], 2), BasicBlock(channels[2], channels[2]))
-        self.layer4 = nn.Sequential(BasicBlock(channels[2], channels[3], 2), BasicBlock(channels[3], channels[3]))
-        self.out_channels = channels[3]
+        for stage in range(1, last_stage + 1):
+            self.add_module(f"layer{stage}", resnet18_stage(width, stage))
+        self.out_channels = stage_channels(width, last_stage)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Features of shape ``(B, 8 * width, ceil(H / 32), ceil(W / 32))``."""
+        """Features of shape ``(B, 8 * width, ceil(H / s), ceil(W / s))``, ``s = self.stride``."""
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
-        return self.layer4(self.layer3(self.layer2(self.layer1(x))))
+        for stage in range(1, self.last_stage + 1):
+            x = getattr(self, f"layer{stage}")(x)
+        return x
 
     def load_torchvision_state_dict(self, state_dict: dict[str, torch.Tensor]) -> None:
         """Load a torchvision ``resnet18`` state dict (its ``fc.*`` entries are ignored).

@@ -1,9 +1,12 @@
-"""Training configuration and the presets ``paper`` and ``cpu-small``."""
+"""Training configuration and the presets ``paper``, ``cpu-small`` and ``cpu-small-late``."""
 
 from __future__ import annotations
 
+import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field, fields, replace
 
+from kcalib.losses import CalibLoss
 from kcalib.models.calibdnn import CalibDNNConfig
 
 
@@ -24,6 +27,8 @@ class TrainConfig:
         epochs, batch_size, lr, lr_step, lr_gamma, weight_decay: Adam (0.9, 0.999, 1e-8) and step decay.
         max_rot_deg, max_trans_m: miscalibration range (paper: 10 deg, 0.25 m).
         lambda_t, lambda_d, lambda_p, alpha, lambda_decay: loss weights and schedule (see :class:`CalibLoss`).
+        chamfer_queries: query points per cloud and direction of the point-cloud loss (``None``: exact Chamfer); see
+            :class:`~kcalib.losses.CalibLoss`.
         grad_clip: clip the gradient norm to this value (0: off).
         checkpoint_every: also checkpoint every this many steps (0: only at epoch ends).
         num_workers: DataLoader workers.
@@ -52,6 +57,7 @@ class TrainConfig:
     lambda_p: float = 40.0
     alpha: float = 1.0
     lambda_decay: float = 0.9
+    chamfer_queries: int | None = None
     grad_clip: float = 0.0
     checkpoint_every: int = 0
     num_workers: int = 0
@@ -59,6 +65,11 @@ class TrainConfig:
     device: str = "auto"
     amp: bool = True
     init_from: str | None = None
+
+    def make_loss(self) -> CalibLoss:
+        """Build the run's :class:`~kcalib.losses.CalibLoss` (weights, schedule, depth scale, Chamfer queries)."""
+        return CalibLoss(self.lambda_t, self.lambda_d, self.lambda_p, self.alpha, self.lambda_decay,
+                         max_depth=self.model.max_depth, chamfer_queries=self.chamfer_queries)  # fmt: skip
 
     def to_dict(self) -> dict:
         """Plain-dict form (the model configuration nested), as stored in checkpoints."""
@@ -74,26 +85,41 @@ class TrainConfig:
         return cls(**data)
 
 
+# What both CPU presets share: the simulated data, batch, gradient clipping, and no AMP (CPU).
+_CPU_SMALL = dict(
+    num_scenes=150, val_scenes=10, val_samples=100, batch_size=8, grad_clip=10.0, num_workers=0, amp=False
+)
+
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
-    # Small enough to train on simulated data on 2 CPU cores in <= 30 minutes.
+    # Small enough to train on simulated data on 2 CPU cores in <= 30 minutes. Each choice below was measured; see
+    # kcalib/checkpoints/MODEL_CARD.md ("Why these choices") for the numbers and the --set commands.
     "cpu-small": TrainConfig(
-        # depth_encoding="inverse" was tried too (same command otherwise, 24 min): translation still not learned
-        # (24.7 -> 24.4 cm) and rotation worse (2.11 vs 1.65 deg validation angle), so the preset keeps "linear".
+        **_CPU_SMALL,
+        # Fusion after ResNet stage 1: with the paper's late fusion no translation was learned at this size.
+        model=CalibDNNConfig(
+            image_size=(96, 320), width=16, fusion_stage=1, aggregation_pool=1, head_grid=(2, 5), densify_kernel=3
+        ),
+        samples_per_epoch=9_500,
+        epochs=8,
+        lr_step=3,
+        # The transformation term only: with the image-space terms a CPU step is 2.3x slower, and at equal time both
+        # rotation and translation were worse (see cpu-small-late for weights that train stably with them).
+        lambda_d=0.0,
+        lambda_p=0.0,
+    ),
+    # The paper's late fusion and all three loss terms at the cpu-small size (25.8 min on 2 cores). It learns no
+    # translation, but it transfers better to real KITTI frames than "cpu-small" (whose simulated-data translation
+    # cue does not transfer), so it trained the default checkpoint kcalib/checkpoints/cpu-small-late.pt.
+    "cpu-small-late": TrainConfig(
+        **_CPU_SMALL,
         model=CalibDNNConfig(image_size=(96, 320), width=16, aggregation_pool=1, head_grid=(2, 5), densify_kernel=3),
-        num_scenes=150,
-        val_scenes=10,
         samples_per_epoch=4_000,
-        val_samples=100,
         epochs=5,
-        batch_size=8,
         lr_step=2,
         # The Chamfer term is in squared metres and dominates early, when predictions are far off; at this size a
         # lower weight and clipped gradients kept training stable (lambda_p = 4 without clipping diverged).
         lambda_p=1.0,
-        grad_clip=10.0,
-        num_workers=0,
-        amp=False,
     ),
 }
 
@@ -103,3 +129,36 @@ def preset(name: str, **overrides: object) -> TrainConfig:
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
     return replace(PRESETS[name], **overrides)
+
+
+def apply_overrides(config: TrainConfig, assignments: Iterable[str]) -> TrainConfig:
+    """Return ``config`` with ``"key=value"`` assignments applied (the CLI's ``--set``).
+
+    ``key`` is a :class:`TrainConfig` field or ``model.<field>`` of its :class:`~kcalib.models.CalibDNNConfig`;
+    ``value`` is read as JSON (``0``, ``1e-4``, ``false``, ``null``, ``[96, 320]``), else taken as a string.
+
+    Example:
+        >>> apply_overrides(preset("cpu-small"), ["lambda_p=0", "model.fusion_stage=4"]).model.fusion_stage
+        4
+    """
+    top = {f.name for f in fields(TrainConfig)} - {"model"}
+    nested = {f.name for f in fields(CalibDNNConfig)} - {"extra"}
+    for assignment in assignments:
+        key, sep, text = assignment.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set expects KEY=VALUE, got {assignment!r}")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        if key.startswith("model."):
+            name = key[len("model.") :]
+            if name not in nested:
+                raise ValueError(f"unknown model setting {key!r}; choose from {sorted(nested)}")
+            config = replace(config, model=replace(config.model, **{name: value}))
+        elif key in top:
+            config = replace(config, **{key: value})
+        else:
+            raise ValueError(f"unknown training setting {key!r}; choose from {sorted(top)} or model.<setting>")
+    return config

@@ -22,7 +22,6 @@ from tqdm import tqdm
 from kcalib.data import CalibrationDataset, Frame, SimulatorConfig, SyntheticFrames, open_frames
 from kcalib.data.dataset import collate_calibration
 from kcalib.geometry import pose_errors, vec_to_transform
-from kcalib.losses import CalibLoss
 from kcalib.models import CalibDNN
 from kcalib.models.calibdnn import TRAIN_STATE_FORMAT
 from kcalib.train.config import TrainConfig
@@ -129,8 +128,7 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
         net.parameters(), lr=config.lr, betas=(0.9, 0.999), eps=1e-8, weight_decay=config.weight_decay
     )
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=config.lr_step, gamma=config.lr_gamma)
-    criterion = CalibLoss(config.lambda_t, config.lambda_d, config.lambda_p, config.alpha, config.lambda_decay,
-                          max_depth=config.model.max_depth)  # fmt: skip
+    criterion = config.make_loss()
     start_epoch, start_step, global_step = 0, 0, 0
     if resume:
         state = torch.load(last, map_location=device, weights_only=False)

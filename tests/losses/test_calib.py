@@ -74,3 +74,11 @@ def test_schedule_keeps_lambda_d_and_reduces_the_others():
     )
     with pytest.raises(ValueError, match="lambda_p"):
         CalibLoss(lambda_p=-1.0)
+
+
+@pytest.mark.parametrize("weights", [(4.0, 1.0, 40.0), (4.0, 0.0, 0.0), (0.0, 1.0, 0.0)])
+def test_every_term_is_reported_whatever_the_weights(batch, weights):
+    r, t = predictions(batch, 0.5)
+    terms = CalibLoss(*weights)(r, t, batch)
+    assert set(terms) == {"loss", "transformation", "depth", "point_cloud", "point_cloud_skipped"}
+    assert float(terms["point_cloud_skipped"]) == 0.0

@@ -91,3 +91,30 @@ def test_chamfer_bad_inputs():
         chamfer_distance(x, nan)
     with pytest.raises(TypeError, match="x must be a floating-point"):
         chamfer_distance(x.long(), x)
+
+
+def test_chamfer_query_subsampling_is_unbiased(gen):
+    x = torch.randn(2, 400, 3, generator=gen, dtype=torch.float64) * 3
+    y = torch.randn(2, 300, 3, generator=gen, dtype=torch.float64) * 3 + 1
+    lengths_x, lengths_y = torch.tensor([400, 250]), torch.tensor([300, 120])
+    exact = chamfer_distance(x, y, lengths_x, lengths_y, reduction="none")
+    # At least as many queries as points: the exact value.
+    assert torch.allclose(chamfer_distance(x, y, lengths_x, lengths_y, reduction="none", num_queries=400), exact)
+    draws = torch.stack([
+        chamfer_distance(x, y, lengths_x, lengths_y, reduction="none", num_queries=50, generator=gen)
+        for _ in range(400)
+    ])  # fmt: skip
+    assert not torch.allclose(draws[0], exact)  # a draw is an estimate...
+    standard_error = draws.std(0) / 400**0.5
+    assert ((draws.mean(0) - exact).abs() < 4 * standard_error).all()  # ...whose mean is the exact value
+
+
+def test_chamfer_query_subsampling_gradient_and_checks(gen):
+    x = torch.randn(1, 200, 3, generator=gen, requires_grad=True)
+    y = torch.randn(1, 100, 3, generator=gen)
+    chamfer_distance(x, y, num_queries=20, generator=gen).backward()
+    moved = (x.grad.abs().sum(-1) > 0).sum()
+    assert 0 < moved < 200  # only the drawn queries and the matches of y's drawn queries get a gradient
+    for bad in (0, -3, 2.5):
+        with pytest.raises(ValueError, match="num_queries"):
+            chamfer_distance(x, y, num_queries=bad)

@@ -153,3 +153,29 @@ def test_gradients_reach_both_branches():
     (rvec.square().sum() + tvec.square().sum()).backward()
     assert model.rgb.conv1.weight.grad.abs().sum() > 0 and model.depth.conv1.weight.grad.abs().sum() > 0
     assert math.isfinite(float(model.translation_head.fc.weight.grad.abs().sum()))
+
+
+@pytest.mark.parametrize("fusion_stage", [0, 1, 2, 3, 4])
+def test_fusion_stage_shapes_and_backbone_loading(fusion_stage):
+    config = CalibDNNConfig(image_size=(64, 192), fusion_stage=fusion_stage, aggregation_pool=1, head_grid=(2, 3))
+    model = CalibDNN(config)
+    assert len(model.joint) == 4 - fusion_stage and not hasattr(model.rgb, f"layer{fusion_stage + 1}")
+    state = torchvision_like_state()
+    model.load_backbone_weights(state)  # the separate stages take ImageNet weights; the shared ones keep He init
+    assert torch.equal(model.depth.bn1.running_mean, state["bn1.running_mean"])
+    if fusion_stage >= 1:
+        assert torch.equal(model.rgb.layer1[1].conv2.weight, state["layer1.1.conv2.weight"])
+    rvec, tvec = model.eval()(torch.rand(2, 3, 64, 192), torch.rand(2, 1, 64, 192) * 40)
+    assert rvec.shape == tvec.shape == (2, 3)
+    with pytest.raises(ValueError, match="fusion_stage"):
+        CalibDNNConfig(fusion_stage=5)
+
+
+def test_trunk_stages():
+    x = torch.rand(1, 3, 64, 128)
+    assert ResNet18Trunk(3, 8)(x).shape == (1, 64, 2, 4) and ResNet18Trunk(3, 8).stride == 32
+    assert ResNet18Trunk(3, 8, last_stage=1)(x).shape == (1, 8, 16, 32)
+    stem = ResNet18Trunk(3, 8, last_stage=0)
+    assert stem(x).shape == (1, 8, 16, 32) and stem.stride == 4
+    with pytest.raises(ValueError, match="last_stage"):
+        ResNet18Trunk(3, 8, last_stage=5)

@@ -10,7 +10,7 @@ import torch
 from kcalib import CalibDNN
 from kcalib.cli import main as cli_main
 from kcalib.models.calibdnn import CalibDNNConfig
-from kcalib.train import TrainConfig, preset, train
+from kcalib.train import TrainConfig, apply_overrides, preset, train
 
 TINY = dict(
     model=CalibDNNConfig(image_size=(48, 160), width=4, aggregation_pool=1, head_grid=(1, 2), densify_kernel=3),
@@ -89,6 +89,22 @@ def test_cli_train_and_user_errors(tmp_path, capsys):
     assert (tmp_path / "cli" / "last.pt").exists()
     assert cli_main(args) == 2
     assert "already holds a run" in capsys.readouterr().err
+    assert cli_main([*args[:4], str(tmp_path / "bad"), *args[5:], "--set", "model.fusion_stag=1"]) == 2
+    assert "unknown model setting 'model.fusion_stag'" in capsys.readouterr().err
+    assert cli_main([*args[:4], str(tmp_path / "set"), *args[5:], "--set", "model.fusion_stage=4"]) == 0
+    saved = torch.load(tmp_path / "set" / "last.pt", weights_only=False)["config"]
+    assert saved["model"]["fusion_stage"] == 4 and saved["model"]["image_size"] == (48, 160)
+
+
+def test_apply_overrides():
+    config = apply_overrides(preset("cpu-small"), ["lambda_p=0", "chamfer_queries=null", "data=/tmp/x y",
+                                                   "model.image_size=[64, 192]"])  # fmt: skip
+    assert config.lambda_p == 0 and config.chamfer_queries is None and config.data == "/tmp/x y"
+    assert config.model.image_size == (64, 192) and config.model.width == preset("cpu-small").model.width
+    for bad, message in (("epochs", "KEY=VALUE"), ("epoch=3", "unknown training setting 'epoch'"),
+                         ("model.fusion_stage=9", "fusion_stage must be 0..4")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            apply_overrides(preset("cpu-small"), [bad])
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="torchrun with gloo is exercised on Linux")
