@@ -4,7 +4,7 @@ Usage:
     python benchmarks/model.py [--device cpu|cuda] [--repeats 5] [--json FILE]
 
 calibrate() runs at 1242x375, batch 1, on a 120k-point KITTI-sized scan, for the paper configuration (full-width
-dual ResNet-18) and for the cpu-small configuration. The baseline is the same network without kcalib's
+dual ResNet-18) and for the two cpu-small configurations. The baseline is the same network without kcalib's
 preprocessing (z-buffer + densify), i.e. the bare forward pass, to show what the geometry costs. Training throughput
 is samples/s of forward + CalibLoss + backward + Adam step on batches built by CalibrationDataset.
 """
@@ -44,7 +44,7 @@ def main() -> None:
     frame = kitti_like_frame()
     rows = []
     image, pts, K, T = (x.to(device) for x in (frame.image, frame.points, frame.K, frame.T_cam_lidar))
-    for name in ("paper", "cpu-small"):
+    for name in ("paper", "cpu-small", "cpu-small-late"):
         config = preset(name)
         model = CalibDNN(config.model).to(device).eval()
         latency = seconds(lambda m=model: m.calibrate(image, pts, K, T), device, args.repeats)
@@ -57,7 +57,7 @@ def main() -> None:
         frames = [kitti_like_frame()]
         dataset = CalibrationDataset(frames, config.model.image_size, samples_per_epoch=64,
                                      densify_kernel=config.model.densify_kernel)  # fmt: skip
-        batch_size = 8 if name == "cpu-small" else 2
+        batch_size = config.batch_size if name != "paper" else 2
         batch = collate_calibration([dataset[i] for i in range(batch_size)])
         batch = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
         model.train()
