@@ -48,3 +48,13 @@ def test_calibrate_kitti_example(tmp_path):
                            "--model", str(model)], capture_output=True, text=True, timeout=120)  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
     assert "before" in done.stdout and "after" in done.stdout
+
+
+def test_scene_sensitivity_example_runs(tmp_path):
+    script = ROOT / "examples" / "scene_sensitivity.py"
+    args = [sys.executable, str(script), "--sim-frames", "2", "--kitti", str(tmp_path / "none")]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    row = next(line for line in done.stdout.splitlines() if line.startswith("simulated (2 scenes)"))
+    values = [float(v.rstrip("%")) for v in row.split(")")[1].split()]
+    assert len(values) == 6 and all(0.0 <= v <= 100.0 for v in values) and max(values) > 0

@@ -1,8 +1,11 @@
 """A procedural street-scene simulator: a camera image and an HDL-64E-like scan of the same ray-cast scene.
 
 The scene (LiDAR frame: x forward, y left, z up, LiDAR at the origin) is a road with lane markings between raised
-sidewalks, building facades with windows and doors along both sides, parked cars (a body box and a cabin box),
-poles with signs and trees (a trunk and a spherical crown). The
+sidewalks, building facades with windows, doors, bay windows and balconies along both sides, rows of parked cars and
+traffic ahead (a body box and a cabin box), pedestrians, bollards, bushes, poles with signs and trees (a trunk and a
+spherical crown). The near furniture matters: it is where a translation error moves depth pixels the most, and
+with it a 12.5 cm lateral error changes as many depth pixels as in real KITTI frames
+(``examples/scene_sensitivity.py``). The
 camera image and the LiDAR scan are cast against the same primitives, so image edges fall where the depth jumps,
 as in real data. Textures come from scikit-image's bundled images (brick, grass, gravel) and procedural patterns;
 shading is Lambertian with an ambient term. Every scene varies its layout and its rig: LiDAR height, camera lever
@@ -78,21 +81,49 @@ class _Scene:
             y0, y1 = sorted((side * half_road, side * (half_road + sidewalk + 3.0)))
             boxes.append((-30.0, y0, self.ground_z, 90.0, y1, self.ground_z + self.curb))  # sidewalk
             colors.append(2)
-        for _ in range(rng.integers(3, 9)):  # parked cars by the curb
-            x, side = rng.uniform(4.0, 45.0), rng.choice([-1.0, 1.0])
-            y = side * (half_road - rng.uniform(1.0, 1.4))
-            length, width = rng.uniform(3.8, 4.8), rng.uniform(1.6, 1.9)
-            boxes.append((x, y - width / 2, self.ground_z + 0.2, x + length, y + width / 2, self.ground_z + 0.95))
-            boxes.append((x + 0.8, y - width / 2 + 0.1, self.ground_z + 0.95, x + length - 1.0, y + width / 2 - 0.1,
-                          self.ground_z + 1.45))  # fmt: skip
-            colors += [3, 3]
+        # Street furniture close to the camera, where a translation error moves image points the most; without it
+        # the scenes held 4x fewer translation-sensitive depth pixels than real KITTI frames (``benchmarks/scenes.py``).
+        for side in (-1.0, 1.0):  # rows of parked cars by the curb, with gaps
+            x = rng.uniform(-4.0, 8.0)
+            while x < 55.0 and rng.random() < 0.85:
+                length, width = rng.uniform(3.8, 4.8), rng.uniform(1.6, 1.9)
+                if rng.random() < 0.8:
+                    self._add_car(boxes, colors, x, side * (half_road - rng.uniform(1.0, 1.4)), length, width)
+                x += length + rng.uniform(0.5, 6.0)
+        for _ in range(rng.integers(0, 4)):  # traffic ahead
+            y = rng.uniform(-half_road + 1.2, half_road - 1.2)
+            self._add_car(boxes, colors, rng.uniform(5.0, 30.0), y, rng.uniform(3.8, 4.8), rng.uniform(1.6, 1.9))
+        for _ in range(rng.integers(0, 6)):  # pedestrians and cyclists on the sidewalks
+            x, y = rng.uniform(2.0, 30.0), rng.choice([-1.0, 1.0]) * (half_road + rng.uniform(0.3, sidewalk))
+            w, tall = rng.uniform(0.25, 0.4), rng.uniform(1.5, 1.9)
+            boxes.append((x - w, y - w, self.ground_z, x + w, y + w, self.ground_z + tall))
+            colors.append(3)
+        for side in (-1.0, 1.0):  # bay windows, balconies and porches sticking out of the facades
+            for facade in [b for b, c in zip(list(boxes), colors, strict=True) if c == 1 and (b[1] > 0) == (side > 0)]:
+                for _ in range(rng.integers(0, 3)):
+                    inner = facade[1] if side > 0 else facade[4]
+                    x = rng.uniform(facade[0], max(facade[0], facade[3] - 2.0))
+                    z0 = self.ground_z + rng.uniform(0.0, max(0.0, facade[5] - self.ground_z - 3.0))
+                    depth = rng.uniform(0.3, 1.2)
+                    y0, y1 = sorted((inner, inner - side * depth))
+                    boxes.append((x, y0, z0, x + rng.uniform(1.5, 4.0), y1, z0 + rng.uniform(1.0, 3.0)))
+                    colors.append(1)
         self.boxes = boxes
         self.box_material = torch.tensor(colors, device=device)
         self.box_tint = torch.from_numpy(rng.uniform(0.3, 1.0, size=(len(boxes), 3))).float().to(device)
         # Vertical cylinders (x, y, radius, top z, material): poles by the kerb and tree trunks on the sidewalk.
         self.cylinders = [(rng.uniform(2.0, 60.0), rng.choice([-1.0, 1.0]) * (half_road + 0.5), rng.uniform(0.08, 0.15),
                            self.ground_z + 7.0, POLE) for _ in range(rng.integers(2, 7))]  # fmt: skip
-        self.spheres = []  # (x, y, z, radius): tree crowns
+        for side in (-1.0, 1.0):  # bollards along the kerb
+            if rng.random() < 0.4:
+                x0, step = rng.uniform(0.0, 20.0), rng.uniform(1.5, 3.0)
+                for k in range(int(rng.integers(3, 12))):
+                    self.cylinders.append((x0 + k * step, side * (half_road + 0.3), 0.07, self.ground_z + 0.9, POLE))
+        self.spheres = []  # (x, y, z, radius): tree crowns and bushes
+        for _ in range(rng.integers(0, 8)):
+            x, side, radius = rng.uniform(1.0, 40.0), rng.choice([-1.0, 1.0]), rng.uniform(0.4, 1.0)
+            y = side * (half_road + sidewalk + rng.uniform(-0.5, 0.5))
+            self.spheres.append((x, y, self.ground_z + 0.6 * radius, radius))
         for _ in range(rng.integers(2, 8)):
             x, side = rng.uniform(3.0, 70.0), rng.choice([-1.0, 1.0])
             y, trunk = side * (half_road + rng.uniform(0.8, sidewalk)), rng.uniform(2.0, 3.5)
@@ -111,6 +142,13 @@ class _Scene:
         self.sun = torch.tensor([0.4, 0.3, 0.85], device=device)
         self.sun = self.sun / self.sun.norm()
         self.device = device
+
+    def _add_car(self, boxes: list, colors: list, x: float, y: float, length: float, width: float) -> None:
+        """Add a car: a body box and a cabin box, rear at ``x``, centred on ``y``."""
+        z = self.ground_z
+        boxes.append((x, y - width / 2, z + 0.2, x + length, y + width / 2, z + 0.95))
+        boxes.append((x + 0.8, y - width / 2 + 0.1, z + 0.95, x + length - 1.0, y + width / 2 - 0.1, z + 1.45))
+        colors += [3, 3]
 
     def bounds(self) -> list[tuple[float, ...]]:
         """Axis-aligned bounds ``(xmin, ymin, zmin, xmax, ymax, zmax)`` of every primitive, in ``cast``'s order."""
@@ -313,11 +351,13 @@ def _camera_candidates(bounds, T_cam_lidar, K, size, device) -> list[torch.Tenso
     return out
 
 
-def _lidar_candidates(bounds, azimuth: torch.Tensor, beams: int, device) -> list[torch.Tensor | None]:
-    """Beam rays that can hit each primitive: the azimuth columns between its corners' azimuths (all rows).
+def _lidar_candidates(bounds, azimuth: torch.Tensor, elevation: torch.Tensor, device) -> list[torch.Tensor | None]:
+    """Beam rays that can hit each primitive: the azimuth columns and beam rows its bounding box spans.
 
-    Exact for a convex shape away from the vertical axis through the LiDAR that spans less than 180 degrees of
-    azimuth; otherwise every ray is kept. ``azimuth`` holds the increasing column azimuths in radians.
+    Columns lie between the corners' azimuths; rows between the lowest and highest elevation of any point of the box
+    (from its nearest and farthest horizontal distance to the LiDAR). Exact for a convex shape away from the vertical
+    axis through the LiDAR that spans less than 180 degrees of azimuth; otherwise every ray is kept. ``azimuth``
+    holds the increasing column azimuths and ``elevation`` the beam elevations, in radians.
     """
     columns = len(azimuth)
     out: list[torch.Tensor | None] = []
@@ -334,7 +374,13 @@ def _lidar_candidates(bounds, azimuth: torch.Tensor, beams: int, device) -> list
         c0 = max(int(torch.searchsorted(azimuth, torch.tensor(lo, dtype=azimuth.dtype))) - 1, 0)
         c1 = min(int(torch.searchsorted(azimuth, torch.tensor(hi, dtype=azimuth.dtype))) + 1, columns)
         cols = torch.arange(c0, c1, device=device)
-        out.append((torch.arange(beams, device=device)[:, None] * columns + cols[None, :]).reshape(-1))
+        near = math.hypot(max(bound[0], 0.0, -bound[3]), max(bound[1], 0.0, -bound[4]))  # footprint to the axis
+        far = float(corners[:, :2].norm(dim=1).max())
+        bottom = math.atan2(bound[2], far if bound[2] > 0 else near)
+        top = math.atan2(bound[5], near if bound[5] > 0 else far)
+        margin = 1e-4
+        rows = ((elevation >= bottom - margin) & (elevation <= top + margin)).nonzero().squeeze(1).to(device)
+        out.append((rows[:, None] * columns + cols[None, :]).reshape(-1))
     return out
 
 
@@ -410,7 +456,7 @@ class SyntheticFrames(Sequence[Frame]):
         azimuth = torch.deg2rad(torch.arange(-180.0, 180.0, cfg.azimuth_step_deg, dtype=torch.float64))
         el, az = torch.meshgrid(elevation, azimuth, indexing="ij")
         beams = torch.stack([el.cos() * az.cos(), el.cos() * az.sin(), el.sin()], -1).reshape(-1, 3).float().to(device)
-        lidar_candidates = _lidar_candidates(scene.bounds(), azimuth, cfg.beams, device)
+        lidar_candidates = _lidar_candidates(scene.bounds(), azimuth, elevation, device)
         t, prim, normal = scene.cast(torch.zeros(3, device=device), beams, lidar_candidates)
         returned = torch.from_numpy(rng.random(len(t)) >= cfg.dropout).to(device)
         keep = torch.isfinite(t) & (t < cfg.max_range) & returned

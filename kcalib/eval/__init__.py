@@ -3,6 +3,7 @@
 from kcalib.eval.evaluate import EvalReport, evaluate, format_table, save_report
 from kcalib.eval.figures import depth_overlay, plot_error_histograms, plot_error_vs_miscalibration, plot_overlays
 from kcalib.eval.metrics import SUCCESS_THRESHOLDS, concat_errors, summarize_errors
+from kcalib.eval.sensitivity import pose_sensitivity
 
 __all__ = [
     "SUCCESS_THRESHOLDS",
@@ -14,6 +15,7 @@ __all__ = [
     "plot_error_histograms",
     "plot_error_vs_miscalibration",
     "plot_overlays",
+    "pose_sensitivity",
     "save_report",
     "summarize_errors",
 ]

@@ -11,6 +11,7 @@ from torch import nn
 
 from kcalib._checks import check_float_tensor, check_intrinsics, check_transform
 from kcalib.geometry import scale_intrinsics, vec_to_transform
+from kcalib.models.correlation import local_correlation
 from kcalib.models.resnet import BasicBlock, ResNet18Trunk, read_torchvision_weights, resnet18_stage, stage_channels
 from kcalib.render import densify_depth, depth_map
 
@@ -32,6 +33,10 @@ class CalibDNNConfig:
             they see both trunks' channels, and :meth:`CalibDNN.load_backbone_weights` leaves them He-initialised.
             Fusing earlier lets the first layers compare image and depth edges pixel by pixel, where late fusion
             must carry those positions through the whole trunk; translation needs that precision.
+        correlation_radius: when > 0, the fused features also hold the cosine similarity of every image feature with
+            the depth features up to this many cells away (:func:`~kcalib.models.correlation.local_correlation`,
+            ``(2 r + 1)^2`` channels), so the shared stages see the local misalignment directly. 0: concatenation
+            only (the paper).
         aggregation_pool: average-pooling window after the two aggregation blocks (the paper adds pooling for large
             inputs); 1 disables it.
         matching_conv: the extra 3x3 "matching" convolution (the paper drops it for small inputs).
@@ -49,6 +54,7 @@ class CalibDNNConfig:
     image_size: tuple[int, int] = (375, 1242)
     width: int = 64
     fusion_stage: int = 4
+    correlation_radius: int = 0
     aggregation_pool: int = 2
     matching_conv: bool = True
     head_grid: tuple[int, int] = (2, 6)
@@ -67,6 +73,8 @@ class CalibDNNConfig:
             raise ValueError(f"invalid CalibDNNConfig: {self}")
         if self.fusion_stage not in range(5):
             raise ValueError(f"fusion_stage must be 0..4, got {self.fusion_stage!r}")
+        if not isinstance(self.correlation_radius, int) or self.correlation_radius < 0:
+            raise ValueError(f"correlation_radius must be an int >= 0, got {self.correlation_radius!r}")
         if self.depth_encoding not in ("linear", "inverse") or self.near_depth <= 0:
             raise ValueError(f'depth_encoding must be "linear" or "inverse" (near_depth > 0), got {self}')
 
@@ -113,10 +121,16 @@ class CalibDNN(nn.Module):
         cfg = self.config
         self.rgb = ResNet18Trunk(3, cfg.width, cfg.fusion_stage)
         self.depth = ResNet18Trunk(1, cfg.width, cfg.fusion_stage)
+        fused = 2 * stage_channels(cfg.width, cfg.fusion_stage)
+        if cfg.correlation_radius > 0:
+            fused += (2 * cfg.correlation_radius + 1) ** 2
         # Shared stages after an early fusion: those of a ResNet-18 of twice the width (identity for late fusion).
-        self.joint = nn.Sequential(*(resnet18_stage(2 * cfg.width, s) for s in range(cfg.fusion_stage + 1, 5)))
+        first = cfg.fusion_stage + 1
+        self.joint = nn.Sequential(
+            *(resnet18_stage(2 * cfg.width, s, fused if s == first else None) for s in range(first, 5))
+        )
         c = stage_channels(cfg.width, 4)
-        layers: list[nn.Module] = [BasicBlock(2 * c, c), BasicBlock(c, c // 2)]
+        layers: list[nn.Module] = [BasicBlock(fused if cfg.fusion_stage == 4 else 2 * c, c), BasicBlock(c, c // 2)]
         if cfg.aggregation_pool > 1:
             layers.append(nn.AvgPool2d(cfg.aggregation_pool, ceil_mode=True))
         if cfg.matching_conv:
@@ -174,7 +188,11 @@ class CalibDNN(nn.Module):
             )
         x = self.rgb((image - self.image_mean) / self.image_std)
         d = self.depth(self.encode_depth(depth))
-        features = self.aggregate(self.joint(torch.cat([x, d], dim=1)))
+        fused = [x, d]
+        if self.config.correlation_radius > 0:  # cosine similarity: unit feature vectors, channel sum
+            unit_x, unit_d = F.normalize(x, dim=1), F.normalize(d, dim=1)
+            fused.append(local_correlation(unit_x, unit_d, self.config.correlation_radius) * x.shape[1])
+        features = self.aggregate(self.joint(torch.cat(fused, dim=1)))
         return self.rotation_head(features), self.translation_head(features)
 
     def encode_depth(self, depth: torch.Tensor) -> torch.Tensor:

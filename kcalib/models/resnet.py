@@ -42,10 +42,14 @@ def stage_channels(width: int, stage: int) -> int:
     return width * 2 ** max(stage - 1, 0)
 
 
-def resnet18_stage(width: int, stage: int) -> nn.Sequential:
-    """Stage ``stage`` (1..4) of a ResNet-18 of first-stage width ``width``: two basic blocks, stride 2 from stage 2."""
+def resnet18_stage(width: int, stage: int, in_channels: int | None = None) -> nn.Sequential:
+    """Stage ``stage`` (1..4) of a ResNet-18 of first-stage width ``width``: two basic blocks, stride 2 from stage 2.
+
+    ``in_channels`` overrides the input channels (default: the previous stage's output).
+    """
+    in_channels = stage_channels(width, stage - 1) if in_channels is None else in_channels
     return nn.Sequential(
-        BasicBlock(stage_channels(width, stage - 1), stage_channels(width, stage), 1 if stage == 1 else 2),
+        BasicBlock(in_channels, stage_channels(width, stage), 1 if stage == 1 else 2),
         BasicBlock(stage_channels(width, stage), stage_channels(width, stage)),
     )
 

@@ -109,7 +109,7 @@ def test_culling_gives_the_same_hits_as_testing_every_ray():
     elevation = torch.deg2rad(torch.linspace(*SMALL.elevation_deg, SMALL.beams, dtype=torch.float64))
     el, az = torch.meshgrid(elevation, azimuth, indexing="ij")
     beams = torch.stack([el.cos() * az.cos(), el.cos() * az.sin(), el.sin()], -1).reshape(-1, 3).float()
-    culled = scene.cast(torch.zeros(3), beams, _lidar_candidates(scene.bounds(), azimuth, SMALL.beams, "cpu"))
+    culled = scene.cast(torch.zeros(3), beams, _lidar_candidates(scene.bounds(), azimuth, elevation, "cpu"))
     full = scene.cast(torch.zeros(3), beams)
     assert torch.equal(culled[1], full[1]) and torch.allclose(culled[0], full[0])
     assert (full[1] >= 0).sum() > 1000

@@ -171,6 +171,21 @@ def test_fusion_stage_shapes_and_backbone_loading(fusion_stage):
         CalibDNNConfig(fusion_stage=5)
 
 
+@pytest.mark.parametrize("fusion_stage", [1, 4])
+def test_correlation_fusion(fusion_stage):
+    config = CalibDNNConfig(image_size=(64, 192), width=8, fusion_stage=fusion_stage, correlation_radius=2,
+                            aggregation_pool=1, head_grid=(2, 3))  # fmt: skip
+    model = CalibDNN(config)
+    first = model.joint[0][0] if fusion_stage < 4 else model.aggregate[0]
+    assert first.conv1.in_channels == 2 * model.rgb.out_channels + 25
+    rvec, tvec = model(torch.rand(2, 3, 64, 192), torch.rand(2, 1, 64, 192) * 30)
+    (rvec.square().sum() + tvec.square().sum()).backward()
+    assert model.rgb.conv1.weight.grad.abs().sum() > 0 and model.depth.conv1.weight.grad.abs().sum() > 0
+    assert CalibDNN.from_checkpoint(model.checkpoint()).config.correlation_radius == 2
+    with pytest.raises(ValueError, match="correlation_radius"):
+        CalibDNNConfig(correlation_radius=-1)
+
+
 def test_trunk_stages():
     x = torch.rand(1, 3, 64, 128)
     assert ResNet18Trunk(3, 8)(x).shape == (1, 64, 2, 4) and ResNet18Trunk(3, 8).stride == 32
