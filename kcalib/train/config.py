@@ -96,11 +96,21 @@ PRESETS: dict[str, TrainConfig] = {
     # kcalib/checkpoints/MODEL_CARD.md ("Why these choices") for the numbers and the --set commands.
     "cpu-small": TrainConfig(
         **_CPU_SMALL,
-        # Fusion after ResNet stage 1: with the paper's late fusion no translation was learned at this size.
+        # Fusion after ResNet stage 1: with the paper's late fusion no translation was learned at this size. No
+        # dropout: with the paper's 0.5 the heads fitted translation more slowly and rotation ended worse. A 7x7
+        # correlation volume at the fusion point: better Y on simulated data (8.2 -> 5.1 cm), 20% slower steps,
+        # hence fewer samples per epoch to stay within 30 minutes.
         model=CalibDNNConfig(
-            image_size=(96, 320), width=16, fusion_stage=1, aggregation_pool=1, head_grid=(2, 5), densify_kernel=3
+            image_size=(96, 320),
+            width=16,
+            fusion_stage=1,
+            correlation_radius=3,
+            aggregation_pool=1,
+            head_grid=(2, 5),
+            dropout=0.0,
+            densify_kernel=3,
         ),
-        samples_per_epoch=9_500,
+        samples_per_epoch=8_000,
         epochs=8,
         lr_step=3,
         # The transformation term only: with the image-space terms a CPU step is 2.3x slower, and at equal time both
