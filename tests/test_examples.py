@@ -58,3 +58,16 @@ def test_scene_sensitivity_example_runs(tmp_path):
     row = next(line for line in done.stdout.splitlines() if line.startswith("simulated (2 scenes)"))
     values = [float(v.rstrip("%")) for v in row.split(")")[1].split()]
     assert len(values) == 6 and all(0.0 <= v <= 100.0 for v in values) and max(values) > 0
+
+
+def test_image_ablation_example_runs(tmp_path):
+    from kcalib import CalibDNN, CalibDNNConfig
+
+    model = tmp_path / "tiny.pt"
+    CalibDNN(CalibDNNConfig(image_size=(48, 160), width=4, aggregation_pool=1, head_grid=(1, 2))).save(model)
+    args = [sys.executable, str(ROOT / "examples" / "image_ablation.py"), "--model", str(model), "--scenes", "2",
+            "--samples", "4"]  # fmt: skip
+    done = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = [line for line in done.stdout.splitlines() if line.startswith(("matched", "another", "grey"))]
+    assert len(rows) == 3 and all(len(row.split()) >= 8 for row in rows)
