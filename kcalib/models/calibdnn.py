@@ -97,7 +97,8 @@ class CalibDNN(nn.Module):
     """The CalibDNN network (Zhao et al., SPIE 2021) and its one-shot ``calibrate()``.
 
     Two symmetric ResNet-18 trunks extract features of the RGB image and of the 1-channel miscalibrated depth map;
-    the concatenated features (after the last stage as in the paper, or earlier with ``config.fusion_stage``) go
+    the concatenated features (after the last stage as in the paper, or earlier with ``config.fusion_stage``; with
+    ``config.correlation_radius`` also a local correlation volume of the two) go
     through two ResNet-style blocks (the second with half the channels), optional average pooling and a matching
     convolution, then two identical heads regress the rotation vector and the translation of the correction ``dT``
     such that ``dT @ T_init`` is the calibrated ``T_cam_lidar``. Choices the paper leaves open are documented on
