@@ -27,6 +27,7 @@ def main() -> None:
     args = parser.parse_args()
     size = tuple(args.image_size)
     rows = {}
+    # The training runs' validation scenes (seeds 1,000,000+).
     sim = SyntheticFrames(args.sim_frames, seed=1_000_000, config=SimulatorConfig.kitti_like(size))
     rows[f"simulated ({args.sim_frames} scenes)"] = pose_sensitivity(sim, size)
     if args.kitti.is_dir():

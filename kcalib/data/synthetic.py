@@ -4,7 +4,7 @@ The scene (LiDAR frame: x forward, y left, z up, LiDAR at the origin) is a road 
 sidewalks, building facades with windows, doors, bay windows and balconies along both sides, rows of parked cars and
 traffic ahead (a body box and a cabin box), pedestrians, bollards, bushes, poles with signs and trees (a trunk and a
 spherical crown). The near furniture matters: it is where a translation error moves depth pixels the most, and
-with it a 12.5 cm lateral error changes as many depth pixels as in real KITTI frames
+with it a 12.5 cm lateral error changes about as many depth pixels as in real KITTI frames
 (``examples/scene_sensitivity.py``). The
 camera image and the LiDAR scan are cast against the same primitives, so image edges fall where the depth jumps,
 as in real data. Textures come from scikit-image's bundled images (brick, grass, gravel) and procedural patterns;
@@ -82,7 +82,8 @@ class _Scene:
             boxes.append((-30.0, y0, self.ground_z, 90.0, y1, self.ground_z + self.curb))  # sidewalk
             colors.append(2)
         # Street furniture close to the camera, where a translation error moves image points the most; without it
-        # the scenes held 4x fewer translation-sensitive depth pixels than real KITTI frames (``benchmarks/scenes.py``).
+        # a lateral error changed about half as many depth pixels as in real KITTI frames
+        # (examples/scene_sensitivity.py).
         for side in (-1.0, 1.0):  # rows of parked cars by the curb, with gaps
             x = rng.uniform(-4.0, 8.0)
             while x < 55.0 and rng.random() < 0.85:
@@ -99,7 +100,7 @@ class _Scene:
             boxes.append((x - w, y - w, self.ground_z, x + w, y + w, self.ground_z + tall))
             colors.append(3)
         for side in (-1.0, 1.0):  # bay windows, balconies and porches sticking out of the facades
-            for facade in [b for b, c in zip(list(boxes), colors, strict=True) if c == 1 and (b[1] > 0) == (side > 0)]:
+            for facade in [b for b, c in zip(boxes, colors, strict=True) if c == 1 and (b[1] > 0) == (side > 0)]:
                 for _ in range(rng.integers(0, 3)):
                     inner = facade[1] if side > 0 else facade[4]
                     x = rng.uniform(facade[0], max(facade[0], facade[3] - 2.0))

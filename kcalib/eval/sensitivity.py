@@ -61,19 +61,21 @@ def pose_sensitivity(
     totals = torch.zeros(6, dtype=torch.float64)
     for frame in frames:
         frame = resize_frame(frame, tuple(image_size)) if frame.image_size != tuple(image_size) else frame
-        T_true = frame.T_cam_lidar.double()
-        reference = _render(frame, T_true, image_size, densify_kernel)
+        points, K, T_true = frame.points.double(), frame.K.double(), frame.T_cam_lidar.double()
+        reference = _render(points, K, T_true, image_size, densify_kernel)
         for axis in range(6):
-            moved = _render(frame, vec_to_transform(errors[axis, :3], errors[axis, 3:]) @ T_true, image_size,
-                            densify_kernel)  # fmt: skip
+            T_moved = vec_to_transform(errors[axis, :3], errors[axis, 3:]) @ T_true
+            moved = _render(points, K, T_moved, image_size, densify_kernel)
             both = (reference > 0) & (moved > 0)
             change = (moved - reference).abs() / reference.clamp_min(1e-6)
             totals[axis] += float((change[both] > threshold).double().mean()) if bool(both.any()) else 0.0
     return {name: float(v) / len(frames) for name, v in zip(AXES, totals, strict=True)}
 
 
-def _render(frame: Frame, T: torch.Tensor, image_size: tuple[int, int], densify_kernel: int) -> torch.Tensor:
-    depth = depth_map(frame.points.double(), frame.K.double(), T, tuple(image_size))
+def _render(
+    points: torch.Tensor, K: torch.Tensor, T: torch.Tensor, image_size: tuple[int, int], densify_kernel: int
+) -> torch.Tensor:
+    depth = depth_map(points, K, T, tuple(image_size))
     return densify_depth(depth[None], densify_kernel)[0] if densify_kernel > 1 else depth
 
 
