@@ -48,9 +48,9 @@ def main() -> None:
         config = preset(name)
         model = CalibDNN(config.model).to(device).eval()
         latency = seconds(lambda m=model: m.calibrate(image, pts, K, T), device, args.repeats)
-        net_image, net_depth, net_K = model.prepare_inputs(image[None], pts[None], K[None], T[None])
+        net_image, net_depth = model.prepare_inputs(image[None], pts[None], K[None], T[None])
         with torch.no_grad():
-            bare = seconds(lambda m=model, x=net_image, d=net_depth, k=net_K: m(x, d, k), device, args.repeats)
+            bare = seconds(lambda m=model, x=net_image, d=net_depth: m(x, d), device, args.repeats)
         rows.append({"config": name, "op": "calibrate() 1242x375 B=1", "seconds": latency, "baseline": "bare forward",
                      "baseline_seconds": bare, "ratio": latency / bare})  # fmt: skip
 

@@ -7,7 +7,6 @@ from kcalib.geometry.camera import (
     scale_intrinsics,
     transform_points,
 )
-from kcalib.geometry.flow import pose_from_flow, reprojection_flow
 from kcalib.geometry.metrics import PoseErrors, geodesic_error, pose_errors
 from kcalib.geometry.se3 import invert_transform, random_miscalibration, transform_to_vec, vec_to_transform
 
@@ -18,10 +17,8 @@ __all__ = [
     "invert_transform",
     "lidar_to_pixels",
     "pose_errors",
-    "pose_from_flow",
     "project_points",
     "random_miscalibration",
-    "reprojection_flow",
     "scale_intrinsics",
     "transform_points",
     "transform_to_vec",

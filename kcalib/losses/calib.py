@@ -7,8 +7,7 @@ import math
 import torch
 from torch import nn
 
-from kcalib.geometry import backproject_depth, invert_transform, transform_to_vec, vec_to_transform
-from kcalib.geometry.flow import reprojection_flow
+from kcalib.geometry import backproject_depth, transform_to_vec, vec_to_transform
 from kcalib.losses.chamfer import chamfer_distance
 from kcalib.render import soft_depth_map
 
@@ -146,34 +145,12 @@ def point_cloud_loss(
     return _cloud_term(pred, gt, K, min_coverage, num_queries=num_queries)[0]
 
 
-def flow_loss(flow: torch.Tensor, depth: torch.Tensor, K: torch.Tensor, T_gt: torch.Tensor) -> torch.Tensor:
-    """Mean end-point error (pixels) of a predicted reprojection flow against the one of the true correction.
-
-    Args:
-        flow: predicted ``(du, dv)`` ``(B, 2, H, W)`` in pixels.
-        depth: the depth map the flow moves, ``(B, 1, H, W)`` in metres (0 = no return; ignored).
-        K: camera matrices ``(B, 3, 3)``.
-        T_gt: the true correction of ``depth`` ``(B, 4, 4)`` (see :func:`kcalib.geometry.flow.reprojection_flow`).
-
-    Returns:
-        Scalar: mean over the valid pixels of ``|flow - flow_gt|_2``.
-    """
-    with torch.no_grad():
-        gt, valid = reprojection_flow(depth, K, T_gt)
-    error = (flow - gt).square().sum(1, keepdim=True).add(1e-9).sqrt()
-    return (error * valid).sum() / valid.sum().clamp_min(1)
-
-
 class CalibLoss(nn.Module):
     """``L = lambda_t L_t + lambda_d L_d + lambda_p L_p`` with the paper's weights and schedule.
 
     ``lambda_d`` stays fixed; ``lambda_t`` and ``lambda_p`` decay by ``decay`` per epoch down to ``floor`` times their
     start ("keep lambda_d fixed and slowly reduce lambda_t and lambda_p"; the paper gives no rate, so it is a
     setting). A weight of 0 skips its term's computation.
-
-    For a model with ``flow_refinement`` (not in the paper) the loss takes the model's ``return_all`` outputs and
-    adds, with the weight of ``L_t``, the transformation term of the heads' own (coarse) correction, and
-    ``lambda_f`` times :func:`flow_loss` of the predicted flow.
 
     Args:
         lambda_t, lambda_d, lambda_p: initial weights (paper: 4, 1, 40).
@@ -185,7 +162,6 @@ class CalibLoss(nn.Module):
         min_coverage: coverage above which a soft-rendered pixel is back-projected for ``L_p``.
         chamfer_queries: query points per cloud and direction of ``L_p`` (``None``: exact Chamfer); an unbiased
             stochastic estimate that makes ``L_p`` several times cheaper on a CPU.
-        lambda_f: weight of the flow term (pixels), used only with a flow-refinement model's outputs.
     """
 
     def __init__(
@@ -201,18 +177,15 @@ class CalibLoss(nn.Module):
         max_depth: float = 80.0,
         min_coverage: float = 0.5,
         chamfer_queries: int | None = None,
-        lambda_f: float = 0.1,
     ) -> None:
         super().__init__()
-        named = (("lambda_t", lambda_t), ("lambda_d", lambda_d), ("lambda_p", lambda_p), ("alpha", alpha),
-                 ("lambda_f", lambda_f))  # fmt: skip
-        for name, value in named:
+        for name, value in (("lambda_t", lambda_t), ("lambda_d", lambda_d), ("lambda_p", lambda_p), ("alpha", alpha)):
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
         self.initial = {"t": lambda_t, "d": lambda_d, "p": lambda_p}
         self.alpha, self.decay, self.floor = alpha, decay, floor
         self.sigma, self.tau, self.max_depth, self.min_coverage = sigma, tau, max_depth, min_coverage
-        self.chamfer_queries, self.lambda_f = chamfer_queries, lambda_f
+        self.chamfer_queries = chamfer_queries
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -230,19 +203,16 @@ class CalibLoss(nn.Module):
         rvec: torch.Tensor,
         tvec: torch.Tensor,
         batch: dict,
-        outputs: dict[str, torch.Tensor] | None = None,
     ) -> dict[str, torch.Tensor]:
         """Loss terms for predictions ``rvec, tvec (B, 3)`` of a :func:`kcalib.data.collate_calibration` batch.
 
         The batch supplies ``T_target`` (the true correction), ``T_init``, ``T_cam_lidar``, ``points``, ``lengths``
-        and ``K``, and the rendered size is that of ``batch["depth"]``. ``outputs``: the model's ``return_all``
-        dict; when it holds a flow (flow refinement) the coarse and flow terms are added.
+        and ``K``, and the rendered size is that of ``batch["depth"]``.
 
         Returns:
-            ``{"loss", "transformation", "depth", "point_cloud", "point_cloud_skipped", "flow"}`` (terms with weight
-            0 or without their outputs are reported as 0; ``transformation`` includes the coarse term). A sample
-            whose predicted depth map has no covered pixel (every point moved out of the image, which happens early in
-            training) has no point-cloud term; ``point_cloud_skipped`` counts them.
+            ``{"loss", "transformation", "depth", "point_cloud", "point_cloud_skipped"}`` (terms with weight 0 are
+            reported as 0). A sample whose predicted depth map has no covered pixel (every point moved out of the
+            image, which happens early in training) has no point-cloud term; ``point_cloud_skipped`` counts them.
         """
         weights = self.weights
         r_gt, t_gt = transform_to_vec(batch["T_target"].to(rvec.dtype))
@@ -252,15 +222,7 @@ class CalibLoss(nn.Module):
             "depth": zero,
             "point_cloud": zero,
             "point_cloud_skipped": zero,
-            "flow": zero,
         }
-        if outputs is not None and "flow" in outputs:
-            coarse = outputs["coarse_T"]
-            terms["transformation"] = terms["transformation"] + transformation_loss(
-                outputs["coarse_rvec"], outputs["coarse_tvec"], r_gt, t_gt, self.alpha
-            )
-            remaining = batch["T_target"].to(coarse.dtype) @ invert_transform(coarse.detach())
-            terms["flow"] = flow_loss(outputs["flow"], outputs["flow_depth"], batch["K"].to(coarse.dtype), remaining)
         if weights["d"] > 0 or weights["p"] > 0:
             # Render the prediction and the truth once; both image-space terms share them.
             T_pred = vec_to_transform(rvec, tvec) @ batch["T_init"].to(rvec.dtype)
@@ -275,9 +237,6 @@ class CalibLoss(nn.Module):
                 )
                 terms["point_cloud_skipped"] = torch.tensor(float(skipped))
         terms["loss"] = (
-            weights["t"] * terms["transformation"]
-            + weights["d"] * terms["depth"]
-            + weights["p"] * terms["point_cloud"]
-            + self.lambda_f * terms["flow"]
+            weights["t"] * terms["transformation"] + weights["d"] * terms["depth"] + weights["p"] * terms["point_cloud"]
         )
         return terms

@@ -10,8 +10,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from kcalib._checks import check_float_tensor, check_intrinsics, check_transform
-from kcalib.geometry import backproject_depth, scale_intrinsics, transform_to_vec, vec_to_transform
-from kcalib.geometry.flow import pose_from_flow
+from kcalib.geometry import scale_intrinsics, vec_to_transform
 from kcalib.models.correlation import edge_alignment, local_correlation
 from kcalib.models.resnet import BasicBlock, ResNet18Trunk, read_torchvision_weights, resnet18_stage, stage_channels
 from kcalib.render import densify_depth, depth_map
@@ -40,7 +39,8 @@ class CalibDNNConfig:
             only (the paper).
         edge_alignment_radius: when > 0, the fused features also hold
             :func:`~kcalib.models.correlation.edge_alignment` of the input image and depth map, shifts up to this many
-            input pixels, pooled to the fusion stride (``2 (2 r + 1)`` channels): a fixed cross-modal cost volume.
+            input pixels, pooled to the fusion stride (``2 (2 r + 1)`` channels): a fixed cross-modal cost volume in
+            which a near object's misalignment shows at input resolution. 0: none (the paper).
         aggregation_pool: average-pooling window after the two aggregation blocks (the paper adds pooling for large
             inputs); 1 disables it.
         matching_conv: the extra 3x3 "matching" convolution (the paper drops it for small inputs).
@@ -53,13 +53,6 @@ class CalibDNNConfig:
         near_depth: metres mapped to 1 by the inverse encoding.
         densify_kernel: max-pool window that makes the semi-sparse depth map (1 disables).
         densify_mode: ``"max"`` (paper) or ``"min"``, see :func:`kcalib.render.densify_depth`.
-        flow_refinement: after the heads' correction (the paper's output), re-render the depth map with it, predict
-            the remaining per-pixel reprojection flow at stride 4 from the fused features of the image and the
-            re-rendered depth, and solve for the rigid motion that explains it
-            (:func:`~kcalib.geometry.flow.pose_from_flow`); the output is that motion composed with the heads'
-            correction. Not in the paper: its regression heads must learn that translation moves a pixel by
-            ``f t / depth``, which the solver knows. Needs ``fusion_stage`` 0 or 1 and the camera matrix
-            (``forward(..., K=K)``); trained with the flow term of :class:`~kcalib.losses.CalibLoss`.
     """
 
     image_size: tuple[int, int] = (375, 1242)
@@ -76,7 +69,6 @@ class CalibDNNConfig:
     near_depth: float = 2.0
     densify_kernel: int = 5
     densify_mode: str = "max"
-    flow_refinement: bool = False
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -89,10 +81,6 @@ class CalibDNNConfig:
         for name in ("correlation_radius", "edge_alignment_radius"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
                 raise ValueError(f"{name} must be an int >= 0, got {getattr(self, name)!r}")
-        if self.flow_refinement and self.fusion_stage not in (0, 1):
-            raise ValueError(
-                f"flow_refinement needs stride-4 fused features: fusion_stage 0 or 1, got {self.fusion_stage}"
-            )
         if self.depth_encoding not in ("linear", "inverse") or self.near_depth <= 0:
             raise ValueError(f'depth_encoding must be "linear" or "inverse" (near_depth > 0), got {self}')
 
@@ -116,7 +104,7 @@ class CalibDNN(nn.Module):
 
     Two symmetric ResNet-18 trunks extract features of the RGB image and of the 1-channel miscalibrated depth map;
     the concatenated features (after the last stage as in the paper, or earlier with ``config.fusion_stage``; with
-    ``config.correlation_radius`` also a local correlation volume of the two) go
+    ``config.correlation_radius`` and ``config.edge_alignment_radius`` also cost volumes of the two) go
     through two ResNet-style blocks (the second with half the channels), optional average pooling and a matching
     convolution, then two identical heads regress the rotation vector and the translation of the correction ``dT``
     such that ``dT @ T_init`` is the calibrated ``T_cam_lidar``. Choices the paper leaves open are documented on
@@ -160,17 +148,6 @@ class CalibDNN(nn.Module):
         head_channels = c // 4 if cfg.matching_conv else c // 2
         self.rotation_head = _Head(head_channels, cfg.head_grid, cfg.dropout)
         self.translation_head = _Head(head_channels, cfg.head_grid, cfg.dropout)
-        self.flow_decoder: nn.Sequential | None = None
-        if cfg.flow_refinement:  # (du, dv) in input pixels and a weight logit per stride-4 cell
-            self.flow_decoder = nn.Sequential(
-                nn.Conv2d(fused, 32, 3, padding=1, bias=False),
-                nn.BatchNorm2d(32),
-                nn.ReLU(True),
-                nn.Conv2d(32, 32, 3, padding=1, bias=False),
-                nn.BatchNorm2d(32),
-                nn.ReLU(True),
-                nn.Conv2d(32, 3, 3, padding=1),
-            )
         self.register_buffer("image_mean", torch.tensor(_IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("image_std", torch.tensor(_IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         self._init_weights()
@@ -187,9 +164,6 @@ class CalibDNN(nn.Module):
         for head in (self.rotation_head, self.translation_head):
             nn.init.normal_(head.fc.weight, std=1e-3)  # start near the identity correction
             nn.init.zeros_(head.fc.bias)
-        if self.flow_decoder is not None:  # start at zero flow and equal weights
-            nn.init.normal_(self.flow_decoder[-1].weight, std=1e-3)
-            nn.init.zeros_(self.flow_decoder[-1].bias)
 
     def load_backbone_weights(self, path_or_state: str | Path | dict) -> None:
         """Load torchvision ResNet-18 (ImageNet) weights into both trunks; see the class docstring."""
@@ -197,23 +171,16 @@ class CalibDNN(nn.Module):
         self.rgb.load_torchvision_state_dict(state)
         self.depth.load_torchvision_state_dict(state)
 
-    def forward(
-        self, image: torch.Tensor, depth: torch.Tensor, K: torch.Tensor | None = None, return_all: bool = False
-    ) -> tuple[torch.Tensor, torch.Tensor] | dict[str, torch.Tensor]:
+    def forward(self, image: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Predict the correction from an image and a miscalibrated (densified) depth map.
 
         Args:
             image: RGB ``(B, 3, H, W)`` in ``[0, 1]``.
             depth: depth map ``(B, 1, H, W)`` in metres (0 = no return), rendered with ``T_init``.
-            K: camera matrices ``(B, 3, 3)`` of the ``(H, W)`` input; required with ``config.flow_refinement``.
-            return_all: return a dict with the intermediate outputs the training loss needs (below).
 
         Returns:
             ``(rvec (B, 3), tvec (B, 3))``: axis-angle (rad) and translation (m) of ``dT``, with
-            ``dT @ T_init = T_cam_lidar``. With ``return_all`` a dict of ``rvec``, ``tvec`` and, with flow
-            refinement, ``coarse_rvec``, ``coarse_tvec`` and ``coarse_T (B, 4, 4)`` (the heads' correction),
-            ``flow_depth (B, 1, H, W)`` (the depth map re-rendered with it), ``flow (B, 2, H, W)`` and
-            ``flow_weight (B, 1, H, W)``.
+            ``dT @ T_init = T_cam_lidar``.
         """
         check_float_tensor(image, "image")
         check_float_tensor(depth, "depth")
@@ -228,38 +195,7 @@ class CalibDNN(nn.Module):
             raise ValueError(
                 f"depth must have shape (B, 1, H, W) matching image {tuple(image.shape)}, got {tuple(depth.shape)}"
             )
-        if self.flow_decoder is not None:
-            if K is None:
-                raise ValueError("K is required: this model's config has flow_refinement=True")
-            check_intrinsics(K, "K")
-            if K.dim() != 3 or K.shape[0] != image.shape[0]:
-                raise ValueError(f"K must have shape (B, 3, 3) with B = {image.shape[0]}, got {tuple(K.shape)}")
         x = self.rgb((image - self.image_mean) / self.image_std)
-        features = self.aggregate(self.joint(self._fuse(x, image, depth)))
-        rvec, tvec = self.rotation_head(features), self.translation_head(features)
-        if self.flow_decoder is None or K is None:
-            return {"rvec": rvec, "tvec": tvec} if return_all else (rvec, tvec)
-        coarse_rvec, coarse_tvec = rvec, tvec
-        coarse = vec_to_transform(rvec, tvec)
-        K = K.to(depth.dtype)
-        with torch.no_grad():  # the hard z-buffer has no gradient; the heads learn from their own term
-            cloud, lengths = backproject_depth(depth, K)
-            flow_depth = depth_map(cloud, K, coarse.detach(), tuple(depth.shape[2:]), lengths=lengths)
-        out = self.flow_decoder(self._fuse(x, image, flow_depth))
-        out = F.interpolate(out, size=depth.shape[2:], mode="bilinear", align_corners=False)
-        flow, weight = out[:, :2], F.softplus(out[:, 2:])
-        T = pose_from_flow(flow_depth, K, flow, weight, iterations=3, stride=2) @ coarse
-        rvec, tvec = transform_to_vec(T)
-        if not return_all:
-            return rvec, tvec
-        return {"rvec": rvec, "tvec": tvec, "coarse_rvec": coarse_rvec, "coarse_tvec": coarse_tvec,
-                "coarse_T": coarse, "flow_depth": flow_depth, "flow": flow, "flow_weight": weight}  # fmt: skip
-
-    def _fuse(self, x: torch.Tensor, image: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        """Fuse image features ``x`` with the depth trunk's features of ``depth`` and the configured cost volumes.
-
-        ``image`` is the network's RGB input in ``[0, 1]`` (for the edge-alignment volume).
-        """
         d = self.depth(self.encode_depth(depth))
         fused = [x, d]
         if self.config.correlation_radius > 0:  # cosine similarity: unit feature vectors, channel sum
@@ -267,7 +203,8 @@ class CalibDNN(nn.Module):
             fused.append(local_correlation(unit_x, unit_d, self.config.correlation_radius) * x.shape[1])
         if self.config.edge_alignment_radius > 0:
             fused.append(edge_alignment(image, depth, self.config.edge_alignment_radius, pool=self.rgb.stride))
-        return torch.cat(fused, dim=1)
+        features = self.aggregate(self.joint(torch.cat(fused, dim=1)))
+        return self.rotation_head(features), self.translation_head(features)
 
     def encode_depth(self, depth: torch.Tensor) -> torch.Tensor:
         """Encode ``depth (B, 1, H, W)`` in metres as the depth branch sees it (see :class:`CalibDNNConfig`)."""
@@ -283,7 +220,7 @@ class CalibDNN(nn.Module):
         K: torch.Tensor,
         T_init: torch.Tensor,
         lengths: torch.Tensor | None = None,
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Network inputs exactly as in training: image resized to ``image_size``, depth z-buffered there and densified.
 
         Args:
@@ -294,7 +231,7 @@ class CalibDNN(nn.Module):
             lengths: valid points per padded cloud ``(B,)``, or ``None``.
 
         Returns:
-            ``(image (B, 3, h, w), depth (B, 1, h, w), K (B, 3, 3))`` at the network size ``(h, w)``.
+            ``(image (B, 3, h, w), depth (B, 1, h, w))`` at the network size ``(h, w)``.
         """
         size = self.config.image_size
         if tuple(image.shape[2:]) != size:
@@ -303,7 +240,7 @@ class CalibDNN(nn.Module):
         sparse = depth_map(pts, K, T_init, size, lengths=lengths)
         if self.config.densify_kernel > 1:
             sparse = densify_depth(sparse, self.config.densify_kernel, self.config.densify_mode)
-        return image, sparse, K
+        return image, sparse
 
     def calibrate(
         self,
@@ -353,8 +290,8 @@ class CalibDNN(nn.Module):
         self.eval()
         try:
             with torch.set_grad_enabled(grad):
-                net_image, net_depth, net_K = self.prepare_inputs(image, pts, K, T_init, lengths)
-                rvec, tvec = self(net_image, net_depth, net_K)
+                net_image, net_depth = self.prepare_inputs(image, pts, K, T_init, lengths)
+                rvec, tvec = self(net_image, net_depth)
                 T = vec_to_transform(rvec, tvec) @ T_init
         finally:
             self.train(was_training)

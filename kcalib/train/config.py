@@ -27,7 +27,6 @@ class TrainConfig:
         epochs, batch_size, lr, lr_step, lr_gamma, weight_decay: Adam (0.9, 0.999, 1e-8) and step decay.
         max_rot_deg, max_trans_m: miscalibration range (paper: 10 deg, 0.25 m).
         lambda_t, lambda_d, lambda_p, alpha, lambda_decay: loss weights and schedule (see :class:`CalibLoss`).
-        lambda_f: weight of the flow term for models with ``flow_refinement`` (see :class:`CalibLoss`).
         chamfer_queries: query points per cloud and direction of the point-cloud loss (``None``: exact Chamfer); see
             :class:`~kcalib.losses.CalibLoss`.
         grad_clip: clip the gradient norm to this value (0: off).
@@ -58,7 +57,6 @@ class TrainConfig:
     lambda_p: float = 40.0
     alpha: float = 1.0
     lambda_decay: float = 0.9
-    lambda_f: float = 0.1
     chamfer_queries: int | None = None
     grad_clip: float = 0.0
     checkpoint_every: int = 0
@@ -71,8 +69,7 @@ class TrainConfig:
     def make_loss(self) -> CalibLoss:
         """Build the run's :class:`~kcalib.losses.CalibLoss` (weights, schedule, depth scale, Chamfer queries)."""
         return CalibLoss(self.lambda_t, self.lambda_d, self.lambda_p, self.alpha, self.lambda_decay,
-                         max_depth=self.model.max_depth, chamfer_queries=self.chamfer_queries,
-                         lambda_f=self.lambda_f)  # fmt: skip
+                         max_depth=self.model.max_depth, chamfer_queries=self.chamfer_queries)  # fmt: skip
 
     def to_dict(self) -> dict:
         """Plain-dict form (the model configuration nested), as stored in checkpoints."""

@@ -27,8 +27,7 @@ from kcalib.models.calibdnn import TRAIN_STATE_FORMAT
 from kcalib.train.config import TrainConfig
 
 METRIC_COLUMNS = (
-    "epoch", "step", "lr", "loss", "transformation", "depth", "point_cloud", "point_cloud_skipped", "flow",
-    "samples_per_s",
+    "epoch", "step", "lr", "loss", "transformation", "depth", "point_cloud", "point_cloud_skipped", "samples_per_s",
     "elapsed_s",
     "val_roll_deg", "val_pitch_deg", "val_yaw_deg", "val_x_m", "val_y_m", "val_z_m", "val_angle_deg",
     "val_translation_m", "val_input_angle_deg", "val_input_translation_m",
@@ -63,7 +62,7 @@ def validate(model: CalibDNN, loader: DataLoader, device: torch.device) -> dict[
     with torch.no_grad():
         for batch in loader:
             batch = _to_device(batch, device)
-            rvec, tvec = model(batch["image"], batch["depth_dense"], batch["K"])
+            rvec, tvec = model(batch["image"], batch["depth_dense"])
             T_pred = vec_to_transform(rvec, tvec) @ batch["T_init"]
             e = pose_errors(T_pred, batch["T_cam_lidar"])
             e_in = pose_errors(batch["T_init"], batch["T_cam_lidar"])
@@ -189,7 +188,7 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
                             collate_fn=collate_calibration, num_workers=config.num_workers,
                             generator=torch.Generator().manual_seed(config.seed + epoch))  # fmt: skip
         net.train()
-        sums = {"loss": 0.0, "transformation": 0.0, "depth": 0.0, "point_cloud": 0.0, "flow": 0.0}
+        sums = {"loss": 0.0, "transformation": 0.0, "depth": 0.0, "point_cloud": 0.0}
         skipped = 0
         seen, epoch_start = 0, time.perf_counter()
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=rank != 0, initial=skip,
@@ -204,9 +203,8 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
                     depth.contiguous(memory_format=torch.channels_last),
                 )
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_amp):
-                outputs = net(image, depth, batch["K"], return_all=True)
-            rvec, tvec = outputs["rvec"], outputs["tvec"]
-            terms = criterion(rvec.float(), tvec.float(), batch, outputs)
+                rvec, tvec = net(image, depth)
+            terms = criterion(rvec.float(), tvec.float(), batch)
             optimizer.zero_grad(set_to_none=True)
             terms["loss"].backward()
             if config.grad_clip > 0:

@@ -3,8 +3,8 @@ import torch
 
 from kcalib import CalibDNN, CalibDNNConfig
 from kcalib.data import CalibrationDataset, Frame, collate_calibration
-from kcalib.geometry import reprojection_flow, transform_to_vec, vec_to_transform
-from kcalib.losses import CalibLoss, depth_map_loss, flow_loss, point_cloud_loss, transformation_loss
+from kcalib.geometry import transform_to_vec, vec_to_transform
+from kcalib.losses import CalibLoss, depth_map_loss, point_cloud_loss, transformation_loss
 from tests.conftest import kitti_T, scan_points
 
 K = torch.tensor([[100.0, 0.0, 99.5], [0.0, 100.0, 29.5], [0.0, 0.0, 1.0]])
@@ -80,31 +80,5 @@ def test_schedule_keeps_lambda_d_and_reduces_the_others():
 def test_every_term_is_reported_whatever_the_weights(batch, weights):
     r, t = predictions(batch, 0.5)
     terms = CalibLoss(*weights)(r, t, batch)
-    assert set(terms) == {"loss", "transformation", "depth", "point_cloud", "point_cloud_skipped", "flow"}
-    assert float(terms["flow"]) == 0.0  # no flow outputs given
+    assert set(terms) == {"loss", "transformation", "depth", "point_cloud", "point_cloud_skipped"}
     assert float(terms["point_cloud_skipped"]) == 0.0
-
-
-def test_flow_loss_is_the_end_point_error_against_the_true_flow(batch):
-    depth, K_b, T = batch["depth_dense"], batch["K"].float(), batch["T_target"].float()
-    truth, valid = reprojection_flow(depth, K_b, T)
-    assert float(flow_loss(truth, depth, K_b, T)) < 1e-3
-    shifted = truth + torch.tensor([3.0, 4.0]).view(1, 2, 1, 1)
-    assert float(flow_loss(shifted, depth, K_b, T)) == pytest.approx(5.0, abs=1e-3)
-    assert float(flow_loss(torch.zeros_like(truth), depth, K_b, T)) > 1.0  # the miscalibration moves pixels
-
-
-def test_flow_refinement_terms_reach_the_decoder_heads_and_trunks(batch):
-    config = CalibDNNConfig(image_size=(60, 200), width=8, fusion_stage=1, correlation_radius=2, aggregation_pool=1,
-                            head_grid=(2, 3), flow_refinement=True)  # fmt: skip
-    model = CalibDNN(config)
-    outputs = model(batch["image"], batch["depth_dense"], batch["K"], return_all=True)
-    terms = CalibLoss(lambda_d=0.0, lambda_p=0.0, lambda_f=0.5)(outputs["rvec"], outputs["tvec"], batch, outputs)
-    assert float(terms["flow"].detach()) > 0
-    r_gt, t_gt = transform_to_vec(batch["T_target"].float())
-    final_only = transformation_loss(outputs["rvec"], outputs["tvec"], r_gt, t_gt)
-    assert float(terms["transformation"]) > float(final_only)  # the heads' own term is added
-    terms["loss"].backward()
-    for module in (model.flow_decoder[-1], model.rotation_head.fc, model.translation_head.fc, model.depth.conv1,
-                   model.rgb.conv1):  # fmt: skip
-        assert module.weight.grad is not None and module.weight.grad.abs().sum() > 0

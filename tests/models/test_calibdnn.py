@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from kcalib import CalibDNN, CalibDNNConfig, Cascade
-from kcalib.geometry import invert_transform, pose_from_flow, vec_to_transform
+from kcalib.geometry import invert_transform, vec_to_transform
 from kcalib.models import ResNet18Trunk
 from tests.conftest import kitti_T, scan_points
 
@@ -83,7 +83,7 @@ def test_calibrate_prediction_matches_forward_on_prepared_inputs():
     pts = torch.cat([scan_points(800, 1)[0], torch.rand(800, 1)], 1)
     image = torch.rand(3, 64, 192)
     T_init = kitti_T()
-    net_image, net_depth, _ = model.prepare_inputs(image[None], pts[None], K[None], T_init[None])
+    net_image, net_depth = model.prepare_inputs(image[None], pts[None], K[None], T_init[None])
     assert (net_depth > 0).sum() > 100
     with torch.no_grad():
         rvec, tvec = model(net_image, net_depth)
@@ -94,8 +94,8 @@ def test_calibrate_resizes_with_k():
     model = CalibDNN(SMALL).eval()
     pts = torch.cat([scan_points(800, 1)[0], torch.rand(800, 1)], 1)
     big_K = torch.tensor([[200.0, 0.0, 191.5], [0.0, 200.0, 63.5], [0.0, 0.0, 1.0]])
-    small_img, small_depth, _ = model.prepare_inputs(torch.rand(1, 3, 64, 192), pts[None], K[None], kitti_T()[None])
-    big_img, big_depth, _ = model.prepare_inputs(torch.rand(1, 3, 128, 384), pts[None], big_K[None], kitti_T()[None])
+    small_img, small_depth = model.prepare_inputs(torch.rand(1, 3, 64, 192), pts[None], K[None], kitti_T()[None])
+    big_img, big_depth = model.prepare_inputs(torch.rand(1, 3, 128, 384), pts[None], big_K[None], kitti_T()[None])
     assert big_img.shape == small_img.shape and torch.allclose(big_depth, small_depth)
 
 
@@ -196,40 +196,6 @@ def test_trunk_stages():
         ResNet18Trunk(3, 8, last_stage=5)
 
 
-FLOW = CalibDNNConfig(image_size=(64, 192), width=8, fusion_stage=1, correlation_radius=2, aggregation_pool=1,
-                      head_grid=(2, 3), flow_refinement=True)  # fmt: skip
-
-
-def test_flow_refinement_composes_the_solved_motion_with_the_heads():
-    model = CalibDNN(FLOW).eval()
-    image, depth = torch.rand(2, 3, 64, 192), 5.0 + 30.0 * torch.rand(2, 1, 64, 192)
-    Kb = K.expand(2, 3, 3)
-    with torch.no_grad():
-        model.flow_decoder[-1].weight.zero_()
-        model.flow_decoder[-1].bias.zero_()  # zero flow: the solved motion is the identity
-        out = model(image, depth, Kb, return_all=True)
-        assert torch.allclose(vec_to_transform(out["rvec"], out["tvec"]), out["coarse_T"], atol=1e-5)
-        model.flow_decoder[-1].bias[0] = 2.0  # every pixel 2 px to the right: a rotation about the camera's y
-        out = model(image, depth, Kb, return_all=True)
-    solved = vec_to_transform(out["rvec"], out["tvec"]) @ invert_transform(out["coarse_T"])
-    expected = pose_from_flow(out["flow_depth"], Kb, out["flow"], out["flow_weight"], iterations=3, stride=2)
-    assert torch.allclose(solved, expected, atol=1e-4)
-    assert float(solved[0, 0, 2]) > 0.01  # rightward flow: a positive rotation about y (about 2 px / f = 0.02)
-    assert set(out) == {"rvec", "tvec", "coarse_rvec", "coarse_tvec", "coarse_T", "flow_depth", "flow", "flow_weight"}
-    assert out["flow"].shape == (2, 2, 64, 192) and out["flow_depth"].shape == depth.shape
-
-
-def test_flow_refinement_needs_k_and_stride_4_fusion():
-    model = CalibDNN(FLOW)
-    with pytest.raises(ValueError, match="K is required"):
-        model(torch.rand(1, 3, 64, 192), torch.rand(1, 1, 64, 192))
-    with pytest.raises(ValueError, match="fusion_stage"):
-        CalibDNNConfig(fusion_stage=4, flow_refinement=True)
-    pts = scan_points(3000, 1, torch.Generator().manual_seed(0))[0]
-    assert model.calibrate(torch.rand(3, 64, 192), pts, K, kitti_T()).shape == (4, 4)
-    assert CalibDNN.from_checkpoint(model.checkpoint()).config.flow_refinement
-
-
 def test_edge_alignment_volume_joins_the_fused_features():
     config = CalibDNNConfig(image_size=(64, 192), width=8, fusion_stage=1, edge_alignment_radius=3,
                             aggregation_pool=1, head_grid=(2, 3))  # fmt: skip
@@ -237,5 +203,6 @@ def test_edge_alignment_volume_joins_the_fused_features():
     assert model.joint[0][0].conv1.in_channels == 2 * model.rgb.out_channels + 14
     rvec, tvec = model(torch.rand(2, 3, 64, 192), 5.0 + 30.0 * torch.rand(2, 1, 64, 192))
     assert rvec.shape == tvec.shape == (2, 3)
+    assert CalibDNN.from_checkpoint(model.checkpoint()).config.edge_alignment_radius == 3
     with pytest.raises(ValueError, match="edge_alignment_radius"):
         CalibDNNConfig(edge_alignment_radius=-2)
