@@ -2,6 +2,7 @@
 
 Usage:
     python examples/image_ablation.py [--model kcalib/checkpoints/cpu-small.pt] [--scenes 40] [--samples 200]
+    python examples/image_ablation.py --model kcalib/checkpoints/cpu-small-fine.pt --max-rot-deg 2  # a fine stage
 
 The test set is the one ``kcalib eval`` builds (scenes from seed 2,000,000, fixed perturbations of seed 0). Each
 sample is predicted three times: with its own image, with the image of another scene (the next sample in the batch,
@@ -32,6 +33,7 @@ def main() -> None:
     )
     parser.add_argument("--scenes", type=int, default=40)
     parser.add_argument("--samples", type=int, default=200)
+    parser.add_argument("--max-rot-deg", type=float, default=10.0, help="test range (2 for a cpu-small-fine stage)")
     args = parser.parse_args()
     if args.scenes < 2:
         parser.error("--scenes must be >= 2 (the swapped image must come from another scene)")
@@ -39,7 +41,7 @@ def main() -> None:
     size = model.config.image_size
     scenes = SyntheticFrames(args.scenes, seed=TEST_SEED_OFFSET, config=SimulatorConfig.kitti_like(size))
     frames = [scenes[i] for i in range(args.scenes)]
-    fixed = CalibrationDataset(frames).fixed_perturbations(args.samples, seed=0)
+    fixed = CalibrationDataset(frames, max_rot_deg=args.max_rot_deg).fixed_perturbations(args.samples, seed=0)
     dataset = CalibrationDataset(frames, size, densify_kernel=model.config.densify_kernel,
                                  densify_mode=model.config.densify_mode, perturbations=fixed)  # fmt: skip
     errors: dict[str, list[torch.Tensor]] = {name: [] for name in VARIANTS}

@@ -14,6 +14,7 @@ TRAIN_EXAMPLES = """examples:
   kcalib train --preset paper --data /data/kitti/training --out runs/paper --device cuda
   torchrun --nproc_per_node=2 -m kcalib.cli train --preset cpu-small --out runs/ddp
   kcalib train --preset cpu-small --max-rot-deg 2 --max-trans-m 0.1 --init-from runs/stage0/model.pt --out runs/stage1
+  kcalib train --preset cpu-small-fine --out runs/fine  # a 2nd stage: kcalib cascade A/model.pt runs/fine/model.pt
   kcalib train --preset cpu-small --set model.fusion_stage=4 --set lambda_p=0 --out runs/late-fusion  # any setting
 """
 
@@ -287,6 +288,15 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_cascade(args: argparse.Namespace) -> int:
+    from kcalib.models import CalibDNN, Cascade
+
+    cascade = Cascade([CalibDNN.load(path) for path in args.stages])
+    cascade.save(args.out, overwrite=args.force)
+    print(f"wrote {args.out}: a cascade of {len(cascade)} stages ({', '.join(args.stages)})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of every ``kcalib`` command."""
     parser = argparse.ArgumentParser(prog="kcalib", description="CalibDNN LiDAR-camera extrinsic calibration.")
@@ -294,7 +304,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train a CalibDNN model", epilog=TRAIN_EXAMPLES,
                        formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    p.add_argument("--preset", default="cpu-small", help="paper, cpu-small (default) or cpu-small-late")
+    p.add_argument(
+        "--preset",
+        default="cpu-small",
+        help="paper, cpu-small (default), cpu-small-fine (a second cascade stage) or cpu-small-late",
+    )
     p.add_argument("--out", required=True, help="output folder (metrics.csv, last.pt, model.pt)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
     p.add_argument("--data", help='"synthetic", a KITTI object split, or a folder (see kcalib.data.FolderFrames)')
@@ -404,6 +418,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=_cmd_eval_refine)
+
+    p = sub.add_parser("cascade", help="join trained models into one cascade checkpoint (applied in the given order)",
+                       formatter_class=raw, epilog="""example:
+  kcalib cascade runs/stage0/model.pt runs/stage1/model.pt --out runs/cascade.pt
+  kcalib eval --model runs/cascade.pt --out runs/eval-cascade
+""")  # fmt: skip
+    p.add_argument("stages", nargs="+", help="CalibDNN checkpoints (model.pt or last.pt), largest range first")
+    p.add_argument("--out", required=True, help="cascade checkpoint to write")
+    p.add_argument("--force", action="store_true", help="overwrite --out")
+    p.set_defaults(func=_cmd_cascade)
 
     p = sub.add_parser("synth", help="write simulated frames in the KITTI object layout", formatter_class=raw,
                        epilog="example:\n  kcalib synth --frames 10 --out sim/training")  # fmt: skip

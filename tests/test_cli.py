@@ -22,7 +22,7 @@ def model_path(tmp_path_factory):
 
 
 def test_help_of_every_command(capsys):
-    for command in ("train", "eval", "demo", "calibrate", "synth"):
+    for command in ("train", "eval", "demo", "calibrate", "synth", "cascade"):
         with pytest.raises(SystemExit) as done:
             main([command, "--help"])
         assert done.value.code == 0
@@ -59,6 +59,17 @@ def test_eval_writes_report_and_reuses_perturbations(tmp_path, model_path, capsy
     assert a["initial"] == b["initial"] and a["predicted"]["angle_mean_deg"] == pytest.approx(
         b["predicted"]["angle_mean_deg"]
     )
+
+
+def test_cascade_joins_models_and_evaluates(tmp_path, model_path, capsys):
+    from kcalib.models import Cascade
+
+    out = tmp_path / "cascade.pt"
+    assert main(["cascade", str(model_path), str(model_path), "--out", str(out)]) == 0
+    assert "2 stages" in capsys.readouterr().out and len(Cascade.load(out)) == 2
+    assert main(["cascade", str(model_path), "--out", str(out)]) == 2  # refuses to overwrite
+    assert main(["eval", "--model", str(out), "--scenes", "2", "--samples", "2", "--out", str(tmp_path / "e")]) == 0
+    assert (tmp_path / "e" / "metrics.json").exists()
 
 
 def test_synth_then_calibrate_a_folder(tmp_path, model_path, capsys):
@@ -135,6 +146,6 @@ def test_shipped_checkpoints_match_their_presets():
     from kcalib.train import preset
 
     assert DEFAULT_MODEL.name == "cpu-small-late.pt"
-    for name in ("cpu-small", "cpu-small-late"):
+    for name in ("cpu-small", "cpu-small-fine", "cpu-small-late"):
         model = CalibDNN.load(DEFAULT_MODEL.with_name(f"{name}.pt"))
         assert asdict(model.config) == asdict(preset(name).model)

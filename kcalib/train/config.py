@@ -1,4 +1,4 @@
-"""Training configuration and the presets ``paper``, ``cpu-small`` and ``cpu-small-late``."""
+"""Training configuration and the presets ``paper``, ``cpu-small``, ``cpu-small-fine`` and ``cpu-small-late``."""
 
 from __future__ import annotations
 
@@ -85,44 +85,55 @@ class TrainConfig:
         return cls(**data)
 
 
-# What both CPU presets share: the simulated data, batch, gradient clipping, and no AMP (CPU).
-_CPU_SMALL = dict(
+# What the CPU presets share: the simulated data, batch, gradient clipping, and no AMP (CPU).
+_CPU_COMMON = dict(
     num_scenes=150, val_scenes=10, val_samples=100, batch_size=8, grad_clip=10.0, num_workers=0, amp=False
+)
+
+# Small enough to train on simulated data on 2 CPU cores in <= 30 minutes. Each choice below was measured; see
+# kcalib/checkpoints/MODEL_CARD.md ("Why these choices") for the numbers and the --set commands.
+_CPU_SMALL_PRESET = TrainConfig(
+    **_CPU_COMMON,
+    # Fusion after ResNet stage 1: with the paper's late fusion no translation was learned at this size. No
+    # dropout: with the paper's 0.5 the heads fitted translation more slowly and rotation ended worse. A 7x7
+    # correlation volume at the fusion point: better Y on simulated data (8.2 -> 5.1 cm), 20% slower steps,
+    # hence fewer samples per epoch to stay within 30 minutes.
+    model=CalibDNNConfig(
+        image_size=(96, 320),
+        width=16,
+        fusion_stage=1,
+        correlation_radius=3,
+        aggregation_pool=1,
+        head_grid=(2, 5),
+        dropout=0.0,
+        densify_kernel=3,
+    ),
+    samples_per_epoch=8_000,
+    epochs=8,
+    lr_step=3,
+    # The transformation term only: with the image-space terms a CPU step is 2.3x slower, and at equal time both
+    # rotation and translation were worse (see cpu-small-late for weights that train stably with them).
+    lambda_d=0.0,
+    lambda_p=0.0,
 )
 
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
-    # Small enough to train on simulated data on 2 CPU cores in <= 30 minutes. Each choice below was measured; see
-    # kcalib/checkpoints/MODEL_CARD.md ("Why these choices") for the numbers and the --set commands.
-    "cpu-small": TrainConfig(
-        **_CPU_SMALL,
-        # Fusion after ResNet stage 1: with the paper's late fusion no translation was learned at this size. No
-        # dropout: with the paper's 0.5 the heads fitted translation more slowly and rotation ended worse. A 7x7
-        # correlation volume at the fusion point: better Y on simulated data (8.2 -> 5.1 cm), 20% slower steps,
-        # hence fewer samples per epoch to stay within 30 minutes.
-        model=CalibDNNConfig(
-            image_size=(96, 320),
-            width=16,
-            fusion_stage=1,
-            correlation_radius=3,
-            aggregation_pool=1,
-            head_grid=(2, 5),
-            dropout=0.0,
-            densify_kernel=3,
-        ),
-        samples_per_epoch=8_000,
-        epochs=8,
-        lr_step=3,
-        # The transformation term only: with the image-space terms a CPU step is 2.3x slower, and at equal time both
-        # rotation and translation were worse (see cpu-small-late for weights that train stably with them).
-        lambda_d=0.0,
-        lambda_p=0.0,
+    "cpu-small": _CPU_SMALL_PRESET,
+    # A second cascade stage for cpu-small: the residual range of a first stage (+-2 deg) with the full translation
+    # range, and a fixed image/depth edge-alignment volume (+-8 px), which needs the small rotation: it is the first
+    # input with which any X translation was learned at this size (see the model card).
+    "cpu-small-fine": replace(
+        _CPU_SMALL_PRESET,
+        model=replace(_CPU_SMALL_PRESET.model, edge_alignment_radius=8),
+        samples_per_epoch=5_000,
+        max_rot_deg=2.0,
     ),
     # The paper's late fusion and all three loss terms at the cpu-small size (25.8 min on 2 cores). It learns no
     # translation, but it transfers better to real KITTI frames than "cpu-small" (whose simulated-data translation
     # cue does not transfer), so it trained the default checkpoint kcalib/checkpoints/cpu-small-late.pt.
     "cpu-small-late": TrainConfig(
-        **_CPU_SMALL,
+        **_CPU_COMMON,
         model=CalibDNNConfig(image_size=(96, 320), width=16, aggregation_pool=1, head_grid=(2, 5), densify_kernel=3),
         samples_per_epoch=4_000,
         epochs=5,
