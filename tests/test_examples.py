@@ -71,3 +71,11 @@ def test_image_ablation_example_runs(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     rows = [line for line in done.stdout.splitlines() if line.startswith(("matched", "another", "grey"))]
     assert len(rows) == 3 and all(len(row.split()) >= 8 for row in rows)
+
+
+def test_offset_sweep_example_finds_the_true_offset():
+    script = ROOT / "examples" / "offset_sweep.py"
+    args = [sys.executable, str(script), "--frames", "1", "--steps", "5", "--max-offset", "0.2"]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "best offset of the summed score: +0.0 cm" in done.stdout

@@ -126,7 +126,7 @@ PRESETS: dict[str, TrainConfig] = {
     "cpu-small-fine": replace(
         _CPU_SMALL_PRESET,
         model=replace(_CPU_SMALL_PRESET.model, edge_alignment_radius=8),
-        samples_per_epoch=5_000,
+        samples_per_epoch=7_000,  # 29.8 min on 2 cores
         max_rot_deg=2.0,
     ),
     # The paper's late fusion and all three loss terms at the cpu-small size (25.8 min on 2 cores). It learns no
