@@ -44,7 +44,7 @@ def main() -> None:
     frame = kitti_like_frame()
     rows = []
     image, pts, K, T = (x.to(device) for x in (frame.image, frame.points, frame.K, frame.T_cam_lidar))
-    for name in ("paper", "cpu-small", "cpu-small-late"):
+    for name in ("paper", "cpu-small", "cpu-small-fine", "cpu-small-late"):
         config = preset(name)
         model = CalibDNN(config.model).to(device).eval()
         latency = seconds(lambda m=model: m.calibrate(image, pts, K, T), device, args.repeats)
@@ -82,7 +82,7 @@ def main() -> None:
     print(f"device {device}, torch {torch.__version__}, threads {torch.get_num_threads()}; medians in seconds")
     for r in rows:
         extra = f"  ({r['samples_per_s']:.1f} samples/s)" if "samples_per_s" in r else ""
-        print(f"{r['config']:<10} {r['op']:<26} {r['seconds']:8.3f}  {r['baseline']:<13} {r['baseline_seconds']:8.3f}"
+        print(f"{r['config']:<14} {r['op']:<26} {r['seconds']:8.3f}  {r['baseline']:<13} {r['baseline_seconds']:8.3f}"
               f"  ratio {r['ratio']:6.2f}{extra}")  # fmt: skip
     if args.json:
         with open(args.json, "x") as f:
