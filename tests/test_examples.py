@@ -66,7 +66,7 @@ def test_image_ablation_example_runs(tmp_path):
     model = tmp_path / "tiny.pt"
     CalibDNN(CalibDNNConfig(image_size=(48, 160), width=4, aggregation_pool=1, head_grid=(1, 2))).save(model)
     args = [sys.executable, str(ROOT / "examples" / "image_ablation.py"), "--model", str(model), "--scenes", "2",
-            "--samples", "4"]  # fmt: skip
+            "--samples", "4", "--max-rot-deg", "2"]  # fmt: skip
     done = subprocess.run(args, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     rows = [line for line in done.stdout.splitlines() if line.startswith(("matched", "another", "grey"))]
