@@ -98,14 +98,21 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         fixed = probe.fixed_perturbations(args.samples, seed=args.seed)
         dataset = CalibrationDataset(frames, perturbations=fixed, **common)
     out = Path(args.out)
-    report = evaluate(model, dataset, batch_size=args.batch_size)
+    calibrator = model
+    if args.refine:
+        from kcalib.refine import PerFrameRefinement
+
+        calibrator = PerFrameRefinement(model, objective=args.refine, scales=tuple(args.refine_scales),
+                                        steps_per_scale=args.refine_steps)  # fmt: skip
+    report = evaluate(calibrator, dataset, batch_size=args.batch_size)
     written = save_report(report, out, overwrite=args.force)
     if not args.perturbations:
         save_perturbations(out / "perturbations.csv", *dataset.fixed, overwrite=args.force)
         written.append(out / "perturbations.csv")
     written.append(plot_error_vs_miscalibration(report, out / "error_vs_miscalibration.png", overwrite=args.force))
     written.append(plot_error_histograms(report, out / "error_histograms.png", overwrite=args.force))
-    print(f"model {checkpoint}, data {args.data}")
+    refined = f", then per-frame {args.refine} refinement at scales {args.refine_scales}" if args.refine else ""
+    print(f"model {checkpoint}{refined}, data {args.data}")
     print(format_table(report))
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
@@ -337,6 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
   kcalib eval --out runs/eval-sim                                  # shipped checkpoint, 200 simulated samples
   kcalib eval --data ../shared/data/kitti_object/training --samples 70 --out runs/eval-kitti
   kcalib eval --model runs/cpu-small/model.pt --perturbations runs/eval-sim/perturbations.csv --out runs/eval2
+  kcalib eval --model kcalib/checkpoints/cpu-small.pt --refine --out runs/eval-sim-refined   # network, then NMI
 """)  # fmt: skip
     p.add_argument("--model", help="CalibDNN or Cascade checkpoint (default: the shipped cpu-small model)")
     p.add_argument("--data", default="synthetic", help='"synthetic" (held-out scenes), a KITTI split or a folder')
@@ -347,6 +355,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-trans-m", type=float, default=0.25)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch-size", type=int, default=4)
+    p.add_argument(
+        "--refine",
+        nargs="?",
+        const="nmi",
+        choices=["nmi", "edges", "soft_edges"],
+        help="after the network, refine each sample on its own frame (no training); default nmi",
+    )
+    p.add_argument("--refine-scales", type=float, nargs="+", default=[4.0, 2.0, 1.0],
+                   help="coarse-to-fine smoothing in pixels (fine scales: the network's estimate is close)")  # fmt: skip
+    p.add_argument("--refine-steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
     p.add_argument("--out", required=True)
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.set_defaults(func=_cmd_eval)

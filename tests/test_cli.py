@@ -61,6 +61,18 @@ def test_eval_writes_report_and_reuses_perturbations(tmp_path, model_path, capsy
     )
 
 
+def test_eval_with_per_frame_refinement(tmp_path, model_path, capsys):
+    args = ["eval", "--model", str(model_path), "--scenes", "1", "--samples", "2", "--out", str(tmp_path)]
+    assert main(args) == 0
+    plain = json.loads((tmp_path / "metrics.json").read_text())["predicted"]
+    capsys.readouterr()
+    refined = [*args, "--refine", "--refine-scales", "4", "2", "--refine-steps", "5", "--force"]
+    assert main(refined) == 0
+    assert "per-frame nmi refinement at scales [4.0, 2.0]" in capsys.readouterr().out
+    after = json.loads((tmp_path / "metrics.json").read_text())["predicted"]
+    assert after["angle_mean_deg"] != pytest.approx(plain["angle_mean_deg"])  # the refinement moved the estimates
+
+
 def test_cascade_joins_models_and_evaluates(tmp_path, model_path, capsys):
     from kcalib.models import Cascade
 

@@ -172,6 +172,71 @@ def refine(
                         time.perf_counter() - start, history)  # fmt: skip
 
 
+class PerFrameRefinement:
+    """A network followed by :func:`refine` of every frame on its own: the same ``calibrate()`` as the network.
+
+    For data where every frame may have its own extrinsic (the simulated test set, a rig that moves): the network's
+    estimate brings the pose into the basin of the training-free objective, which then sharpens it on that frame
+    alone. Where frames share one extrinsic, :func:`calibrate_and_refine` over all of them is better conditioned.
+
+    Args:
+        model: object with ``calibrate(image, pts, K, T_init, lengths=None) -> T_cam_lidar`` (a
+            :class:`kcalib.CalibDNN` or :class:`kcalib.Cascade`).
+        refine_kwargs: passed to :func:`refine` (``objective``, ``scales``, ``steps_per_scale``, ...).
+
+    Example:
+        >>> class Identity:  # stands in for a trained CalibDNN
+        ...     def calibrate(self, image, pts, K, T_init, lengths=None):
+        ...         return T_init
+        >>> pipeline = PerFrameRefinement(Identity(), objective="nmi", scales=(2.0,), steps_per_scale=2)
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(400, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> pipeline.calibrate(torch.rand(3, 64, 128), pts, K, torch.eye(4)).shape
+        torch.Size([4, 4])
+    """
+
+    def __init__(self, model: object, **refine_kwargs: object) -> None:
+        if not callable(getattr(model, "calibrate", None)):
+            raise TypeError(f"model must have a calibrate() method, got {type(model).__name__}")
+        objective = refine_kwargs.get("objective", "nmi")
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        self.model = model
+        self.refine_kwargs = refine_kwargs
+
+    def calibrate(
+        self,
+        image: torch.Tensor,
+        pts: torch.Tensor,
+        K: torch.Tensor,
+        T_init: torch.Tensor,
+        lengths: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Network estimate, then per-frame refinement; shapes as :meth:`kcalib.CalibDNN.calibrate`.
+
+        Args:
+            image: RGB ``(B, 3, H, W)`` or ``(3, H, W)`` in ``[0, 1]``.
+            pts: LiDAR points ``(B, N, 4)`` or ``(N, 4)`` (x, y, z, intensity; the NMI objective uses the intensity).
+            K: camera matrices ``(B, 3, 3)`` or ``(3, 3)`` of the given image.
+            T_init: initial extrinsics ``(B, 4, 4)`` or ``(4, 4)``.
+            lengths: valid points per padded cloud ``(B,)``.
+
+        Returns:
+            Refined ``T_cam_lidar`` ``(B, 4, 4)`` (``(4, 4)`` for unbatched input).
+        """
+        unbatched = isinstance(image, torch.Tensor) and image.dim() == 3
+        if unbatched:
+            image, pts, K, T_init = image[None], pts[None], K[None], T_init[None]
+        T_net = self.model.calibrate(image, pts, K, T_init, lengths=lengths)  # type: ignore[attr-defined]
+        refined = []
+        for b in range(T_net.shape[0]):
+            count = int(lengths[b]) if lengths is not None else pts.shape[1]
+            frame = Frame(image[b], pts[b, :count], K[b], T_net[b], name=f"batch item {b}")
+            refined.append(refine([frame], T_net[b], **self.refine_kwargs).T_cam_lidar)  # type: ignore[arg-type]
+        T = torch.stack(refined)
+        return T[0] if unbatched else T
+
+
 def calibrate_and_refine(
     model: object, frames: Sequence[Frame], T_init: torch.Tensor, **refine_kwargs: object
 ) -> RefineResult:

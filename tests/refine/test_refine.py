@@ -105,3 +105,29 @@ def test_calibrate_and_refine_starts_from_the_best_network_estimate(frame):
     result = calibrate_and_refine(FixedModel([bad, good]), [frame, frame], frame.T_cam_lidar, steps_per_scale=3,
                                   scales=(4.0,))  # fmt: skip
     assert float(pose_errors(result.T_cam_lidar[None], frame.T_cam_lidar[None]).angle) < 1.0
+
+
+def test_per_frame_refinement_sharpens_each_network_estimate(frame):
+    from kcalib.refine import PerFrameRefinement
+
+    class OffModel:
+        """Stands in for a network whose estimate is 1.5 degrees off the truth, on every batch item."""
+
+        def calibrate(self, image, pts, K, T_init, lengths=None):
+            return perturbed(frame.T_cam_lidar, 1.5, 0.0).expand(image.shape[0], 4, 4)
+
+    n = frame.points.shape[0]
+    pts = torch.zeros(2, n, 4)
+    pts[0], pts[1, : n - 50] = frame.points, frame.points[: n - 50]
+    pipeline = PerFrameRefinement(OffModel(), objective="nmi", scales=(8.0, 4.0), steps_per_scale=25, lr=2e-3)
+    images, Ks = frame.image.expand(2, -1, -1, -1), frame.K.expand(2, 3, 3)
+    T = pipeline.calibrate(images, pts, Ks, frame.T_cam_lidar.expand(2, 4, 4), lengths=torch.tensor([n, n - 50]))
+    assert T.shape == (2, 4, 4)
+    before = float(pose_errors(perturbed(frame.T_cam_lidar, 1.5, 0.0)[None], frame.T_cam_lidar[None]).angle)
+    assert (pose_errors(T, frame.T_cam_lidar.expand(2, 4, 4)).angle < 0.5 * before).all()
+    single = pipeline.calibrate(frame.image, frame.points, frame.K, frame.T_cam_lidar)
+    assert single.shape == (4, 4) and torch.allclose(single, T[0], atol=1e-5)
+    with pytest.raises(TypeError, match="calibrate"):
+        PerFrameRefinement(object())
+    with pytest.raises(ValueError, match="objective"):
+        PerFrameRefinement(OffModel(), objective="sift")
