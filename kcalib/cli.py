@@ -363,7 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="after the network, refine each sample on its own frame (no training); default nmi",
     )
     p.add_argument("--refine-scales", type=float, nargs="+", default=[4.0, 2.0, 1.0],
-                   help="coarse-to-fine smoothing in pixels (fine scales: the network's estimate is close)")  # fmt: skip
+                   help="coarse-to-fine smoothing, pixels (fine: the network estimate is close)")  # fmt: skip
     p.add_argument("--refine-steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
     p.add_argument("--out", required=True)
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
