@@ -41,10 +41,6 @@ class CalibDNNConfig:
             :func:`~kcalib.models.correlation.edge_alignment` of the input image and depth map, shifts up to this many
             input pixels, pooled to the fusion stride (``2 (2 r + 1)`` channels): a fixed cross-modal cost volume in
             which a near object's misalignment shows at input resolution. 0: none (the paper).
-        position_channels: when true, the fused features also hold each cell's image position (two channels, -1..1
-            left to right and top to bottom). A forward translation moves points away from the image centre, so its
-            shift changes sign across the image; convolutions alone cannot tell which side of the centre they see.
-            False: none (the paper).
         aggregation_pool: average-pooling window after the two aggregation blocks (the paper adds pooling for large
             inputs); 1 disables it.
         matching_conv: the extra 3x3 "matching" convolution (the paper drops it for small inputs).
@@ -64,7 +60,6 @@ class CalibDNNConfig:
     fusion_stage: int = 4
     correlation_radius: int = 0
     edge_alignment_radius: int = 0
-    position_channels: bool = False
     aggregation_pool: int = 2
     matching_conv: bool = True
     head_grid: tuple[int, int] = (2, 6)
@@ -86,8 +81,6 @@ class CalibDNNConfig:
         for name in ("correlation_radius", "edge_alignment_radius"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
                 raise ValueError(f"{name} must be an int >= 0, got {getattr(self, name)!r}")
-        if not isinstance(self.position_channels, bool):
-            raise ValueError(f"position_channels must be true or false, got {self.position_channels!r}")
         if self.depth_encoding not in ("linear", "inverse") or self.near_depth <= 0:
             raise ValueError(f'depth_encoding must be "linear" or "inverse" (near_depth > 0), got {self}')
 
@@ -104,15 +97,6 @@ class _Head(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.fc(self.dropout(self.pool(self.conv(x)).flatten(1)))
-
-
-def _positions(features: torch.Tensor) -> torch.Tensor:
-    """``(B, 2, H, W)`` cell-centre coordinates of ``features (B, C, H, W)``: x then y, each -1..1."""
-    batch, _, height, width = features.shape
-    ys = torch.linspace(-1.0, 1.0, height, dtype=features.dtype, device=features.device)
-    xs = torch.linspace(-1.0, 1.0, width, dtype=features.dtype, device=features.device)
-    grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
-    return torch.stack([grid_x, grid_y]).expand(batch, 2, height, width)
 
 
 class CalibDNN(nn.Module):
@@ -149,8 +133,6 @@ class CalibDNN(nn.Module):
             fused += (2 * cfg.correlation_radius + 1) ** 2
         if cfg.edge_alignment_radius > 0:
             fused += 2 * (2 * cfg.edge_alignment_radius + 1)
-        if cfg.position_channels:
-            fused += 2
         # Shared stages after an early fusion: those of a ResNet-18 of twice the width (identity for late fusion).
         first = cfg.fusion_stage + 1
         self.joint = nn.Sequential(
@@ -221,8 +203,6 @@ class CalibDNN(nn.Module):
             fused.append(local_correlation(unit_x, unit_d, self.config.correlation_radius) * x.shape[1])
         if self.config.edge_alignment_radius > 0:
             fused.append(edge_alignment(image, depth, self.config.edge_alignment_radius, pool=self.rgb.stride))
-        if self.config.position_channels:
-            fused.append(_positions(x))
         features = self.aggregate(self.joint(torch.cat(fused, dim=1)))
         return self.rotation_head(features), self.translation_head(features)
 

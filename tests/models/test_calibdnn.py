@@ -6,7 +6,6 @@ import torch
 from kcalib import CalibDNN, CalibDNNConfig, Cascade
 from kcalib.geometry import invert_transform, vec_to_transform
 from kcalib.models import ResNet18Trunk
-from kcalib.models.calibdnn import _positions
 from tests.conftest import kitti_T, scan_points
 
 SMALL = CalibDNNConfig(image_size=(64, 192), width=8, aggregation_pool=1, head_grid=(2, 3))
@@ -207,19 +206,3 @@ def test_edge_alignment_volume_joins_the_fused_features():
     assert CalibDNN.from_checkpoint(model.checkpoint()).config.edge_alignment_radius == 3
     with pytest.raises(ValueError, match="edge_alignment_radius"):
         CalibDNNConfig(edge_alignment_radius=-2)
-
-
-def test_position_channels_join_the_fused_features():
-    config = CalibDNNConfig(image_size=(64, 192), width=8, fusion_stage=1, position_channels=True,
-                            aggregation_pool=1, head_grid=(2, 3))  # fmt: skip
-    model = CalibDNN(config)
-    assert model.joint[0][0].conv1.in_channels == 2 * model.rgb.out_channels + 2
-    positions = _positions(torch.zeros(2, 5, 3, 4))
-    assert positions.shape == (2, 2, 3, 4)
-    assert torch.allclose(positions[0, 0, 1], torch.tensor([-1.0, -1 / 3, 1 / 3, 1.0]))  # x, left to right
-    assert torch.allclose(positions[1, 1, :, 2], torch.tensor([-1.0, 0.0, 1.0]))  # y, top to bottom
-    rvec, tvec = model(torch.rand(2, 3, 64, 192), 5.0 + 30.0 * torch.rand(2, 1, 64, 192))
-    assert rvec.shape == tvec.shape == (2, 3)
-    assert CalibDNN.from_checkpoint(model.checkpoint()).config.position_channels is True
-    with pytest.raises(ValueError, match="position_channels"):
-        CalibDNNConfig(position_channels=1)
