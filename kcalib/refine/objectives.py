@@ -131,6 +131,10 @@ def score(obj: FrameObjective, T_cam_lidar: torch.Tensor, objective: str, scale:
         magnitude = spatial_gradient(smooth).square().sum(2).add(1e-12).sqrt()[0, 0]
         return (magnitude * edge_map).sum() / magnitude.sum().clamp_min(1e-9)
     if objective == "nmi":
+        if frame.points.shape[1] < 4:
+            where = f" of frame {frame.name!r}" if frame.name else ""
+            raise ValueError(f'objective "nmi" needs LiDAR intensity, but the points{where} have '
+                             f'{frame.points.shape[1]} columns; pass (N, 4) points or use "edges"')  # fmt: skip
         uv, _, valid = lidar_to_pixels(frame.points[None], frame.K[None], T[None])
         h, w = frame.image_size
         inside = valid[0] & (uv[0, :, 0] > 0) & (uv[0, :, 0] < w - 1) & (uv[0, :, 1] > 0) & (uv[0, :, 1] < h - 1)

@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from kcalib.data import SimulatorConfig, SyntheticFrames
+from kcalib.data import Frame, SimulatorConfig, SyntheticFrames
 from kcalib.geometry import pose_errors, vec_to_transform
 from kcalib.refine import OBJECTIVES, lidar_edge_points, prepare_frame, refine, score
 
@@ -87,6 +87,9 @@ def test_refine_bad_inputs(frame):
         refine([], frame.T_cam_lidar)
     with pytest.raises(ValueError, match="T_init"):
         refine([frame], torch.eye(4) * 2)
+    xyz_only = Frame(frame.image, frame.points[:, :3], frame.K, frame.T_cam_lidar, name="no intensity")
+    with pytest.raises(ValueError, match="needs LiDAR intensity.*'no intensity' have 3 columns"):
+        refine([xyz_only], frame.T_cam_lidar, objective="nmi")
 
 
 def test_calibrate_and_refine_starts_from_the_best_network_estimate(frame):
