@@ -9,7 +9,8 @@ and then scored for any ``T_cam_lidar``; higher is better aligned.
 - ``"soft_edges"``: the same edge map correlated with the gradient magnitude of the depth map rendered by the soft
   splatting rasterizer, so the gradient w.r.t. the pose flows through :func:`kcalib.render.soft_depth_map`.
 - ``"nmi"``: normalised mutual information (kornia) between LiDAR reflectance and the image intensity sampled at
-  the projected points, on a Gaussian pyramid of the image (``scale / 4`` pixels).
+  the projected points, on a Gaussian pyramid of the image (``scale / 4`` pixels). Studholme's NMI, in ``[1, 2]``;
+  1 (independent, the least) when fewer than 32 points fall in the image.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from kcalib.geometry import lidar_to_pixels
 from kcalib.render import soft_depth_map
 
 OBJECTIVES = ("edges", "soft_edges", "nmi")
+_MIN_NMI_POINTS = 32
 
 
 def image_edge_distance(image: torch.Tensor, sigma: float = 2.0) -> torch.Tensor:
@@ -138,6 +140,8 @@ def score(obj: FrameObjective, T_cam_lidar: torch.Tensor, objective: str, scale:
         uv, _, valid = lidar_to_pixels(frame.points[None], frame.K[None], T[None])
         h, w = frame.image_size
         inside = valid[0] & (uv[0, :, 0] > 0) & (uv[0, :, 0] < w - 1) & (uv[0, :, 1] > 0) & (uv[0, :, 1] < h - 1)
+        if int(inside.sum()) < _MIN_NMI_POINTS:  # too few points in the image for a histogram: no information
+            return uv.sum() * 0.0 + 1.0  # Studholme's NMI lies in [1, 2]; 1: independent
         gray = _sample(obj.gray_at(scale), torch.where(inside[:, None], uv[0], torch.zeros_like(uv[0])))
         reflectance = frame.points[:, 3].clamp(0, 1)
         return -normalized_mutual_information_loss(gray[None], reflectance[None], input_mask=inside, target_mask=inside,

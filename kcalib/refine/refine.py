@@ -133,7 +133,8 @@ def refine(
         seed: seed of the restart perturbations.
 
     Returns:
-        :class:`RefineResult`.
+        :class:`RefineResult`. When no run ends with a better score than ``T_init`` has, its ``T_cam_lidar`` is
+        ``T_init`` (and ``score == initial_score``): refinement never returns a pose its objective rates worse.
     """
     if objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
@@ -161,6 +162,8 @@ def refine(
         with torch.no_grad():
             candidates.append((float(_total(objs, T.float(), objective, scales[-1])), T, history))
     best_score, best_T, history = max(candidates, key=lambda c: c[0])
+    if best_score < initial:  # every run ended below the start (e.g. drifted off the image): keep the start
+        best_score, best_T = initial, T0
     spread_deg = spread_m = 0.0
     for _, T_a, _ in candidates:
         for _, T_b, _ in candidates:

@@ -134,3 +134,16 @@ def test_per_frame_refinement_sharpens_each_network_estimate(frame):
         PerFrameRefinement(object())
     with pytest.raises(ValueError, match="objective"):
         PerFrameRefinement(OffModel(), objective="sift")
+
+
+def test_nmi_is_zero_off_the_image_and_refine_keeps_a_better_start(frame):
+    obj = prepare_frame(frame)
+    r = torch.zeros(3, requires_grad=True)
+    away = vec_to_transform(r, torch.tensor([1000.0, 0.0, 0.0]))  # every point far left of the image
+    value = score(obj, away @ frame.T_cam_lidar, "nmi", 4.0)
+    value.backward()
+    assert value.item() == 1.0 and score(obj, frame.T_cam_lidar, "nmi", 4.0).item() > 1.0
+    assert torch.equal(r.grad, torch.zeros(3))
+    # Huge steps from the truth end worse than the start: the start is returned.
+    result = refine([frame], frame.T_cam_lidar, objective="nmi", scales=(4.0,), steps_per_scale=3, lr=0.5)
+    assert torch.allclose(result.T_cam_lidar, frame.T_cam_lidar) and result.score == result.initial_score
