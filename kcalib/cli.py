@@ -98,11 +98,14 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         fixed = probe.fixed_perturbations(args.samples, seed=args.seed)
         dataset = CalibrationDataset(frames, perturbations=fixed, **common)
     out = Path(args.out)
+    if args.no_network and not args.refine:
+        raise ValueError("--no-network needs --refine (without either nothing would be estimated)")
     calibrator = model
     if args.refine:
         from kcalib.refine import PerFrameRefinement
 
-        calibrator = PerFrameRefinement(model, objective=args.refine, scales=tuple(args.refine_scales),
+        network = None if args.no_network else model
+        calibrator = PerFrameRefinement(network, objective=args.refine, scales=tuple(args.refine_scales),
                                         steps_per_scale=args.refine_steps)  # fmt: skip
     report = evaluate(calibrator, dataset, batch_size=args.batch_size)
     written = save_report(report, out, overwrite=args.force)
@@ -111,8 +114,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         written.append(out / "perturbations.csv")
     written.append(plot_error_vs_miscalibration(report, out / "error_vs_miscalibration.png", overwrite=args.force))
     written.append(plot_error_histograms(report, out / "error_histograms.png", overwrite=args.force))
+    estimator = f"no network (input size of {checkpoint})" if args.no_network else f"model {checkpoint}"
     refined = f", then per-frame {args.refine} refinement at scales {args.refine_scales}" if args.refine else ""
-    print(f"model {checkpoint}{refined}, data {args.data}")
+    print(f"{estimator}{refined}, data {args.data}")
     print(format_table(report))
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
@@ -304,6 +308,14 @@ def _cmd_cascade(args: argparse.Namespace) -> int:
     return 0
 
 
+REFINE_OBJECTIVES = ("nmi", "edges", "soft_edges")  # kcalib.refine.OBJECTIVES, without importing torch to parse
+
+
+def _add_refine_options(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--refine", nargs="?", const="nmi", choices=REFINE_OBJECTIVES, help=f"{what}; default nmi")
+    p.add_argument("--refine-steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of every ``kcalib`` command."""
     parser = argparse.ArgumentParser(prog="kcalib", description="CalibDNN LiDAR-camera extrinsic calibration.")
@@ -345,6 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
   kcalib eval --data ../shared/data/kitti_object/training --samples 70 --out runs/eval-kitti
   kcalib eval --model runs/cpu-small/model.pt --perturbations runs/eval-sim/perturbations.csv --out runs/eval2
   kcalib eval --model kcalib/checkpoints/cpu-small.pt --refine --out runs/eval-sim-refined   # network, then NMI
+  kcalib eval --model kcalib/checkpoints/cpu-small.pt --refine --no-network --out runs/eval-sim-nmi   # NMI alone
 """)  # fmt: skip
     p.add_argument("--model", help="CalibDNN or Cascade checkpoint (default: the shipped cpu-small model)")
     p.add_argument("--data", default="synthetic", help='"synthetic" (held-out scenes), a KITTI split or a folder')
@@ -355,16 +368,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-trans-m", type=float, default=0.25)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch-size", type=int, default=4)
-    p.add_argument(
-        "--refine",
-        nargs="?",
-        const="nmi",
-        choices=["nmi", "edges", "soft_edges"],
-        help="after the network, refine each sample on its own frame (no training); default nmi",
-    )
+    _add_refine_options(p, "after the network, refine each sample on its own frame (no training)")
     p.add_argument("--refine-scales", type=float, nargs="+", default=[4.0, 2.0, 1.0],
                    help="coarse-to-fine smoothing, pixels (fine: the network estimate is close)")  # fmt: skip
-    p.add_argument("--refine-steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
+    p.add_argument("--no-network", action="store_true",
+                   help="with --refine: refine from the perturbed start (--model sets the input size)")  # fmt: skip
     p.add_argument("--out", required=True)
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.set_defaults(func=_cmd_eval)
@@ -389,14 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--init", help="initial T_cam_lidar (JSON/YAML/KITTI txt); default: the one in --calib")
     p.add_argument("--model")
-    p.add_argument(
-        "--refine",
-        nargs="?",
-        const="nmi",
-        choices=["nmi", "edges", "soft_edges"],
-        help="after the network, refine over all given frames (they share the extrinsic); default nmi",
-    )
-    p.add_argument("--refine-steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
+    _add_refine_options(p, "after the network, refine over all given frames (they share the extrinsic)")
     p.add_argument("--out", default="kcalib-calibration")
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=_cmd_calibrate)
@@ -410,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all)")
     p.add_argument("--init", help="initial T_cam_lidar (JSON/YAML/KITTI txt); default: the data's calibration")
     p.add_argument("--model", help="run this CalibDNN on every frame first and refine from its best estimate")
-    p.add_argument("--objective", default="nmi", choices=["nmi", "edges", "soft_edges"])
+    p.add_argument("--objective", default="nmi", choices=REFINE_OBJECTIVES)
     p.add_argument("--restarts", type=int, default=2, help="extra perturbed starts (their spread is reported)")
     p.add_argument("--steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
     p.add_argument("--out", default="kcalib-refinement")
@@ -427,7 +428,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=10)
     p.add_argument("--max-rot-deg", type=float, default=2.0)
     p.add_argument("--max-trans-m", type=float, default=0.1)
-    p.add_argument("--objective", default="nmi", choices=["nmi", "edges", "soft_edges"])
+    p.add_argument("--objective", default="nmi", choices=REFINE_OBJECTIVES)
     p.add_argument("--restarts", type=int, default=0)
     p.add_argument("--steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
     p.add_argument("--model", help="start from this CalibDNN's per-frame estimates")

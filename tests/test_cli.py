@@ -71,6 +71,21 @@ def test_eval_with_per_frame_refinement(tmp_path, model_path, capsys):
     assert "per-frame nmi refinement at scales [4.0, 2.0]" in capsys.readouterr().out
     after = json.loads((tmp_path / "metrics.json").read_text())["predicted"]
     assert after["angle_mean_deg"] != pytest.approx(plain["angle_mean_deg"])  # the refinement moved the estimates
+    assert main([*refined, "--no-network"]) == 0
+    assert "no network (input size of" in capsys.readouterr().out
+    alone = json.loads((tmp_path / "metrics.json").read_text())["predicted"]
+    assert alone["angle_mean_deg"] != pytest.approx(after["angle_mean_deg"])  # started from T_init, not the model
+    assert main([*args, "--no-network", "--force"]) == 2
+    assert "--no-network needs --refine" in capsys.readouterr().err
+    assert main([*refined, "--refine-scales", "4", "-1"]) == 2
+    assert "scales must be" in capsys.readouterr().err
+
+
+def test_cli_refine_objectives_are_the_library_ones():
+    from kcalib.cli import REFINE_OBJECTIVES
+    from kcalib.refine import OBJECTIVES
+
+    assert set(REFINE_OBJECTIVES) == set(OBJECTIVES)
 
 
 def test_cascade_joins_models_and_evaluates(tmp_path, model_path, capsys):

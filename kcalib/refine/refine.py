@@ -140,6 +140,10 @@ def refine(
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     if len(frames) == 0:
         raise ValueError("frames is empty")
+    if len(scales) == 0 or any(not scale > 0 for scale in scales):
+        raise ValueError(f"scales must be one or more positive pixel sizes, got {tuple(scales)!r}")
+    if not isinstance(steps_per_scale, int) or steps_per_scale < 1:
+        raise ValueError(f"steps_per_scale must be an int >= 1, got {steps_per_scale!r}")
     check_transform(T_init, "T_init")
     if T_init.shape != (4, 4):
         raise ValueError(f"T_init must be one (4, 4) transform, got {tuple(T_init.shape)}")
@@ -184,23 +188,21 @@ class PerFrameRefinement:
 
     Args:
         model: object with ``calibrate(image, pts, K, T_init, lengths=None) -> T_cam_lidar`` (a
-            :class:`kcalib.CalibDNN` or :class:`kcalib.Cascade`).
+            :class:`kcalib.CalibDNN` or :class:`kcalib.Cascade`), or ``None`` to refine from ``T_init`` itself
+            (refinement alone, the baseline that shows what the network adds).
         refine_kwargs: passed to :func:`refine` (``objective``, ``scales``, ``steps_per_scale``, ...).
 
     Example:
-        >>> class Identity:  # stands in for a trained CalibDNN
-        ...     def calibrate(self, image, pts, K, T_init, lengths=None):
-        ...         return T_init
-        >>> pipeline = PerFrameRefinement(Identity(), objective="nmi", scales=(2.0,), steps_per_scale=2)
+        >>> pipeline = PerFrameRefinement(None, objective="nmi", scales=(2.0,), steps_per_scale=2)  # no network
         >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
         >>> pts = torch.rand(400, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
         >>> pipeline.calibrate(torch.rand(3, 64, 128), pts, K, torch.eye(4)).shape
         torch.Size([4, 4])
     """
 
-    def __init__(self, model: object, **refine_kwargs: object) -> None:
-        if not callable(getattr(model, "calibrate", None)):
-            raise TypeError(f"model must have a calibrate() method, got {type(model).__name__}")
+    def __init__(self, model: object | None, **refine_kwargs: object) -> None:
+        if model is not None and not callable(getattr(model, "calibrate", None)):
+            raise TypeError(f"model must have a calibrate() method or be None, got {type(model).__name__}")
         objective = refine_kwargs.get("objective", "nmi")
         if objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
@@ -217,20 +219,26 @@ class PerFrameRefinement:
     ) -> torch.Tensor:
         """Network estimate, then per-frame refinement; shapes as :meth:`kcalib.CalibDNN.calibrate`.
 
+        Each batch item is refined on its own image and its own ``lengths[b]`` points, at the size given.
+
         Args:
             image: RGB ``(B, 3, H, W)`` or ``(3, H, W)`` in ``[0, 1]``.
             pts: LiDAR points ``(B, N, 4)`` or ``(N, 4)`` (x, y, z, intensity; the NMI objective uses the intensity).
             K: camera matrices ``(B, 3, 3)`` or ``(3, 3)`` of the given image.
             T_init: initial extrinsics ``(B, 4, 4)`` or ``(4, 4)``.
-            lengths: valid points per padded cloud ``(B,)``.
+            lengths: valid points per padded cloud ``(B,)`` (a scalar for unbatched input).
 
         Returns:
-            Refined ``T_cam_lidar`` ``(B, 4, 4)`` (``(4, 4)`` for unbatched input).
+            Refined ``T_cam_lidar`` (LiDAR -> camera) ``(B, 4, 4)`` (``(4, 4)`` for unbatched input).
         """
         unbatched = isinstance(image, torch.Tensor) and image.dim() == 3
         if unbatched:
             image, pts, K, T_init = image[None], pts[None], K[None], T_init[None]
-        T_net = self.model.calibrate(image, pts, K, T_init, lengths=lengths)  # type: ignore[attr-defined]
+            lengths = lengths.reshape(1) if lengths is not None else None
+        if self.model is None:
+            T_net = T_init
+        else:
+            T_net = self.model.calibrate(image, pts, K, T_init, lengths=lengths)  # type: ignore[attr-defined]
         refined = []
         for b in range(T_net.shape[0]):
             count = int(lengths[b]) if lengths is not None else pts.shape[1]

@@ -87,6 +87,10 @@ def test_refine_bad_inputs(frame):
         refine([], frame.T_cam_lidar)
     with pytest.raises(ValueError, match="T_init"):
         refine([frame], torch.eye(4) * 2)
+    with pytest.raises(ValueError, match="scales"):
+        refine([frame], frame.T_cam_lidar, scales=(4.0, 0.0))
+    with pytest.raises(ValueError, match="steps_per_scale"):
+        refine([frame], frame.T_cam_lidar, steps_per_scale=0)
     xyz_only = Frame(frame.image, frame.points[:, :3], frame.K, frame.T_cam_lidar, name="no intensity")
     with pytest.raises(ValueError, match="needs LiDAR intensity.*'no intensity' have 3 columns"):
         refine([xyz_only], frame.T_cam_lidar, objective="nmi")
@@ -128,8 +132,12 @@ def test_per_frame_refinement_sharpens_each_network_estimate(frame):
     assert T.shape == (2, 4, 4)
     before = float(pose_errors(perturbed(frame.T_cam_lidar, 1.5, 0.0)[None], frame.T_cam_lidar[None]).angle)
     assert (pose_errors(T, frame.T_cam_lidar.expand(2, 4, 4)).angle < 0.5 * before).all()
-    single = pipeline.calibrate(frame.image, frame.points, frame.K, frame.T_cam_lidar)
+    single = pipeline.calibrate(frame.image, frame.points, frame.K, frame.T_cam_lidar, lengths=torch.tensor(n))
     assert single.shape == (4, 4) and torch.allclose(single, T[0], atol=1e-5)
+    alone = PerFrameRefinement(None, objective="nmi", scales=(8.0, 4.0), steps_per_scale=25, lr=2e-3)
+    start = perturbed(frame.T_cam_lidar, 1.5, 0.0)
+    expected = refine([frame], start, objective="nmi", scales=(8.0, 4.0), steps_per_scale=25, lr=2e-3).T_cam_lidar
+    assert torch.allclose(alone.calibrate(frame.image, frame.points, frame.K, start), expected, atol=1e-6)
     with pytest.raises(TypeError, match="calibrate"):
         PerFrameRefinement(object())
     with pytest.raises(ValueError, match="objective"):
