@@ -1,0 +1,253 @@
+"""The health check of an extrinsic: the objective swept along each se(3) axis and over the pairs that trade off.
+
+Around a given ``T_cam_lidar`` the multi-frame objective (:class:`~kcalib.refine.rig_objective.RigObjective`) is
+scored along each axis of the correction ``T = exp(xi) @ T_cam_lidar`` (``xi`` = camera-frame translation x right,
+y down, z forward, then rotation-vector components about those axes), one at a time with the others held. Each
+axis gets its peak offset, the width of its peak, an uncertainty from a bootstrap over the frames, and a verdict:
+
+- ``ok``: the peak lies within the tolerance of the given extrinsic;
+- ``off by about ...``: the peak is elsewhere, by that much (the sign is the correction to apply along the axis);
+- ``not observable from these frames``: the score hardly changes along the axis, or the frames disagree about where
+  its peak is (bootstrap spread above the limit). A calibration is never called good along such an axis.
+
+The pairs ``(tx, ry)``, ``(ty, rx)`` and ``(tz, rx)`` (a sideways shift against yaw, a vertical shift against pitch,
+a forward shift against pitch) are scored on 2-D grids, because a ridge along a pair cannot be seen one axis at a
+time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+from kornia.geometry.liegroup import Se3
+
+from kcalib._checks import check_transform
+from kcalib.refine.rig_objective import RigObjective
+
+AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
+PAIRS = (("tx", "ry"), ("ty", "rx"), ("tz", "rx"))
+UNITS = {"t": ("cm", 100.0), "r": ("deg", 180.0 / math.pi)}
+
+
+@dataclass
+class CheckTolerances:
+    """Limits of the verdicts, in centimetres and degrees.
+
+    Attributes:
+        ok_cm, ok_deg: a peak within this of the given extrinsic is ``ok``.
+        observable_cm, observable_deg: a bootstrap spread of the peak above this is ``not observable``.
+        min_contrast: the score range along an axis (in NMI units, mean over frames) below which the axis is
+            ``not observable``.
+    """
+
+    ok_cm: float = 2.0
+    ok_deg: float = 0.25
+    observable_cm: float = 4.0
+    observable_deg: float = 0.4
+    min_contrast: float = 2e-4
+
+
+@dataclass
+class AxisCheck:
+    """One axis of a :class:`Landscape` (offsets and peaks in cm for translations, degrees for rotations)."""
+
+    axis: str
+    unit: str
+    offsets: list[float]
+    score: list[float]  # mean over frames
+    per_frame: list[list[float]]  # one curve per frame
+    peak: float
+    per_frame_peaks: list[float]
+    width: float  # width of the offsets scoring within half the range of the peak
+    uncertainty: float  # bootstrap standard deviation of the peak over frames (0 with one frame)
+    contrast: float  # score range along the axis
+    gain: float  # score at the peak minus the score at the given extrinsic
+    at_sweep_end: bool
+    verdict: str
+
+
+@dataclass
+class Landscape:
+    """The objective around an extrinsic, per axis and per pair (see the module docstring)."""
+
+    T_cam_lidar: torch.Tensor
+    frames: list[str]
+    blur_px: float
+    axes: dict[str, AxisCheck]
+    pairs: dict[str, dict] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """Whether every axis is ``ok`` (an unobservable axis is not)."""
+        return all(a.verdict == "ok" for a in self.axes.values())
+
+    @property
+    def worst_axis(self) -> str | None:
+        """The observable axis that is not ``ok`` and whose peak gains the most score; ``None`` when all are ok.
+
+        An error along one axis shows on the axes that trade off with it too (1 deg of yaw looks like 19 cm of X at
+        11 m); the axis it really lies on gains the most score when corrected.
+        """
+        off = [a for a in self.axes.values() if a.verdict.startswith("off")]
+        return max(off, key=lambda a: a.gain).axis if off else None
+
+    def summary(self) -> str:
+        """One line per axis: peak, uncertainty and verdict."""
+        if self.ok:
+            lines = ["every axis ok"]
+        elif self.worst_axis:
+            lines = [f"worst axis: {self.worst_axis}"]
+        else:
+            lines = ["no axis is off, but not every axis is observable from these frames"]
+        for a in self.axes.values():
+            lines.append(f"{a.axis}: peak {a.peak:+.2f} {a.unit} (+-{a.uncertainty:.2f}, width {a.width:.2f}) "
+                         f"-> {a.verdict}")  # fmt: skip
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        """A JSON-ready record (what ``kcalib check`` writes as ``check.json``)."""
+        return {
+            "T_cam_lidar": self.T_cam_lidar.tolist(),
+            "direction": "T_cam_lidar maps LiDAR points into the camera frame: p_cam = T @ p_lidar",
+            "axes_convention": "correction T' = exp(xi) @ T, xi = (tx, ty, tz) in the camera frame (x right, y down, "
+            "z forward), then the rotation vector (rx, ry, rz) about those axes; rx ~ pitch, ry ~ yaw, rz ~ roll",
+            "frames": self.frames,
+            "blur_px": self.blur_px,
+            "all_ok": self.ok,
+            "worst_axis": self.worst_axis,
+            "axes": {name: vars(a) for name, a in self.axes.items()},
+            "pairs": self.pairs,
+        }
+
+
+def _poses(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
+    return (Se3.exp(xi.double()).matrix() @ T.double()).float()
+
+
+def _peak(offsets: torch.Tensor, values: torch.Tensor) -> tuple[float, bool]:
+    """Peak offset with parabolic interpolation between grid points; and whether it sits at the sweep's end."""
+    i = int(values.argmax())
+    if i == 0 or i == len(values) - 1:
+        return float(offsets[i]), True
+    y0, y1, y2 = (float(values[j]) for j in (i - 1, i, i + 1))
+    denominator = y0 - 2 * y1 + y2
+    step = float(offsets[1] - offsets[0])
+    shift = 0.5 * (y0 - y2) / denominator if denominator < 0 else 0.0
+    return float(offsets[i]) + max(-0.5, min(0.5, shift)) * step, False
+
+
+def _width(offsets: torch.Tensor, values: torch.Tensor) -> float:
+    half = values.min() + 0.5 * (values.max() - values.min())
+    above = offsets[values >= half]
+    return float(above.max() - above.min()) if len(above) else 0.0
+
+
+def _verdict(axis: str, peak: float, uncertainty: float, contrast: float, at_end: bool, tol: CheckTolerances) -> str:
+    unit = UNITS[axis[0]][0]
+    ok, observable = (tol.ok_cm, tol.observable_cm) if axis[0] == "t" else (tol.ok_deg, tol.observable_deg)
+    if contrast < tol.min_contrast or uncertainty > observable:
+        return "not observable from these frames"
+    if at_end:
+        return f"off by at least {abs(peak):.2g} {unit} (peak at the end of the sweep, {peak:+.2g} {unit})"
+    if abs(peak) <= ok:
+        return "ok"
+    return f"off by about {peak:+.2g} {unit}"
+
+
+def landscape(
+    objective: RigObjective,
+    T_cam_lidar: torch.Tensor,
+    blur_px: float = 1.0,
+    trans_range_m: float = 0.2,
+    trans_step_m: float = 0.01,
+    rot_range_deg: float = 2.0,
+    rot_step_deg: float = 0.1,
+    pair_steps: int = 11,
+    bootstrap: int = 200,
+    tolerances: CheckTolerances | None = None,
+    seed: int = 0,
+) -> Landscape:
+    """Sweep the multi-frame objective around ``T_cam_lidar`` and judge each axis.
+
+    Args:
+        objective: the frames' objective (built around ``T_cam_lidar`` or near it).
+        T_cam_lidar: ``(4, 4)`` extrinsic to check (LiDAR -> camera).
+        blur_px: pyramid level of the sweep.
+        trans_range_m, trans_step_m: translation sweep ``[-range, range]`` and step, metres.
+        rot_range_deg, rot_step_deg: rotation sweep and step, degrees.
+        pair_steps: grid points per side of each 2-D pair (over the same ranges); 0 skips the pairs.
+        bootstrap: resamples of the frames for the peak's uncertainty.
+        tolerances: limits of the verdicts.
+        seed: seed of the bootstrap.
+
+    Returns:
+        :class:`Landscape`.
+
+    Example:
+        >>> from kcalib.data import Frame
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> frame = Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))
+        >>> check = landscape(RigObjective([frame], torch.eye(4)), torch.eye(4), pair_steps=0, bootstrap=0)
+        >>> sorted(check.axes)
+        ['rx', 'ry', 'rz', 'tx', 'ty', 'tz']
+    """
+    check_transform(T_cam_lidar, "T_cam_lidar")
+    if T_cam_lidar.shape != (4, 4):
+        raise ValueError(f"T_cam_lidar must be one (4, 4) transform, got {tuple(T_cam_lidar.shape)}")
+    for name, value in (("trans_step_m", trans_step_m), ("rot_step_deg", rot_step_deg),
+                        ("trans_range_m", trans_range_m), ("rot_range_deg", rot_range_deg)):  # fmt: skip
+        if not value > 0:
+            raise ValueError(f"{name} must be positive, got {value}")
+    tol = tolerances or CheckTolerances()
+    generator = torch.Generator().manual_seed(seed)
+    n_frames = len(objective)
+    trans = torch.arange(-round(trans_range_m / trans_step_m), round(trans_range_m / trans_step_m) + 1) * trans_step_m
+    rot = torch.arange(-round(rot_range_deg / rot_step_deg), round(rot_range_deg / rot_step_deg) + 1) * rot_step_deg
+    axes: dict[str, AxisCheck] = {}
+    with torch.no_grad():
+        for index, axis in enumerate(AXES):
+            offsets = trans if index < 3 else torch.deg2rad(rot.double()).float()
+            unit, factor = UNITS[axis[0]]
+            xi = torch.zeros(len(offsets), 6)
+            xi[:, index] = offsets
+            per_frame = objective.scores(_poses(T_cam_lidar, xi), blur_px)  # (P, F)
+            mean = per_frame.mean(1)
+            shown = offsets.double() * factor
+            peak, at_end = _peak(shown, mean)
+            peaks = []
+            for _ in range(bootstrap if n_frames > 1 else 0):
+                pick = torch.randint(n_frames, (n_frames,), generator=generator)
+                peaks.append(_peak(shown, per_frame[:, pick].mean(1))[0])
+            uncertainty = float(torch.tensor(peaks).std()) if len(peaks) > 1 else 0.0
+            contrast = float(mean.max() - mean.min())
+            gain = float(mean.max() - mean[len(offsets) // 2])
+            axes[axis] = AxisCheck(
+                axis, unit, shown.tolist(), mean.tolist(), per_frame.T.tolist(), peak,
+                [_peak(shown, per_frame[:, f])[0] for f in range(n_frames)], _width(shown, mean), uncertainty,
+                contrast, gain, at_end, _verdict(axis, peak, uncertainty, contrast, at_end, tol),
+            )  # fmt: skip
+        pairs = {}
+        if pair_steps:
+            for first, second in PAIRS:
+                grids = []
+                for axis in (first, second):
+                    span = trans_range_m if axis[0] == "t" else math.radians(rot_range_deg)
+                    grids.append(torch.linspace(-span, span, pair_steps))
+                a, b = torch.meshgrid(grids[0], grids[1], indexing="ij")
+                xi = torch.zeros(a.numel(), 6)
+                xi[:, AXES.index(first)] = a.reshape(-1)
+                xi[:, AXES.index(second)] = b.reshape(-1)
+                grid = objective.scores(_poses(T_cam_lidar, xi), blur_px).mean(1).view(pair_steps, pair_steps)
+                i, j = divmod(int(grid.argmax()), pair_steps)
+                fa, fb = UNITS[first[0]][1], UNITS[second[0]][1]
+                pairs[f"{first}-{second}"] = {
+                    "axes": [first, second],
+                    "offsets": [(grids[0] * fa).tolist(), (grids[1] * fb).tolist()],
+                    "score": grid.tolist(),
+                    "peak": [float(grids[0][i] * fa), float(grids[1][j] * fb)],
+                }
+    frames = [f.name for f in objective.frames]
+    return Landscape(T_cam_lidar.detach().double().cpu(), frames, float(blur_px), axes, pairs)

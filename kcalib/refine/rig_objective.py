@@ -1,0 +1,249 @@
+"""Normalised mutual information of LiDAR reflectance and image intensity over the frames of one rig, batched over poses.
+
+The search (:mod:`kcalib.refine.search`) and the health check (:mod:`kcalib.refine.landscape`) score hundreds of
+candidate extrinsics per step, so this objective scores ``P`` poses on ``F`` frames in one pass:
+
+- **Reflectance bins by rank.** Each cloud's intensity is binned by its own quantiles, so 0-1, 0-255 and 0-65535
+  intensities (KITTI, nuScenes, Ouster) give the same histogram; a cloud whose intensity is constant carries no
+  information for NMI and is an error that names the frame.
+- **Image intensity by linear binning** into a joint histogram built with ``scatter_add``: two taps per point, so the
+  score is piecewise smooth (and differentiable) in the pose, and ``O(P * N)``, not ``O(P * N * bins)``.
+- **Occlusion.** The LiDAR sees surfaces the camera cannot (it sits 0.27 m behind and above KITTI's camera): such a
+  point lands on the pixel of the occluder in front of it and pairs the occluder's grey value with the hidden
+  surface's reflectance. :meth:`RigObjective.set_reference` keeps only points that are the nearest return within
+  a small image window at a reference pose.
+- **A blur pyramid** (Gaussian sigma in pixels) widens the basin for the coarse search.
+- **Sample size.** A histogram of few samples overestimates mutual information (Miller-Madow corrects the entropies
+  to first order), so a pose that pushes most points out of the image would look well aligned. A frame's excess
+  ``NMI - 1`` is scaled by ``min(1, n / (coverage * n_ref))``, where ``n`` counts its points in the image and
+  ``n_ref`` those in the image at ``T_ref``, the pose the objective was built around (fixed: a search that
+  drifts cannot lower it).
+
+Studholme's NMI ``(H(g) + H(r)) / H(g, r)`` lies in ``[1, 2]``; higher is better aligned. A frame with fewer than
+``min_points`` points in the image scores 1 (independent).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from kornia.filters import gaussian_blur2d
+
+from kcalib._checks import check_transform
+from kcalib.data.frame import Frame
+
+
+def _entropy(p: torch.Tensor) -> torch.Tensor:
+    return -(p * torch.log(p.clamp_min(1e-12))).sum(-1)
+
+
+def reflectance_bins(intensity: torch.Tensor, bins: int, name: str = "points") -> torch.Tensor:
+    """Bin an intensity channel by its own quantiles into ``bins`` classes, whatever its scale.
+
+    Args:
+        intensity: ``(N,)`` LiDAR intensity or reflectance in any unit.
+        bins: number of classes.
+        name: what to call the cloud in errors.
+
+    Returns:
+        ``(N,)`` int64 bin indices in ``[0, bins)``.
+
+    Raises:
+        ValueError: if the intensity is constant (NMI then has nothing to match).
+
+    Example:
+        >>> reflectance_bins(torch.tensor([0.0, 10.0, 200.0, 255.0]), 2)
+        tensor([0, 0, 1, 1])
+    """
+    if intensity.numel() == 0 or float(intensity.max() - intensity.min()) == 0.0:
+        raise ValueError(f"{name}: the intensity channel is constant, so NMI has nothing to match; "
+                         "give points with intensity or reflectance")  # fmt: skip
+    sorted_values, _ = torch.sort(intensity)
+    # Equal intensities share the bin of their first rank, so ties (KITTI's many zeros) are not split at random.
+    first = torch.searchsorted(sorted_values, intensity.contiguous())
+    return (first.double() / len(intensity) * bins).long().clamp(0, bins - 1)
+
+
+class RigObjective:
+    """NMI of reflectance and grey level over frames that share one extrinsic, for many poses at once.
+
+    Args:
+        frames: frames of one rig (their own ``T_cam_lidar`` is ignored); image ``(3, H, W)`` in ``[0, 1]``, points
+            ``(N, 4)`` with intensity in any unit.
+        T_ref: ``(4, 4)`` extrinsic (LiDAR -> camera) around which poses will be scored; points that cannot reach
+            the image within ``margin_deg`` of it are dropped once, here.
+        bins: histogram bins per axis.
+        margin_deg: angular margin around the field of view for that preselection.
+        max_points: at most this many points per frame are kept (a fixed random subset; ``None`` keeps all).
+        occlusion_window: window (pixels, odd) of the visibility test; 0 disables it.
+        seed: seed of the subsets.
+        min_points: a frame with fewer points in the image scores 1.
+        coverage: fraction of the reference pose's in-image points below which a frame's score is scaled down.
+
+    Example:
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(2000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> frame = Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))
+        >>> objective = RigObjective([frame], torch.eye(4))
+        >>> objective.scores(torch.eye(4).expand(3, 4, 4), blur_px=2.0).shape  # (poses, frames)
+        torch.Size([3, 1])
+    """
+
+    def __init__(
+        self,
+        frames: Sequence[Frame],
+        T_ref: torch.Tensor,
+        bins: int = 32,
+        margin_deg: float = 15.0,
+        max_points: int | None = None,
+        occlusion_window: int = 5,
+        seed: int = 0,
+        min_points: int = 32,
+        coverage: float = 0.5,
+    ) -> None:
+        if len(frames) == 0:
+            raise ValueError("frames is empty")
+        check_transform(T_ref, "T_ref")
+        if T_ref.shape != (4, 4):
+            raise ValueError(f"T_ref must be one (4, 4) transform, got {tuple(T_ref.shape)}")
+        if bins < 2:
+            raise ValueError(f"bins must be >= 2, got {bins}")
+        if occlusion_window < 0 or (occlusion_window and occlusion_window % 2 == 0):
+            raise ValueError(f"occlusion_window must be 0 or an odd number of pixels, got {occlusion_window}")
+        self.frames = list(frames)
+        self.bins = bins
+        self.occlusion_window = occlusion_window
+        self.min_points = min_points
+        self.coverage = coverage
+        generator = torch.Generator().manual_seed(seed)
+        self.points: list[torch.Tensor] = []
+        self.rbins: list[torch.Tensor] = []
+        self._gray = [f.image.float().mean(0) for f in self.frames]
+        self._blurred: dict[tuple[int, float], torch.Tensor] = {}
+        for frame in self.frames:
+            name = f"points of frame {frame.name!r}" if frame.name else "points"
+            if frame.points.shape[1] < 4:
+                raise ValueError(f"{name} have no intensity column (shape {tuple(frame.points.shape)}); NMI needs it")
+            keep = self._within_view(frame, T_ref.float(), margin_deg)
+            pts = frame.points[keep].float()
+            if max_points is not None and len(pts) > max_points:
+                pts = pts[torch.randperm(len(pts), generator=generator)[:max_points]]
+            self.points.append(pts[:, :3].contiguous())
+            self.rbins.append(reflectance_bins(pts[:, 3], bins, name))
+        self.visible = [torch.ones(len(p), dtype=torch.bool) for p in self.points]
+        self.set_reference(T_ref)
+        self.reference_counts = self.in_image_counts(T_ref)
+
+    @staticmethod
+    def _within_view(frame: Frame, T: torch.Tensor, margin_deg: float) -> torch.Tensor:
+        cam = frame.points[:, :3].float() @ T[:3, :3].T + T[:3, 3]
+        h, w = frame.image_size
+        K = frame.K.float()
+        half_u = math.atan(max(float(K[0, 2]), w - float(K[0, 2])) / float(K[0, 0])) + math.radians(margin_deg)
+        half_v = math.atan(max(float(K[1, 2]), h - float(K[1, 2])) / float(K[1, 1])) + math.radians(margin_deg)
+        z = cam[:, 2]
+        ok = z > 0.5
+        lateral = torch.atan2(cam[:, 0].abs(), z).abs() < min(half_u, math.radians(89))
+        vertical = torch.atan2(cam[:, 1].abs(), z).abs() < min(half_v, math.radians(89))
+        return ok & lateral & vertical
+
+    def set_reference(self, T_cam_lidar: torch.Tensor, relative_depth: float = 0.1) -> None:
+        """Set the pose at which occlusion is decided (see the module docstring).
+
+        A point is hidden when a return at least ``relative_depth`` (fraction of its depth) nearer lands within the
+        ``occlusion_window x occlusion_window`` pixels around it at ``T_cam_lidar`` (``(4, 4)``, LiDAR -> camera).
+        Points outside the image there stay, since another pose may bring them in.
+        """
+        T = T_cam_lidar.detach().float()
+        for i, (frame, pts) in enumerate(zip(self.frames, self.points, strict=True)):
+            h, w = frame.image_size
+            uv, z, inside = self._project(pts, frame.K.float(), T[None], h, w)
+            u, v, z, inside = uv[0, :, 0].round().long(), uv[0, :, 1].round().long(), z[0], inside[0]
+            if self.occlusion_window:
+                pix = v.clamp(0, h - 1) * w + u.clamp(0, w - 1)
+                nearest = torch.full((h * w,), math.inf).scatter_reduce(0, pix[inside], z[inside], "amin")
+                r = self.occlusion_window // 2
+                nearest = -F.max_pool2d(-nearest.view(1, 1, h, w), 2 * r + 1, 1, r).view(-1)
+                self.visible[i] = ~inside | (z <= nearest[pix] * (1 + relative_depth))
+
+    def in_image_counts(self, T_cam_lidar: torch.Tensor) -> torch.Tensor:
+        """``(F,)`` number of kept, visible points of each frame that land in its image at ``T_cam_lidar (4, 4)``."""
+        T = T_cam_lidar.detach().float()[None]
+        counts = []
+        for i, frame in enumerate(self.frames):
+            h, w = frame.image_size
+            _, _, inside = self._project(self.points[i][self.visible[i]], frame.K.float(), T, h, w)
+            counts.append(float(inside.sum()))
+        return torch.tensor(counts)
+
+    @staticmethod
+    def _project(pts, K, T, h, w):
+        cam = pts[None] @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]  # (P, N, 3)
+        z = cam[..., 2]
+        zc = z.clamp_min(1e-3)
+        u = K[0, 0] * cam[..., 0] / zc + K[0, 1] * cam[..., 1] / zc + K[0, 2]
+        v = K[1, 1] * cam[..., 1] / zc + K[1, 2]
+        inside = (z > 0.5) & (u > 0) & (u < w - 1) & (v > 0) & (v < h - 1)
+        return torch.stack([u, v], -1), z, inside
+
+    def gray(self, frame_index: int, blur_px: float) -> torch.Tensor:
+        """The grey image of frame ``frame_index`` blurred with a Gaussian of ``blur_px`` pixels, ``(H, W)``."""
+        key = (frame_index, float(blur_px))
+        if key not in self._blurred:
+            gray = self._gray[frame_index]
+            if blur_px > 0:
+                size = 2 * math.ceil(3 * blur_px) + 1
+                gray = gaussian_blur2d(gray[None, None], (size, size), (blur_px, blur_px))[0, 0]
+            self._blurred[key] = gray
+        return self._blurred[key]
+
+    def scores(self, T_cam_lidar: torch.Tensor, blur_px: float = 1.0) -> torch.Tensor:
+        """NMI of every frame at every pose.
+
+        Args:
+            T_cam_lidar: ``(P, 4, 4)`` or ``(4, 4)`` candidate extrinsics (LiDAR -> camera).
+            blur_px: image blur of the pyramid level, pixels (0: the image as given).
+
+        Returns:
+            ``(P, F)`` scores in ``[1, 2]`` (``(F,)`` for one ``(4, 4)`` pose); differentiable w.r.t. the poses.
+        """
+        single = T_cam_lidar.dim() == 2
+        T = (T_cam_lidar[None] if single else T_cam_lidar).float()
+        if T.dim() != 3 or T.shape[1:] != (4, 4):
+            raise ValueError(f"T_cam_lidar must have shape (P, 4, 4) or (4, 4), got {tuple(T_cam_lidar.shape)}")
+        columns = []
+        for i, frame in enumerate(self.frames):
+            pts, rbins = self.points[i][self.visible[i]], self.rbins[i][self.visible[i]]
+            h, w = frame.image_size
+            uv, _, inside = self._project(pts, frame.K.float(), T, h, w)
+            grid = torch.stack([(uv[..., 0] + 0.5) / w * 2 - 1, (uv[..., 1] + 0.5) / h * 2 - 1], -1)
+            gray = self.gray(i, blur_px)
+            g = F.grid_sample(gray[None, None].expand(len(T), 1, h, w), grid[:, None], align_corners=False)[:, 0, 0]
+            weight = inside.to(g.dtype)
+            level = g.clamp(0, 1) * (self.bins - 1)
+            low = level.detach().floor().clamp(0, self.bins - 2)
+            frac = level - low
+            index = low.long() * self.bins + rbins
+            hist = torch.zeros(len(T), self.bins * self.bins, dtype=g.dtype)
+            hist = hist.scatter_add(1, index, (1 - frac) * weight).scatter_add(1, index + self.bins, frac * weight)
+            count = hist.sum(1, keepdim=True)
+            p = hist / count.clamp_min(1e-9)
+            joint = p.view(-1, self.bins, self.bins)
+            marginals = _entropy(joint.sum(2)) + _entropy(joint.sum(1))
+            # Miller-Madow: a histogram of n samples underestimates entropy by (occupied bins - 1) / 2n, most of
+            # all the joint one; without it, poses that push points out of the image score higher.
+            n = count[:, 0].clamp_min(1.0)
+            occupied = lambda q: (q > 0).sum(-1).to(q.dtype) - 1  # noqa: E731
+            marginals = marginals + (occupied(joint.sum(2)) + occupied(joint.sum(1))) / (2 * n)
+            nmi = marginals / (_entropy(p) + occupied(p) / (2 * n)).clamp_min(1e-9)
+            share = (count[:, 0] / max(1.0, self.coverage * float(self.reference_counts[i]))).clamp(max=1.0)
+            nmi = 1.0 + (nmi - 1.0) * share
+            columns.append(torch.where(count[:, 0] >= self.min_points, nmi, torch.ones_like(nmi)))
+        out = torch.stack(columns, dim=1)
+        return out[0] if single else out
+
+    def __len__(self) -> int:
+        return len(self.frames)

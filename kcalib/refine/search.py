@@ -1,0 +1,239 @@
+"""One extrinsic for a rig from several frames: rank the candidates, search globally, refine, never return worse.
+
+:func:`calibrate_rig` is the training-free path from a rough start (the paper's +-10 deg / +-0.25 m) to one
+``T_cam_lidar``:
+
+1. **Candidates** (the start, and a network's estimate on every frame when a model is given) are ranked by the
+   multi-frame objective at the coarsest pyramid level; the search starts from the best one.
+2. **Search, coarse to fine**: a cross-entropy method in se(3) (sample a population of corrections around the
+   current mean, keep the best quarter, refit the mean and spread), batched over poses, on a blur pyramid and a
+   subset of the points first, then on all of them. It does not need the start to lie in a gradient basin.
+3. **Never worse**: the result replaces the start only when its score, per frame at the finest level, beats the
+   start's (mean over frames higher, and by more than the spread over frames allows with several frames).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import torch
+from kornia.geometry.liegroup import Se3
+
+from kcalib._checks import check_transform
+from kcalib.data.frame import Frame
+from kcalib.refine.landscape import Landscape, landscape
+from kcalib.refine.rig_objective import RigObjective
+
+
+@dataclass(frozen=True)
+class SearchStage:
+    """One level of the coarse-to-fine search.
+
+    Attributes:
+        blur_px: image blur of the level, pixels.
+        rot_deg, trans_m: initial spread (standard deviation) of the population, per axis.
+        generations: cross-entropy iterations.
+        population: poses scored per iteration.
+        coarse: score on the point subset (fast) instead of every point.
+    """
+
+    blur_px: float
+    rot_deg: float
+    trans_m: float
+    generations: int
+    population: int
+    coarse: bool
+
+
+DEFAULT_STAGES = (
+    SearchStage(4.0, 1.0, 0.05, 12, 48, coarse=True),
+    SearchStage(2.0, 0.4, 0.03, 10, 32, coarse=False),
+    SearchStage(1.0, 0.15, 0.015, 8, 24, coarse=False),
+)
+"""From within about 2 deg / 10 cm of the truth to the final answer (tuned on KITTI training 000001-000005 only).
+From farther the objective has no funnel (see the module docstring): a network's estimate must bring it there."""
+
+
+@dataclass
+class RigCalibration:
+    """The result of :func:`calibrate_rig`.
+
+    Attributes:
+        T_cam_lidar: ``(4, 4)`` extrinsic (LiDAR -> camera) of the rig.
+        score: mean objective over the frames at the finest level, at the result.
+        start_score: the same at ``T_init``.
+        candidates: ``name -> coarse score`` of every candidate, best first.
+        winner: which candidate the search started from, and whether its result was kept (``"... -> search"``) or
+            the start was returned.
+        accepted: whether the search result replaced the start.
+        seconds: wall time of candidates, search and acceptance (not of the check).
+        check: the health check around the result (:func:`kcalib.refine.landscape`), when asked for.
+        history: best mean score after each stage.
+    """
+
+    T_cam_lidar: torch.Tensor
+    score: float
+    start_score: float
+    candidates: dict[str, float]
+    winner: str
+    accepted: bool
+    seconds: float
+    check: Landscape | None = None
+    history: list[float] = field(default_factory=list)
+
+    @property
+    def reliable(self) -> bool:
+        """Whether the check found every axis observable (``False`` without a check)."""
+        return self.check is not None and all(
+            not a.verdict.startswith("not observable") for a in self.check.axes.values()
+        )
+
+    @property
+    def uncertainty(self) -> dict[str, float]:
+        """Per-axis uncertainty of the result (cm, deg) from the check's bootstrap over frames (empty without)."""
+        return {} if self.check is None else {k: a.uncertainty for k, a in self.check.axes.items()}
+
+
+def _poses(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
+    return (Se3.exp(xi.double()).matrix() @ T.double()).float()
+
+
+def _log(T_from: torch.Tensor, T_to: torch.Tensor) -> torch.Tensor:
+    """``xi (6,)`` with ``exp(xi) @ T_from = T_to``."""
+    return Se3.from_matrix((T_to.double() @ torch.linalg.inv(T_from.double()))[None]).log()[0].detach()
+
+
+def _cross_entropy_stage(objective, T_start, mean, stage, bound, generator, elite_fraction=0.25):
+    """Search ``exp(xi) @ T_start`` with ``|xi| <= bound`` from ``mean``; return the best ``xi`` and its score."""
+    spread = torch.tensor([stage.trans_m] * 3 + [math.radians(stage.rot_deg)] * 3, dtype=torch.float64)
+    best_xi, best = mean.clone(), -math.inf
+    elite_count = max(2, int(stage.population * elite_fraction))
+    for _ in range(stage.generations):
+        xi = mean + spread * torch.randn(stage.population, 6, generator=generator, dtype=torch.float64)
+        xi = torch.maximum(torch.minimum(xi, bound), -bound)
+        xi[0] = best_xi  # the best so far (the stage's start at first) is always in the population
+        with torch.no_grad():
+            values = objective.scores(_poses(T_start, xi), stage.blur_px).mean(1).double()
+        order = values.argsort(descending=True)
+        if float(values[order[0]]) > best:
+            best, best_xi = float(values[order[0]]), xi[order[0]].clone()
+        elite = xi[order[:elite_count]]
+        mean = elite.mean(0)
+        spread = 0.5 * spread + 0.5 * elite.std(0).clamp_min(1e-6)
+    return best_xi, best
+
+
+def _significantly_better(new: torch.Tensor, old: torch.Tensor) -> bool:
+    """Per-frame scores ``(F,)``: higher on average, and by more than twice the standard error with >= 3 frames."""
+    gain = (new - old).double()
+    if float(gain.mean()) <= 0:
+        return False
+    if len(gain) < 3:
+        return True
+    return float(gain.mean()) > 2.0 * float(gain.std()) / math.sqrt(len(gain))
+
+
+def calibrate_rig(
+    frames: Sequence[Frame],
+    T_init: torch.Tensor,
+    model: object | None = None,
+    candidates: Mapping[str, torch.Tensor] | None = None,
+    stages: Sequence[SearchStage] = DEFAULT_STAGES,
+    coarse_points: int = 4000,
+    max_rot_deg: float = 12.0,
+    max_trans_m: float = 0.3,
+    check: bool = True,
+    seed: int = 0,
+) -> RigCalibration:
+    """Calibrate one rig from frames that share its extrinsic, training-free, with a network's help if given.
+
+    Args:
+        frames: frames of one rig: image ``(3, H, W)`` in ``[0, 1]``, points ``(N, 4)`` with intensity (any
+            scale), ``K``; their own ``T_cam_lidar`` is ignored.
+        T_init: ``(4, 4)`` starting extrinsic (LiDAR -> camera), e.g. a CAD value or the previous calibration.
+        model: optional object with ``calibrate(image, points, K, T_init) -> T_cam_lidar`` (a
+            :class:`kcalib.CalibDNN` or :class:`kcalib.Cascade`); its estimate on every frame becomes a candidate.
+        candidates: more named ``(4, 4)`` candidates.
+        stages: the coarse-to-fine schedule.
+        coarse_points: points per frame in the coarse stages.
+        max_rot_deg, max_trans_m: the search stays within this of ``T_init`` along each axis (the start's
+            uncertainty; the paper's range is 10 deg / 0.25 m).
+        check: run the health check (:func:`kcalib.refine.landscape`) around the result.
+        seed: seed of the search and the point subsets.
+
+    Returns:
+        :class:`RigCalibration`: the extrinsic, which candidate won, whether it beat the start, and the check.
+
+    Example:
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> frame = Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))
+        >>> quick = (SearchStage(2.0, 1.0, 0.05, generations=2, population=8, coarse=True),)
+        >>> result = calibrate_rig([frame], torch.eye(4), stages=quick, check=False)
+        >>> result.T_cam_lidar.shape, result.winner in ("start", "start -> search")
+        (torch.Size([4, 4]), True)
+    """
+    if len(frames) == 0:
+        raise ValueError("frames is empty")
+    check_transform(T_init, "T_init")
+    if T_init.shape != (4, 4):
+        raise ValueError(f"T_init must be one (4, 4) transform, got {tuple(T_init.shape)}")
+    if len(stages) == 0:
+        raise ValueError("stages is empty")
+    if model is not None and not callable(getattr(model, "calibrate", None)):
+        raise TypeError(f"model must have a calibrate() method or be None, got {type(model).__name__}")
+    start_time = time.perf_counter()
+    generator = torch.Generator().manual_seed(seed)
+    T_start = T_init.detach().float()
+    pool: dict[str, torch.Tensor] = {"start": T_start}
+    if model is not None:
+        with torch.no_grad():
+            for i, f in enumerate(frames):
+                T_net = model.calibrate(f.image, f.points, f.K, T_start)  # type: ignore[attr-defined]
+                pool[f"network on {f.name or f'frame {i}'}"] = T_net.detach().float()
+    for name, T in (candidates or {}).items():
+        check_transform(T, f"candidates[{name!r}]")
+        pool[name] = T.detach().float()
+
+    coarse = RigObjective(frames, T_start, max_points=coarse_points, seed=seed)
+    with torch.no_grad():
+        ranked = coarse.scores(torch.stack(list(pool.values())), stages[0].blur_px).mean(1)
+    order = ranked.argsort(descending=True).tolist()
+    names = list(pool)
+    ranking = {names[i]: float(ranked[i]) for i in order}
+    best_name = names[order[0]]
+    T = pool[best_name]
+
+    bound = torch.tensor([max_trans_m] * 3 + [math.radians(max_rot_deg)] * 3, dtype=torch.float64)
+    xi = _log(T_start, T).clamp(-bound, bound)
+    fine: RigObjective | None = None
+    history = []
+    for stage in stages:
+        if stage.coarse:
+            objective = coarse
+        else:
+            if fine is None:
+                fine = RigObjective(frames, T_start, seed=seed)
+            objective = fine
+        objective.set_reference(_poses(T_start, xi[None])[0])
+        xi, value = _cross_entropy_stage(objective, T_start, xi, stage, bound, generator)
+        history.append(value)
+    T = _poses(T_start, xi[None])[0]
+
+    final = fine if fine is not None else coarse
+    last_blur = stages[-1].blur_px
+    final.set_reference(T)
+    with torch.no_grad():
+        new_scores = final.scores(T, last_blur)
+        old_scores = final.scores(T_start, last_blur)
+    accepted = _significantly_better(new_scores, old_scores)
+    result_T = T if accepted else T_start
+    winner = f"{best_name} -> search" if accepted else "start"
+    seconds = time.perf_counter() - start_time
+    health = landscape(final, result_T, blur_px=last_blur) if check else None
+    score = float((new_scores if accepted else old_scores).mean())
+    return RigCalibration(result_T.to(T_init.dtype), score, float(old_scores.mean()), ranking, winner, accepted,
+                          seconds, health, history)  # fmt: skip
