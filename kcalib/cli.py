@@ -170,10 +170,12 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from kcalib.data import read_extrinsic, write_calibration
+    from kcalib.data import Frame, read_extrinsic, write_calibration
     from kcalib.data.folder import IMAGE_SUFFIXES, SCAN_SUFFIXES, read_calibration, read_scan
     from kcalib.data.kitti import read_image, read_object_calib
 
+    if args.per_frame and args.no_network:
+        raise ValueError("--per-frame gives the network's estimate per frame; it cannot be combined with --no-network")
     model, checkpoint = _load_model(args.model)
     calib = Path(args.calib)
     K, T_file = read_object_calib(calib) if calib.suffix.lower() == ".txt" else read_calibration(calib)
@@ -192,26 +194,80 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         pairs = [(image_path, points_path)]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    refined = None
-    if args.refine:
-        from kcalib.data import Frame
-        from kcalib.refine import calibrate_and_refine
+    frames = [Frame(read_image(i), read_scan(p), K, T_init, name=i.stem) for i, p in pairs]
+    if args.per_frame:
+        for frame in frames:
+            T_pred = model.calibrate(frame.image, frame.points, frame.K, T_init)
+            written = [write_calibration(out / f"{frame.name}_T_cam_lidar{ext}", T_pred, overwrite=args.force)
+                       for ext in (".json", ".yaml", ".txt")]  # fmt: skip
+            written.append(_overlay_figure(frame.image, frame.points, K, T_init, T_pred, None,
+                                           out / f"{frame.name}_overlay.png", args.force))  # fmt: skip
+            print(f"{frame.name}: wrote " + ", ".join(str(p) for p in written))
+        print(f"model {checkpoint}")
+        return 0
+    from kcalib.eval import plot_landscape
+    from kcalib.refine import calibrate_rig
 
-        # The frames share one extrinsic: refine it over all of them, from the network's best per-frame estimate.
-        frames = [Frame(read_image(i), read_scan(p), K, T_init, name=i.stem) for i, p in pairs]
-        result = calibrate_and_refine(model, frames, T_init, objective=args.refine, steps_per_scale=args.refine_steps)
-        _print_refinement(result)
-        refined = result.T_cam_lidar
-    for img_file, scan_file in pairs:
-        image, pts = read_image(img_file), read_scan(scan_file)
-        T_pred = refined if refined is not None else model.calibrate(image, pts, K, T_init)
-        stem = img_file.stem
-        written = [write_calibration(out / f"{stem}_T_cam_lidar{ext}", T_pred, overwrite=args.force)
-                   for ext in (".json", ".yaml", ".txt")]  # fmt: skip
-        written.append(_overlay_figure(image, pts, K, T_init, T_pred, None, out / f"{stem}_overlay.png",
-                                       args.force))  # fmt: skip
-        print(f"{stem}: wrote " + ", ".join(str(p) for p in written))
-    print(f"model {checkpoint}")
+    result = calibrate_rig(frames, T_init, model=None if args.no_network else model, seed=args.seed)
+    _print_rig(result, len(frames), None if args.no_network else checkpoint)
+    record = {"rig_calibration": _rig_record(result)}
+    written = [write_calibration(out / f"T_cam_lidar{ext}", result.T_cam_lidar, overwrite=args.force,
+                                 **({"extra": record} if ext != ".txt" else {}))
+               for ext in (".json", ".yaml", ".txt")]  # fmt: skip
+    written.append(_write_json(out / "check.json", result.check.to_dict(), args.force))
+    written.append(plot_landscape(result.check, out / "check.png", overwrite=args.force))
+    for frame in frames:
+        written.append(_overlay_figure(frame.image, frame.points, K, T_init, result.T_cam_lidar, None,
+                                       out / f"{frame.name}_overlay.png", args.force))  # fmt: skip
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _write_json(path: Path, payload: dict, force: bool) -> Path:
+    import json
+
+    if path.exists() and not force:
+        raise FileExistsError(f"{path} exists; pass --force to overwrite")
+    path.write_text(json.dumps(payload, indent=2))
+    return path
+
+
+def _rig_record(result) -> dict:
+    return {"frames": result.check.frames if result.check else None, "winner": result.winner,
+            "accepted": result.accepted, "score": result.score, "start_score": result.start_score,
+            "candidates": result.candidates, "seconds": result.seconds, "reliable": result.reliable,
+            "uncertainty_cm_deg": result.uncertainty,
+            "verdicts": {k: a.verdict for k, a in result.check.axes.items()} if result.check else None}  # fmt: skip
+
+
+def _print_rig(result, count: int, checkpoint) -> None:
+    source = f"start and network {checkpoint} on every frame" if checkpoint else "start only (no network)"
+    print(f"one extrinsic from {count} frame(s), candidates: {source}")
+    print(f"winner: {result.winner}; score {result.start_score:.5f} -> {result.score:.5f} in {result.seconds:.1f} s")
+    if result.check is not None:
+        print(result.check.summary())
+        if not result.reliable:
+            print("warning: not every axis is observable from these frames; the result is unreliable along them "
+                  "(add frames with near structure on both sides of the image)")  # fmt: skip
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from kcalib.data import open_frames, read_extrinsic
+    from kcalib.eval import plot_landscape
+    from kcalib.refine import RigObjective, landscape
+
+    source = open_frames(args.data, ids=args.ids)
+    frames = [source[i] for i in range(len(source))]
+    T = read_extrinsic(args.calib) if args.calib else frames[0].T_cam_lidar
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    check = landscape(RigObjective(frames, T), T, blur_px=args.blur)
+    print(f"kcalib check: {len(frames)} frame(s) of {args.data} around "
+          f"{'--calib ' + args.calib if args.calib else 'the data calibration'}")  # fmt: skip
+    print(check.summary())
+    written = [_write_json(out / "check.json", check.to_dict(), args.force),
+               plot_landscape(check, out / "check.png", overwrite=args.force)]  # fmt: skip
+    print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
 
@@ -389,6 +445,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("calibrate", help="calibrate your own frame(s)", formatter_class=raw, epilog="""examples:
   kcalib calibrate --image 000001.png --points 000001.bin --calib calib/000001.txt --out result
   kcalib calibrate --image images/ --points scans/ --calib calib.yaml --init T_init.json --out results
+  kcalib calibrate --image images/ --points scans/ --calib calib.yaml --per-frame --out per-frame
+
+A folder of frames gives one extrinsic for the rig (T_cam_lidar.json/.yaml/.txt), the health check of it
+(check.json, check.png) and an overlay per frame.
 """)  # fmt: skip
     p.add_argument("--image", required=True, help="image file, or a folder of images")
     p.add_argument("--points", required=True, help="scan (.bin/.npy/.pcd), or a folder of scans (matched by name)")
@@ -397,10 +457,29 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--init", help="initial T_cam_lidar (JSON/YAML/KITTI txt); default: the one in --calib")
     p.add_argument("--model")
-    _add_refine_options(p, "after the network, refine over all given frames (they share the extrinsic)")
+    p.add_argument(
+        "--per-frame",
+        action="store_true",
+        help="the network's estimate for every frame on its own, instead of one extrinsic for the rig",
+    )
+    p.add_argument("--no-network", action="store_true", help="search from --init alone (no network candidates)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the search")
     p.add_argument("--out", default="kcalib-calibration")
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=_cmd_calibrate)
+
+    p = sub.add_parser("check", help="is this extrinsic right? the score around it along each axis, with a verdict",
+                       formatter_class=raw, epilog="""examples:
+  kcalib check --data ../shared/data/kitti_object/training --ids 000001 000002 000003 --out check
+  kcalib check --data my_rig_folder --calib result/T_cam_lidar.json --out check
+""")  # fmt: skip
+    p.add_argument("--data", required=True, help="a KITTI object split or a folder (see kcalib.data.FolderFrames)")
+    p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all)")
+    p.add_argument("--calib", help="T_cam_lidar to check (JSON/YAML/KITTI txt); default: the data's calibration")
+    p.add_argument("--blur", type=float, default=1.0, help="image blur of the check, pixels")
+    p.add_argument("--out", default="kcalib-check")
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=_cmd_check)
 
     p = sub.add_parser("refine", help="refine an extrinsic over frames that share it (no training)",
                        formatter_class=raw, epilog="""examples:

@@ -1,7 +1,13 @@
 """Evaluation with the paper's metrics and figures."""
 
 from kcalib.eval.evaluate import EvalReport, evaluate, format_table, save_report
-from kcalib.eval.figures import depth_overlay, plot_error_histograms, plot_error_vs_miscalibration, plot_overlays
+from kcalib.eval.figures import (
+    depth_overlay,
+    plot_error_histograms,
+    plot_error_vs_miscalibration,
+    plot_landscape,
+    plot_overlays,
+)
 from kcalib.eval.metrics import SUCCESS_THRESHOLDS, concat_errors, summarize_errors
 from kcalib.eval.sensitivity import pose_sensitivity
 
@@ -14,6 +20,7 @@ __all__ = [
     "format_table",
     "plot_error_histograms",
     "plot_error_vs_miscalibration",
+    "plot_landscape",
     "plot_overlays",
     "pose_sensitivity",
     "save_report",

@@ -104,3 +104,46 @@ def plot_error_histograms(report: EvalReport, path: str | Path, overwrite: bool 
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def plot_landscape(check: object, path: str | Path, overwrite: bool = False) -> Path:
+    """Plot a health check (:func:`kcalib.refine.landscape`): each axis' score, per frame and mean, and the pairs.
+
+    Args:
+        check: a :class:`kcalib.refine.landscape.Landscape`.
+        path: PNG to write.
+        overwrite: replace an existing file.
+    """
+    path = _refuse_overwrite(path, overwrite)
+    axes_checks = list(check.axes.values())  # type: ignore[attr-defined]
+    pairs = list(check.pairs.items())  # type: ignore[attr-defined]
+    columns = max(len(axes_checks) // 2, len(pairs), 1)
+    rows = 2 + (1 if pairs else 0)
+    fig, grid = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.2 * rows), squeeze=False)
+    for k, a in enumerate(axes_checks):
+        ax = grid[k // columns, k % columns]
+        offsets = np.asarray(a.offsets)
+        for curve in a.per_frame:
+            curve = np.asarray(curve)
+            ax.plot(offsets, curve - curve.mean() + np.mean(a.score), color="0.7", lw=0.8)
+        ax.plot(offsets, a.score, color="C0", lw=2, label="mean over frames")
+        ax.axvline(0.0, color="k", lw=0.8, ls="--")
+        ax.axvline(a.peak, color="C3", lw=1.2)
+        ax.set_xlabel(f"{a.axis} offset ({a.unit})")
+        ax.set_title(f"{a.axis}: {a.verdict}", fontsize=8)
+    for k, (name, pair) in enumerate(pairs):
+        ax = grid[2, k]
+        first, second = pair["offsets"]
+        ax.imshow(np.asarray(pair["score"]).T, origin="lower", aspect="auto", cmap="viridis",
+                  extent=(first[0], first[-1], second[0], second[-1]))  # fmt: skip
+        ax.plot(*pair["peak"], "r+", ms=12)
+        ax.plot(0.0, 0.0, "wx", ms=8)
+        ax.set_xlabel(pair["axes"][0])
+        ax.set_ylabel(pair["axes"][1])
+        ax.set_title(f"{name} (x: given, +: peak)", fontsize=8)
+    fig.suptitle("kcalib check: score around the given extrinsic (grey: frames, shifted to the mean; red: peak)",
+                 fontsize=9)  # fmt: skip
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

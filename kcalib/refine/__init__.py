@@ -1,10 +1,23 @@
-"""Training-free, multi-frame refinement of an extrinsic (edge alignment, soft-rasterized edges, NMI)."""
+"""Training-free calibration of a rig from several frames: objectives, search, refinement and the health check."""
 
 from kcalib.refine.evaluate import RefineReport, evaluate_refinement, group_by_calibration
+from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, landscape
 from kcalib.refine.objectives import OBJECTIVES, lidar_edge_points, prepare_frame, score
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
+from kcalib.refine.rig_objective import RigObjective, reflectance_bins
+from kcalib.refine.search import DEFAULT_STAGES, RigCalibration, SearchStage, calibrate_rig
 
 __all__ = [
+    "AXES",
+    "CheckTolerances",
+    "DEFAULT_STAGES",
+    "Landscape",
+    "RigCalibration",
+    "RigObjective",
+    "SearchStage",
+    "calibrate_rig",
+    "landscape",
+    "reflectance_bins",
     "OBJECTIVES",
     "PerFrameRefinement",
     "RefineReport",

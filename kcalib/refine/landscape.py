@@ -107,7 +107,7 @@ class Landscape:
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
-        """A JSON-ready record (what ``kcalib check`` writes as ``check.json``)."""
+        """Return a JSON-ready record (what ``kcalib check`` writes as ``check.json``)."""
         return {
             "T_cam_lidar": self.T_cam_lidar.tolist(),
             "direction": "T_cam_lidar maps LiDAR points into the camera frame: p_cam = T @ p_lidar",

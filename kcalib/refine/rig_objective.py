@@ -1,4 +1,4 @@
-"""Normalised mutual information of LiDAR reflectance and image intensity over the frames of one rig, batched over poses.
+"""NMI of LiDAR reflectance and image intensity over the frames of one rig, batched over candidate poses.
 
 The search (:mod:`kcalib.refine.search`) and the health check (:mod:`kcalib.refine.landscape`) score hundreds of
 candidate extrinsics per step, so this objective scores ``P`` poses on ``F`` frames in one pass:
@@ -190,7 +190,7 @@ class RigObjective:
         return torch.stack([u, v], -1), z, inside
 
     def gray(self, frame_index: int, blur_px: float) -> torch.Tensor:
-        """The grey image of frame ``frame_index`` blurred with a Gaussian of ``blur_px`` pixels, ``(H, W)``."""
+        """Return the grey image of frame ``frame_index`` blurred by a Gaussian of ``blur_px`` pixels, ``(H, W)``."""
         key = (frame_index, float(blur_px))
         if key not in self._blurred:
             gray = self._gray[frame_index]
