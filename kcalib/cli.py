@@ -308,33 +308,45 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
     import json
 
     from kcalib.data import open_frames
-    from kcalib.refine import evaluate_refinement, group_by_calibration
+    from kcalib.refine import evaluate_refinement, evaluate_rig, group_by_calibration
 
-    source = open_frames(args.data)
+    source = open_frames(args.data, ids=args.ids)
     group = max(group_by_calibration([source[i] for i in range(len(source))]), key=len)
-    initializer = None
-    if args.model:
-        model, _ = _load_model(args.model)
-
-        def initializer(frame, T):
-            return model.calibrate(frame.image, frame.points, frame.K, T)
-
+    model = _load_model(args.model)[0] if args.model else None
     out = Path(args.out)
     path = out / "refine_metrics.json"
     if path.exists() and not args.force:
         raise FileExistsError(f"{path} exists; pass --force to overwrite")
-    report = evaluate_refinement(group, args.samples, args.max_rot_deg, args.max_trans_m, args.seed,
-                                 single_frame=not args.no_single, initializer=initializer, objective=args.objective,
-                                 restarts=args.restarts, steps_per_scale=args.steps)  # fmt: skip
+    if args.method == "rig":
+        report = evaluate_rig(group, args.samples, args.max_rot_deg, args.max_trans_m, args.seed,
+                              single_frame=not args.no_single, model=model)  # fmt: skip
+    else:
+        initializer = None
+        if model is not None:
+
+            def initializer(frame, T):
+                return model.calibrate(frame.image, frame.points, frame.K, T)
+
+        report = evaluate_refinement(group, args.samples, args.max_rot_deg, args.max_trans_m, args.seed,
+                                     single_frame=not args.no_single, initializer=initializer,
+                                     objective=args.objective, restarts=args.restarts,
+                                     steps_per_scale=args.steps)  # fmt: skip
     header = f"{'':>13} {'roll':>6} {'pitch':>6} {'yaw':>6} {'X cm':>6} {'Y cm':>6} {'Z cm':>6} {'rot':>6} {'trans':>6}"
-    print(f"{len(group)} frames of one calibration, {args.samples} perturbations within +-{args.max_rot_deg} deg / "
-          f"+-{args.max_trans_m} m, objective {args.objective}")  # fmt: skip
-    print(header + "   (mean abs per axis; rot/trans: means of the per-axis means, deg / cm)")
+    method = "calibrate_rig (candidates, search)" if args.method == "rig" else f"gradient ascent of {args.objective}"
+    print(f"{len(group)} frames of one calibration ({', '.join(f.name for f in group)}), {args.samples} "
+          f"perturbations within +-{args.max_rot_deg} deg / +-{args.max_trans_m} m, {method}")  # fmt: skip
+    print(header + "  success never-worse  (mean abs per axis; rot/trans: means of the per-axis means, deg / cm;")
+    print(" " * 13 + " success: <= 1 deg and <= 5 cm)")
     for label, s in report.summary.items():
+        if label == "winners":
+            continue
+        never = f"{s['never_worse']:7.0%}" if "never_worse" in s else ""
         print(f"{label:>13} {s['roll_deg']:6.2f} {s['pitch_deg']:6.2f} {s['yaw_deg']:6.2f} {100 * s['x_m']:6.2f} "
               f"{100 * s['y_m']:6.2f} {100 * s['z_m']:6.2f} {s['mean_rotation_deg']:6.2f} "
-              f"{100 * s['mean_translation_m']:6.2f}")  # fmt: skip
-    print(f"{report.seconds_per_refinement:.1f} s per multi-frame refinement")
+              f"{100 * s['mean_translation_m']:6.2f}  {s['success_1deg_5cm']:6.0%} {never:>11}")  # fmt: skip
+    if "winners" in report.summary:
+        print("winners: " + ", ".join(f"{k} {v}" for k, v in report.summary["winners"].items()))
+    print(f"{report.seconds_per_refinement:.1f} s per multi-frame calibration")
     out.mkdir(parents=True, exist_ok=True)
     payload = {"frames": len(group), "samples": args.samples, "max_rot_deg": args.max_rot_deg,
                "max_trans_m": args.max_trans_m, "objective": args.objective,
@@ -499,11 +511,20 @@ A folder of frames gives one extrinsic for the rig (T_cam_lidar.json/.yaml/.txt)
 
     p = sub.add_parser("eval-refine", help="measure refinement on fixed miscalibrations of one calibration",
                        formatter_class=raw, epilog="""examples:
+  kcalib eval-refine --data ../shared/data/kitti_object/training --ids 000001 000002 000003 000004 000005 \\
+      --samples 8 --max-rot-deg 2 --max-trans-m 0.1 --out runs/dev-small          # the fixed protocol, small start
   kcalib eval-refine --data ../shared/data/kitti_object/training --out runs/refine-small
   kcalib eval-refine --data ../shared/data/kitti_object/training --max-rot-deg 10 --max-trans-m 0.25 \\
       --model runs/cpu-small/model.pt --out runs/refine-paper
 """)  # fmt: skip
     p.add_argument("--data", required=True)
+    p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all; the largest calibration group is used)")
+    p.add_argument(
+        "--method",
+        default="rig",
+        choices=("rig", "ascent"),
+        help="rig: kcalib.refine.calibrate_rig (default); ascent: gradient ascent (kcalib.refine.refine)",
+    )
     p.add_argument("--samples", type=int, default=10)
     p.add_argument("--max-rot-deg", type=float, default=2.0)
     p.add_argument("--max-trans-m", type=float, default=0.1)

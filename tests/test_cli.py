@@ -1,4 +1,5 @@
 import json
+import math
 
 import pytest
 import torch
@@ -99,7 +100,7 @@ def test_cascade_joins_models_and_evaluates(tmp_path, model_path, capsys):
     assert (tmp_path / "e" / "metrics.json").exists()
 
 
-def test_synth_then_calibrate_a_folder(tmp_path, model_path, capsys):
+def test_synth_then_calibrate_a_folder_per_frame(tmp_path, model_path, capsys):
     assert main(["synth", "--frames", "2", "--image-size", "48", "160", "--out", str(tmp_path / "sim")]) == 0
     split = tmp_path / "sim"
     init = write_calibration(
@@ -107,23 +108,73 @@ def test_synth_then_calibrate_a_folder(tmp_path, model_path, capsys):
     )
     args = ["calibrate", "--image", str(split / "image_2"), "--points", str(split / "velodyne"),
             "--calib", str(split / "calib" / "000000.txt"), "--init", str(init), "--model", str(model_path),
-            "--out", str(tmp_path / "result")]  # fmt: skip
+            "--per-frame", "--out", str(tmp_path / "result")]  # fmt: skip
     assert main(args) == 0
     for stem in ("000000", "000001"):
         for ext in ("json", "yaml", "txt"):
             assert (tmp_path / "result" / f"{stem}_T_cam_lidar.{ext}").exists()
         assert (tmp_path / "result" / f"{stem}_overlay.png").exists()
     capsys.readouterr()
+    assert main(args + ["--no-network"]) == 2
+    assert "--per-frame" in capsys.readouterr().err
 
 
-def test_calibrate_real_kitti_frame(tmp_path, model_path):
+def test_calibrate_real_kitti_folder_gives_one_rig_extrinsic_and_its_check(tmp_path, model_path, capsys):
     split = SHARED_DATA / "kitti_object" / "training"
     if not split.is_dir():
         pytest.skip(f"real KITTI sample data not found at {split}")
-    args = ["calibrate", "--image", str(split / "image_2" / "000001.png"),
-            "--points", str(split / "velodyne" / "000001.bin"), "--calib", str(split / "calib" / "000001.txt"),
-            "--model", str(model_path), "--out", str(tmp_path)]  # fmt: skip
-    assert main(args) == 0 and (tmp_path / "000001_T_cam_lidar.json").exists()
+    folder = tmp_path / "frames"
+    for sub, suffix in (("image_2", ".png"), ("velodyne", ".bin")):
+        (folder / sub).mkdir(parents=True)
+        for stem in ("000001", "000002"):
+            (folder / sub / f"{stem}{suffix}").symlink_to(split / sub / f"{stem}{suffix}")
+    args = [
+        "calibrate",
+        "--image",
+        str(folder / "image_2"),
+        "--points",
+        str(folder / "velodyne"),
+        "--calib",
+        str(split / "calib" / "000001.txt"),
+        "--model",
+        str(model_path),
+        "--out",
+        str(tmp_path / "r"),
+    ]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "one extrinsic from 2 frame(s)" in out and "winner:" in out and "tz:" in out
+    record = json.loads((tmp_path / "r" / "T_cam_lidar.json").read_text())
+    rig = record["rig_calibration"]
+    assert rig["frames"] == ["000001", "000002"] and set(rig["verdicts"]) == {"tx", "ty", "tz", "rx", "ry", "rz"}
+    assert rig["score"] >= rig["start_score"]  # never a pose the score rates below the start
+    assert any(name.startswith("network on") for name in rig["candidates"])
+    check = json.loads((tmp_path / "r" / "check.json").read_text())
+    assert check["frames"] == ["000001", "000002"] and len(check["pairs"]) == 3
+    for name in ("check.png", "000001_overlay.png", "000002_overlay.png", "T_cam_lidar.yaml", "T_cam_lidar.txt"):
+        assert (tmp_path / "r" / name).exists()
+    assert main(args) == 2  # outputs are not overwritten without --force
+
+
+def test_check_names_the_axis_of_a_one_degree_error(tmp_path, capsys):
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip(f"real KITTI sample data not found at {split}")
+    from kcalib.data import read_object_calib
+    from kcalib.geometry import vec_to_transform
+
+    _, T = read_object_calib(split / "calib" / "000001.txt")
+    moved = vec_to_transform(torch.tensor([0.0, math.radians(1.0), 0.0]), torch.zeros(3)) @ T
+    calib = write_calibration(tmp_path / "moved.json", moved)
+    ids = ["--ids", "000001", "000002", "000003"]
+    assert main(["check", "--data", str(split), *ids, "--calib", str(calib), "--out", str(tmp_path / "c")]) == 0
+    assert "worst axis: ry" in capsys.readouterr().out
+    check = json.loads((tmp_path / "c" / "check.json").read_text())
+    assert check["worst_axis"] == "ry" and check["axes"]["ry"]["verdict"].startswith("off by about -")
+    assert (tmp_path / "c" / "check.png").exists()
+    assert main(["check", "--data", str(split), *ids, "--out", str(tmp_path / "c2")]) == 0
+    check = json.loads((tmp_path / "c2" / "check.json").read_text())
+    assert all(check["axes"][a]["verdict"] == "ok" for a in ("rx", "ry", "rz"))  # the true calibration
 
 
 def test_user_errors_are_one_line(tmp_path, model_path, capsys):
@@ -147,23 +198,18 @@ def test_refine_and_eval_refine_on_real_frames(tmp_path, model_path, capsys):
     record = json.loads((tmp_path / "r" / "T_cam_lidar.json").read_text())
     assert record["refinement"]["frames"] == 2 and len(record["refinement"]["curvature"]) == 6
     args = ["eval-refine", "--data", str(split), "--samples", "1", "--steps", "2", "--no-single", "--model",
-            str(model_path), "--out", str(tmp_path / "e")]  # fmt: skip
+            str(model_path), "--method", "ascent", "--out", str(tmp_path / "e")]  # fmt: skip
     assert main(args) == 0
     metrics = json.loads((tmp_path / "e" / "refine_metrics.json").read_text())
     assert metrics["frames"] == 6 and set(metrics) >= {"initial", "network", "multi_frame"}
-
-
-def test_calibrate_with_refine(tmp_path, model_path, capsys):
-    assert main(["synth", "--frames", "2", "--image-size", "48", "160", "--out", str(tmp_path / "sim")]) == 0
-    split = tmp_path / "sim"
-    args = ["calibrate", "--image", str(split / "image_2"), "--points", str(split / "velodyne"),
-            "--calib", str(split / "calib" / "000000.txt"), "--model", str(model_path), "--refine",
-            "--refine-steps", "2", "--out", str(tmp_path / "result")]  # fmt: skip
+    args = ["eval-refine", "--data", str(split), "--ids", "000001", "000002", "--samples", "1",
+            "--max-rot-deg", "1", "--max-trans-m", "0.05", "--out", str(tmp_path / "rig")]  # fmt: skip
     assert main(args) == 0
-    assert "refinement: score" in capsys.readouterr().out
-    a = json.loads((tmp_path / "result" / "000000_T_cam_lidar.json").read_text())
-    b = json.loads((tmp_path / "result" / "000001_T_cam_lidar.json").read_text())
-    assert a["T_cam_lidar"]["matrix_row_major"] == b["T_cam_lidar"]["matrix_row_major"]  # one shared extrinsic
+    out = capsys.readouterr().out
+    assert "calibrate_rig" in out and "never-worse" in out and "winners:" in out
+    metrics = json.loads((tmp_path / "rig" / "refine_metrics.json").read_text())
+    assert metrics["frames"] == 2 and metrics["single_frame"]["samples"] == 2
+    assert 0.0 <= metrics["multi_frame"]["never_worse"] <= 1.0 and sum(metrics["winners"].values()) == 1
 
 
 def test_shipped_checkpoints_match_their_presets():

@@ -6,7 +6,7 @@ import torch
 
 from kcalib.geometry import PoseErrors
 
-SUCCESS_THRESHOLDS = ((1.0, 0.025), (2.0, 0.05))  # (degrees, metres)
+SUCCESS_THRESHOLDS = ((1.0, 0.025), (1.0, 0.05), (2.0, 0.05))  # (degrees, metres)
 
 
 def summarize_errors(errors: PoseErrors) -> dict[str, float]:
@@ -18,7 +18,8 @@ def summarize_errors(errors: PoseErrors) -> dict[str, float]:
         - ``mean_rotation_deg``, ``mean_translation_m``: the paper's summary, the mean of the three per-axis means;
         - ``angle_mean_deg``, ``angle_median_deg``, ``translation_mean_m``, ``translation_median_m``: LCCNet's, the
           geodesic angle and the norm of the translation error;
-        - ``success_1deg_2.5cm``, ``success_2deg_5cm``: fraction of samples under both thresholds (angle, norm);
+        - ``success_1deg_2.5cm``, ``success_1deg_5cm``, ``success_2deg_5cm``: fraction of samples under both
+          thresholds (angle, norm);
         - ``samples``.
 
     Example:

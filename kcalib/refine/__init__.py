@@ -1,6 +1,6 @@
 """Training-free calibration of a rig from several frames: objectives, search, refinement and the health check."""
 
-from kcalib.refine.evaluate import RefineReport, evaluate_refinement, group_by_calibration
+from kcalib.refine.evaluate import RefineReport, evaluate_refinement, evaluate_rig, group_by_calibration
 from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, landscape
 from kcalib.refine.objectives import OBJECTIVES, lidar_edge_points, prepare_frame, score
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
@@ -24,6 +24,7 @@ __all__ = [
     "RefineResult",
     "calibrate_and_refine",
     "evaluate_refinement",
+    "evaluate_rig",
     "group_by_calibration",
     "lidar_edge_points",
     "prepare_frame",

@@ -12,6 +12,7 @@ from kcalib.eval.metrics import concat_errors, summarize_errors
 from kcalib.geometry import pose_errors, random_miscalibration
 from kcalib.refine.objectives import prepare_frame
 from kcalib.refine.refine import refine, score_frames
+from kcalib.refine.search import calibrate_rig
 
 
 def group_by_calibration(frames: Sequence[Frame], atol: float = 1e-4) -> list[list[Frame]]:
@@ -89,3 +90,63 @@ def evaluate_refinement(
             rows["single_frame"].append(pose_errors(torch.stack(singles), T_gt.expand(len(frames), 4, 4)))
     summary = {key: summarize_errors(concat_errors(value)) for key, value in rows.items()}
     return RefineReport(summary, seconds / max(runs, 1), samples)
+
+
+def evaluate_rig(
+    frames: Sequence[Frame],
+    samples: int = 10,
+    max_rot_deg: float = 10.0,
+    max_trans_m: float = 0.25,
+    seed: int = 0,
+    single_frame: bool = True,
+    model: object | None = None,
+    **search_kwargs: object,
+) -> RefineReport:
+    """Measure :func:`kcalib.refine.calibrate_rig` on fixed miscalibrations of one calibration group.
+
+    Each of ``samples`` perturbations (drawn from ``seed`` as the paper draws them) is calibrated with all frames
+    together and, optionally, with each frame alone. Besides the error summaries, ``summary[key]["never_worse"]``
+    is the fraction of runs whose result is no farther from the truth than the start in both rotation angle and
+    translation norm, and ``summary["winners"]`` counts which candidate each multi-frame run kept.
+
+    Args:
+        frames: frames sharing one ``T_cam_lidar`` (the ground truth of the measurement).
+        samples: number of perturbations.
+        max_rot_deg, max_trans_m: their range per axis.
+        seed: seed of the perturbations.
+        single_frame: also calibrate on each frame alone.
+        model: optional network whose per-frame estimates become candidates.
+        search_kwargs: passed to :func:`kcalib.refine.calibrate_rig`.
+    """
+    T_gt = frames[0].T_cam_lidar
+    T_rand = random_miscalibration(samples, max_rot_deg, max_trans_m, torch.Generator().manual_seed(seed))
+    rows: dict[str, list] = {"initial": [], "multi_frame": []}
+    if single_frame:
+        rows["single_frame"] = []
+    never_worse: dict[str, list[torch.Tensor]] = {"multi_frame": [], "single_frame": []}
+    winners: dict[str, int] = {}
+    seconds = 0.0
+    for i in range(samples):
+        T_init = T_rand[i] @ T_gt
+        start = pose_errors(T_init[None], T_gt[None])
+        rows["initial"].append(start)
+        result = calibrate_rig(frames, T_init, model=model, check=False, seed=seed + i, **search_kwargs)
+        seconds += result.seconds
+        winner = result.winner.split(" on ")[0]
+        winners[winner] = winners.get(winner, 0) + 1
+        runs = {"multi_frame": [result.T_cam_lidar]}
+        if single_frame:
+            runs["single_frame"] = [calibrate_rig([f], T_init, model=model, check=False, seed=seed + i,
+                                                  **search_kwargs).T_cam_lidar for f in frames]  # fmt: skip
+        for key, estimates in runs.items():
+            errors = pose_errors(torch.stack(estimates), T_gt.expand(len(estimates), 4, 4))
+            rows[key].append(errors)
+            never_worse[key].append(
+                (errors.angle <= start.angle + 1e-6) & (errors.translation <= start.translation + 1e-6)
+            )
+    summary: dict = {key: summarize_errors(concat_errors(value)) for key, value in rows.items()}
+    for key, flags in never_worse.items():
+        if flags:
+            summary[key]["never_worse"] = float(torch.cat(flags).double().mean())
+    summary["winners"] = winners
+    return RefineReport(summary, seconds / max(samples, 1), samples)

@@ -5,7 +5,7 @@ scored along each axis of the correction ``T = exp(xi) @ T_cam_lidar`` (``xi`` =
 y down, z forward, then rotation-vector components about those axes), one at a time with the others held. Each
 axis gets its peak offset, the width of its peak, an uncertainty from a bootstrap over the frames, and a verdict:
 
-- ``ok``: the peak lies within the tolerance of the given extrinsic;
+- ``ok``: the peak lies within the tolerance of the given extrinsic, or within two bootstrap standard deviations;
 - ``off by about ...``: the peak is elsewhere, by that much (the sign is the correction to apply along the axis);
 - ``not observable from these frames``: the score hardly changes along the axis, or the frames disagree about where
   its peak is (bootstrap spread above the limit). A calibration is never called good along such an axis.
@@ -61,7 +61,7 @@ class AxisCheck:
     peak: float
     per_frame_peaks: list[float]
     width: float  # width of the offsets scoring within half the range of the peak
-    uncertainty: float  # bootstrap standard deviation of the peak over frames (0 with one frame)
+    uncertainty: float  # bootstrap standard deviation of the peak over frames (a quarter of the width for one frame)
     contrast: float  # score range along the axis
     gain: float  # score at the peak minus the score at the given extrinsic
     at_sweep_end: bool
@@ -123,7 +123,8 @@ class Landscape:
 
 
 def _poses(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
-    return (Se3.exp(xi.double()).matrix() @ T.double()).float()
+    with torch.no_grad():  # kornia's Se3 holds its rotation as a Parameter
+        return (Se3.exp(xi.double()).matrix() @ T.double()).float()
 
 
 def _peak(offsets: torch.Tensor, values: torch.Tensor) -> tuple[float, bool]:
@@ -151,7 +152,7 @@ def _verdict(axis: str, peak: float, uncertainty: float, contrast: float, at_end
         return "not observable from these frames"
     if at_end:
         return f"off by at least {abs(peak):.2g} {unit} (peak at the end of the sweep, {peak:+.2g} {unit})"
-    if abs(peak) <= ok:
+    if abs(peak) <= max(ok, 2.0 * uncertainty):  # within the tolerance, or not significantly away from 0
         return "ok"
     return f"off by about {peak:+.2g} {unit}"
 
@@ -221,7 +222,8 @@ def landscape(
             for _ in range(bootstrap if n_frames > 1 else 0):
                 pick = torch.randint(n_frames, (n_frames,), generator=generator)
                 peaks.append(_peak(shown, per_frame[:, pick].mean(1))[0])
-            uncertainty = float(torch.tensor(peaks).std()) if len(peaks) > 1 else 0.0
+            # One frame has no spread to resample: a quarter of the peak's width stands in (a crude curvature).
+            uncertainty = float(torch.tensor(peaks).std()) if len(peaks) > 1 else _width(shown, mean) / 4
             contrast = float(mean.max() - mean.min())
             gain = float(mean.max() - mean[len(offsets) // 2])
             axes[axis] = AxisCheck(

@@ -98,7 +98,8 @@ class RigCalibration:
 
 
 def _poses(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
-    return (Se3.exp(xi.double()).matrix() @ T.double()).float()
+    with torch.no_grad():  # kornia's Se3 holds its rotation as a Parameter
+        return (Se3.exp(xi.double()).matrix() @ T.double()).float()
 
 
 def _log(T_from: torch.Tensor, T_to: torch.Tensor) -> torch.Tensor:

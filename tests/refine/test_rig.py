@@ -1,0 +1,141 @@
+import math
+
+import pytest
+import torch
+
+from kcalib.data import Frame, SimulatorConfig, SyntheticFrames
+from kcalib.geometry import pose_errors, vec_to_transform
+from kcalib.refine import RigObjective, SearchStage, calibrate_rig, landscape, reflectance_bins
+from tests.conftest import require_shared_data
+
+
+@pytest.fixture(scope="module")
+def frame():
+    config = SimulatorConfig(image_size=(120, 400), focal=232.0, beams=48, azimuth_step_deg=0.25)
+    return SyntheticFrames(1, seed=42, config=config)[0]
+
+
+@pytest.fixture(scope="module")
+def kitti():
+    from kcalib.data import KittiObjectFrames
+
+    split = require_shared_data() / "kitti_object" / "training"
+    source = KittiObjectFrames(split, ids=["000001", "000002", "000003"])
+    return [source[i] for i in range(len(source))]
+
+
+def rotated(T, axis, degrees):
+    r = torch.zeros(3)
+    r[axis] = math.radians(degrees)
+    return vec_to_transform(r, torch.zeros(3)) @ T
+
+
+def test_reflectance_bins_do_not_depend_on_the_intensity_scale():
+    intensity = torch.rand(1000, generator=torch.Generator().manual_seed(0))
+    intensity[:200] = 0.0  # ties, as KITTI's many zero returns
+    bins = reflectance_bins(intensity, 16)
+    for scale in (255.0, 65535.0):
+        assert torch.equal(reflectance_bins(intensity * scale, 16), bins)
+    assert bins.min() == 0 and bins.max() == 15 and len(set(bins[:200].tolist())) == 1
+    with pytest.raises(ValueError, match="constant"):
+        reflectance_bins(torch.full((10,), 3.0), 16, "points of frame 'a'")
+
+
+def test_scores_shapes_range_and_peak_at_the_truth(frame):
+    objective = RigObjective([frame, frame], frame.T_cam_lidar)
+    poses = torch.stack([frame.T_cam_lidar] + [rotated(frame.T_cam_lidar, a, d) for a in range(3) for d in (-1, 1)])
+    scores = objective.scores(poses, blur_px=1.0)
+    assert scores.shape == (7, 2) and objective.scores(frame.T_cam_lidar).shape == (2,)
+    assert ((scores >= 1.0) & (scores <= 2.0)).all()
+    assert (scores[1:, 0] < scores[0, 0]).all()
+
+
+def test_scores_are_differentiable_wrt_the_pose(frame):
+    objective = RigObjective([frame], frame.T_cam_lidar)
+    r = torch.zeros(3, requires_grad=True)
+    value = objective.scores(vec_to_transform(r, torch.zeros(3)) @ rotated(frame.T_cam_lidar, 0, 0.5), 2.0)
+    value.sum().backward()
+    assert torch.isfinite(r.grad).all() and r.grad.abs().sum() > 0
+
+
+def test_occlusion_test_drops_the_hidden_point():
+    K = torch.tensor([[100.0, 0.0, 31.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+    wall = torch.stack(torch.meshgrid(torch.linspace(-1, 1, 30), torch.linspace(-1, 1, 30), indexing="ij"), -1)
+    near = torch.cat([wall.reshape(-1, 2), torch.full((900, 1), 5.0)], 1)
+    hidden = torch.tensor([[0.0, 0.0, 9.0]])  # straight behind the wall
+    pts = torch.cat([near, hidden])
+    pts = torch.cat([pts, torch.rand(len(pts), 1, generator=torch.Generator().manual_seed(0))], 1)
+    f = Frame(torch.rand(3, 64, 64), pts, K, torch.eye(4))
+    assert not RigObjective([f], torch.eye(4)).visible[0][-1]
+    assert RigObjective([f], torch.eye(4), occlusion_window=0).visible[0][-1]
+    assert RigObjective([f], torch.eye(4)).visible[0][:-1].float().mean() > 0.95
+
+
+def test_few_points_in_the_image_do_not_score_as_aligned(frame):
+    objective = RigObjective([frame], frame.T_cam_lidar)
+    truth = float(objective.scores(frame.T_cam_lidar, 2.0))
+    for degrees in (15.0, -15.0):  # most points leave the image: small-sample histograms would look aligned
+        assert float(objective.scores(rotated(frame.T_cam_lidar, 0, degrees), 2.0)) < truth
+
+
+def test_rig_objective_argument_errors(frame):
+    with pytest.raises(ValueError, match="frames is empty"):
+        RigObjective([], torch.eye(4))
+    with pytest.raises(ValueError, match="T_ref"):
+        RigObjective([frame], torch.eye(3))
+    with pytest.raises(ValueError, match="occlusion_window"):
+        RigObjective([frame], frame.T_cam_lidar, occlusion_window=4)
+    no_intensity = Frame(frame.image, frame.points[:, :3], frame.K, frame.T_cam_lidar, name="xyz")
+    with pytest.raises(ValueError, match="'xyz'.*intensity"):
+        RigObjective([no_intensity], frame.T_cam_lidar)
+    with pytest.raises(ValueError, match="T_cam_lidar must have shape"):
+        RigObjective([frame], frame.T_cam_lidar).scores(torch.eye(4)[None, :3])
+
+
+def test_landscape_judges_each_axis_on_real_frames(kitti):
+    T = kitti[0].T_cam_lidar
+    check = landscape(RigObjective(kitti, T), T, pair_steps=5)
+    assert set(check.axes) == {"tx", "ty", "tz", "rx", "ry", "rz"} and len(check.pairs) == 3
+    for axis in ("rx", "ry", "rz"):
+        assert check.axes[axis].verdict == "ok", check.summary()
+    assert abs(check.axes["tx"].peak) < 3.0 and abs(check.axes["ty"].peak) < 3.0
+    moved = rotated(T, 1, 1.0)  # 1 deg about the camera's vertical axis (yaw)
+    check = landscape(RigObjective(kitti, moved), moved, pair_steps=0)
+    assert check.worst_axis == "ry" and -1.3 < check.axes["ry"].peak < -0.7, check.summary()
+    record = check.to_dict()
+    assert record["worst_axis"] == "ry" and len(record["axes"]["tz"]["per_frame"]) == 3
+    with pytest.raises(ValueError, match="trans_step_m"):
+        landscape(RigObjective(kitti, T), T, trans_step_m=0.0)
+
+
+def test_calibrate_rig_reduces_a_small_error_and_never_returns_a_worse_score(frame):
+    T = frame.T_cam_lidar
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    result = calibrate_rig([frame], start, check=False)
+    before, after = pose_errors(start[None], T[None]), pose_errors(result.T_cam_lidar[None], T[None])
+    assert float(after.angle) < 0.5 * float(before.angle)
+    # Translation is not pinned here: one frame does not determine it (5.5 -> 8.0 cm measured; see the CHANGELOG).
+    assert float(after.translation) < 0.15
+    assert result.accepted and result.winner == "start -> search" and result.score > result.start_score
+
+
+class _Wrong:
+    """A 'network' whose estimate is always 8 degrees off."""
+
+    def calibrate(self, image, points, K, T_init):
+        return rotated(T_init, 0, 8.0)
+
+
+def test_calibrate_rig_ranks_the_network_and_keeps_a_start_nothing_beats(kitti):
+    T = kitti[0].T_cam_lidar
+    quick = (SearchStage(2.0, 0.02, 0.002, generations=2, population=8, coarse=False),)
+    result = calibrate_rig(kitti, T, model=_Wrong(), stages=quick, check=True)
+    assert list(result.candidates)[0] == "start" and len(result.candidates) == 4
+    assert result.score >= result.start_score
+    if not result.accepted:
+        assert torch.equal(result.T_cam_lidar, T) and result.winner == "start"
+    assert set(result.uncertainty) == {"tx", "ty", "tz", "rx", "ry", "rz"}
+    with pytest.raises(TypeError, match="calibrate"):
+        calibrate_rig(kitti, T, model=object())
+    with pytest.raises(ValueError, match="stages"):
+        calibrate_rig(kitti, T, stages=())
