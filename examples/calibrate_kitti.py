@@ -16,9 +16,9 @@ from pathlib import Path
 import torch
 
 import kcalib
-from kcalib.cli import DEFAULT_MODEL
 from kcalib.data import KittiObjectFrames
 from kcalib.geometry import pose_errors, random_miscalibration
+from kcalib.models import DEFAULT_MODEL
 
 
 def main() -> None:

@@ -48,23 +48,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-# The default is the late-fusion model: on real KITTI frames it beats the early-fusion cpu-small.pt (see MODEL_CARD.md).
-DEFAULT_MODEL = Path(__file__).resolve().parent / "checkpoints" / "cpu-small-late.pt"
 TEST_SEED_OFFSET = 2_000_000  # simulated test scenes never overlap training (seed) or validation (1,000,000 + seed)
 
 
 def _load_model(path: str | None):
-    from kcalib.models import CalibDNN, Cascade
+    from kcalib.models.checkpoint import DEFAULT_MODEL, load_model
 
-    checkpoint = Path(path) if path else DEFAULT_MODEL
-    if not checkpoint.is_file():
-        raise FileNotFoundError(f"model checkpoint not found: {checkpoint}")
-    import torch
-
-    data = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    if isinstance(data, dict) and data.get("format") == "kcalib.Cascade":
-        return Cascade.load(checkpoint), checkpoint
-    return CalibDNN.load(checkpoint), checkpoint
+    return load_model(path), Path(path) if path else DEFAULT_MODEL
 
 
 def _image_size(model) -> tuple[int, int]:

@@ -215,7 +215,7 @@ def test_refine_and_eval_refine_on_real_frames(tmp_path, model_path, capsys):
 def test_shipped_checkpoints_match_their_presets():
     from dataclasses import asdict
 
-    from kcalib.cli import DEFAULT_MODEL
+    from kcalib.models import DEFAULT_MODEL
     from kcalib.train import preset
 
     assert DEFAULT_MODEL.name == "cpu-small-late.pt"
