@@ -134,6 +134,12 @@ class RigObjective:
             self.points.append(pts[:, :3].contiguous())
             self.rbins.append(reflectance_bins(pts[:, 3], bins, name))
         self.visible = [torch.ones(len(p), dtype=torch.bool) for p in self.points]
+        self._to_grid = []
+        for frame in self.frames:
+            h, w = frame.image_size
+            # grid = (u + 0.5) / w * 2 - 1 with u = K_0 . p / z: a linear map of p followed by the division by z.
+            norm = torch.tensor([[2.0 / w, 0.0, 1.0 / w - 1.0], [0.0, 2.0 / h, 1.0 / h - 1.0], [0.0, 0.0, 1.0]])
+            self._to_grid.append(norm @ frame.K.float())
         self.set_reference(T_ref)
         self.reference_counts = self.in_image_counts(T_ref)
 
@@ -168,6 +174,8 @@ class RigObjective:
                 r = self.occlusion_window // 2
                 nearest = -F.max_pool2d(-nearest.view(1, 1, h, w), 2 * r + 1, 1, r).view(-1)
                 self.visible[i] = ~inside | (z <= nearest[pix] * (1 + relative_depth))
+        self._active = [(p[v].T.contiguous(), r[v].contiguous())
+                        for p, r, v in zip(self.points, self.rbins, self.visible, strict=True)]  # fmt: skip
 
     def in_image_counts(self, T_cam_lidar: torch.Tensor) -> torch.Tensor:
         """``(F,)`` number of kept, visible points of each frame that land in its image at ``T_cam_lidar (4, 4)``."""
@@ -200,35 +208,51 @@ class RigObjective:
             self._blurred[key] = gray
         return self._blurred[key]
 
-    def scores(self, T_cam_lidar: torch.Tensor, blur_px: float = 1.0) -> torch.Tensor:
+    def scores(self, T_cam_lidar: torch.Tensor, blur_px: float = 1.0, folds: int = 1) -> torch.Tensor:
         """NMI of every frame at every pose.
 
         Args:
             T_cam_lidar: ``(P, 4, 4)`` or ``(4, 4)`` candidate extrinsics (LiDAR -> camera).
             blur_px: image blur of the pyramid level, pixels (0: the image as given).
+            folds: score each frame on this many disjoint subsets of its points (every ``folds``-th point),
+                e.g. to judge whether a gain holds across independent samples of one frame.
 
         Returns:
-            ``(P, F)`` scores in ``[1, 2]`` (``(F,)`` for one ``(4, 4)`` pose); differentiable w.r.t. the poses.
+            ``(P, F * folds)`` scores in ``[1, 2]``, frame-major (``(F * folds,)`` for one ``(4, 4)`` pose);
+            differentiable w.r.t. the poses.
         """
         single = T_cam_lidar.dim() == 2
         T = (T_cam_lidar[None] if single else T_cam_lidar).float()
         if T.dim() != 3 or T.shape[1:] != (4, 4):
             raise ValueError(f"T_cam_lidar must have shape (P, 4, 4) or (4, 4), got {tuple(T_cam_lidar.shape)}")
+        if folds < 1:
+            raise ValueError(f"folds must be >= 1, got {folds}")
         columns = []
-        for i, frame in enumerate(self.frames):
-            pts, rbins = self.points[i][self.visible[i]], self.rbins[i][self.visible[i]]
+        for i, fold in ((i, k) for i in range(len(self.frames)) for k in range(folds)):
+            frame = self.frames[i]
+            pts, rbins = self._active[i]
+            if folds > 1:
+                pts, rbins = pts[:, fold::folds], rbins[fold::folds]
             h, w = frame.image_size
-            uv, _, inside = self._project(pts, frame.K.float(), T, h, w)
-            grid = torch.stack([(uv[..., 0] + 0.5) / w * 2 - 1, (uv[..., 1] + 0.5) / h * 2 - 1], -1)
+            # K and the pixel -> grid_sample normalisation folded into one matrix: q = M (R p + t), grid = q_xy / q_z.
+            M = self._to_grid[i]
+            A = M @ T[:, :3, :3]
+            q = torch.matmul(A, pts) + M @ T[:, :3, 3:]  # (P, 3, N): a (3, N) layout multiplies 5x faster
+            z = q[:, 2]
+            depth = z.clamp_min(0.5)
+            gx, gy = q[:, 0] / depth, q[:, 1] / depth
+            inside = (z > 0.5) & (gx.abs() < 1.0 - 1.0 / w) & (gy.abs() < 1.0 - 1.0 / h)
+            grid = torch.stack([gx, gy], -1)[None]  # (1, P, N, 2): one image for every pose, not P copies of it
             gray = self.gray(i, blur_px)
-            g = F.grid_sample(gray[None, None].expand(len(T), 1, h, w), grid[:, None], align_corners=False)[:, 0, 0]
+            g = F.grid_sample(gray[None, None], grid, align_corners=False)[0, 0]
             weight = inside.to(g.dtype)
             level = g.clamp(0, 1) * (self.bins - 1)
-            low = level.detach().floor().clamp(0, self.bins - 2)
+            low = level.detach().floor().clamp_(0, self.bins - 2)
             frac = level - low
-            index = low.long() * self.bins + rbins
+            index = low.long().mul_(self.bins).add_(rbins)
+            upper = frac * weight
             hist = torch.zeros(len(T), self.bins * self.bins, dtype=g.dtype)
-            hist = hist.scatter_add(1, index, (1 - frac) * weight).scatter_add(1, index + self.bins, frac * weight)
+            hist = hist.scatter_add(1, index, weight - upper).scatter_add(1, index + self.bins, upper)
             count = hist.sum(1, keepdim=True)
             p = hist / count.clamp_min(1e-9)
             joint = p.view(-1, self.bins, self.bins)
@@ -239,7 +263,8 @@ class RigObjective:
             occupied = lambda q: (q > 0).sum(-1).to(q.dtype) - 1  # noqa: E731
             marginals = marginals + (occupied(joint.sum(2)) + occupied(joint.sum(1))) / (2 * n)
             nmi = marginals / (_entropy(p) + occupied(p) / (2 * n)).clamp_min(1e-9)
-            share = (count[:, 0] / max(1.0, self.coverage * float(self.reference_counts[i]))).clamp(max=1.0)
+            reference = self.coverage * float(self.reference_counts[i]) / folds
+            share = (count[:, 0] / max(1.0, reference)).clamp(max=1.0)
             nmi = 1.0 + (nmi - 1.0) * share
             columns.append(torch.where(count[:, 0] >= self.min_points, nmi, torch.ones_like(nmi)))
         out = torch.stack(columns, dim=1)

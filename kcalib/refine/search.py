@@ -3,13 +3,17 @@
 :func:`calibrate_rig` is the training-free path from a rough start (the paper's +-10 deg / +-0.25 m) to one
 ``T_cam_lidar``:
 
-1. **Candidates** (the start, and a network's estimate on every frame when a model is given) are ranked by the
-   multi-frame objective at the coarsest pyramid level; the search starts from the best one.
-2. **Search, coarse to fine**: a cross-entropy method in se(3) (sample a population of corrections around the
-   current mean, keep the best quarter, refit the mean and spread), batched over poses, on a blur pyramid and a
-   subset of the points first, then on all of them. It does not need the start to lie in a gradient basin.
-3. **Never worse**: the result replaces the start only when its score, per frame at the finest level, beats the
-   start's (mean over frames higher, and by more than the spread over frames allows with several frames).
+1. **Candidates** (the start, a network's estimate on every frame when a model is given, and the median of those)
+   are each improved by a short gradient ascent on a blur pyramid and ranked by the score they reach; the search
+   continues from the best. Ranked as given, the start often outscores a network estimate 2 deg off, and a wide
+   sampling search finds the objective's false maxima: it has no funnel at that distance, while its local
+   gradient on a blurred image still points the right way (measured on KITTI training 000001-000005).
+2. **Local search, coarse to fine**: a cross-entropy method in se(3) (sample a population of corrections around
+   the current mean, keep the best quarter, refit the mean and spread), batched over poses, bounded to the start's
+   range.
+3. **Never worse**: the result replaces the start only when its score at the finest level beats the start's by more
+   than twice the standard error of the paired gains: over frames, or, with one or two frames, over disjoint point
+   subsets of them (8 in all).
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ class SearchStage:
 
 
 DEFAULT_STAGES = (
-    SearchStage(4.0, 1.0, 0.05, 12, 48, coarse=True),
+    SearchStage(4.0, 1.0, 0.05, 12, 48, coarse=False),
     SearchStage(2.0, 0.4, 0.03, 10, 32, coarse=False),
     SearchStage(1.0, 0.15, 0.015, 8, 24, coarse=False),
 )
@@ -65,7 +69,7 @@ class RigCalibration:
         T_cam_lidar: ``(4, 4)`` extrinsic (LiDAR -> camera) of the rig.
         score: mean objective over the frames at the finest level, at the result.
         start_score: the same at ``T_init``.
-        candidates: ``name -> coarse score`` of every candidate, best first.
+        candidates: ``name -> score`` every candidate reached in the screening, best first.
         winner: which candidate the search started from, and whether its result was kept (``"... -> search"``) or
             the start was returned.
         accepted: whether the search result replaced the start.
@@ -127,14 +131,36 @@ def _cross_entropy_stage(objective, T_start, mean, stage, bound, generator, elit
     return best_xi, best
 
 
+def _ascend(objective, T_start, xi, blurs, steps, lr, bound, translation_scale=1.0):
+    """Adam ascent of the mean score over ``exp(xi) @ T_start`` from ``xi``, one pyramid level after another.
+
+    Translation steps are ``translation_scale`` times the rotation steps (metres against radians): a 25 cm start error
+    must be walked off in tens of steps.
+    """
+    scale = torch.tensor([translation_scale] * 3 + [1.0] * 3, dtype=torch.float64)
+    u = (xi / scale).clone().requires_grad_(True)
+    for blur in blurs:
+        optimizer = torch.optim.Adam([u], lr=lr)
+        for _ in range(steps):
+            with torch.enable_grad():
+                T = (Se3.exp((u * scale)[None]).matrix()[0] @ T_start.double()).float()
+                loss = -objective.scores(T, blur).mean()
+                optimizer.zero_grad()
+                loss.backward()
+            optimizer.step()
+            with torch.no_grad():
+                u.copy_(torch.maximum(torch.minimum(u * scale, bound), -bound) / scale)
+        lr *= 0.5
+    xi = (u * scale).detach()
+    with torch.no_grad():
+        value = float(objective.scores(_poses(T_start, xi[None])[0], blurs[-1]).mean())
+    return xi, value
+
+
 def _significantly_better(new: torch.Tensor, old: torch.Tensor) -> bool:
-    """Per-frame scores ``(F,)``: higher on average, and by more than twice the standard error with >= 3 frames."""
+    """Paired scores ``(K,)`` (frames, or point folds of few frames): higher on average by > 2 standard errors."""
     gain = (new - old).double()
-    if float(gain.mean()) <= 0:
-        return False
-    if len(gain) < 3:
-        return True
-    return float(gain.mean()) > 2.0 * float(gain.std()) / math.sqrt(len(gain))
+    return float(gain.mean()) > 0 and float(gain.mean()) > 2.0 * float(gain.std()) / math.sqrt(len(gain))
 
 
 def calibrate_rig(
@@ -143,7 +169,12 @@ def calibrate_rig(
     model: object | None = None,
     candidates: Mapping[str, torch.Tensor] | None = None,
     stages: Sequence[SearchStage] = DEFAULT_STAGES,
+    max_points: int | None = None,
     coarse_points: int = 4000,
+    ascent_blurs: Sequence[float] = (8.0, 4.0, 2.0),
+    ascent_steps: int = 20,
+    ascent_lr: float = 3e-3,
+    max_candidates: int = 4,
     max_rot_deg: float = 12.0,
     max_trans_m: float = 0.3,
     check: bool = True,
@@ -159,7 +190,13 @@ def calibrate_rig(
             :class:`kcalib.CalibDNN` or :class:`kcalib.Cascade`); its estimate on every frame becomes a candidate.
         candidates: more named ``(4, 4)`` candidates.
         stages: the coarse-to-fine schedule.
-        coarse_points: points per frame in the coarse stages.
+        max_points: points per frame (a fixed random subset; ``None``: every point that can reach the image).
+        coarse_points: points per frame in the coarse stages (a subset makes the candidates' ascent unreliable).
+        ascent_blurs, ascent_steps, ascent_lr: every candidate is first improved by Adam gradient ascent
+            (``ascent_steps`` per pyramid level, ``ascent_lr`` radians and metres, halved per level), and the
+            candidates are ranked by the score they reach at the last level (``ascent_steps=0``: ranked as given).
+        max_candidates: how many candidates are ascended: the start, the network median, then the others by their
+            score at the first ascent level.
         max_rot_deg, max_trans_m: the search stays within this of ``T_init`` along each axis (the start's
             uncertainty; the paper's range is 10 deg / 0.25 m).
         check: run the health check (:func:`kcalib.refine.landscape`) around the result.
@@ -199,42 +236,60 @@ def calibrate_rig(
         check_transform(T, f"candidates[{name!r}]")
         pool[name] = T.detach().float()
 
-    coarse = RigObjective(frames, T_start, max_points=coarse_points, seed=seed)
-    with torch.no_grad():
-        ranked = coarse.scores(torch.stack(list(pool.values())), stages[0].blur_px).mean(1)
-    order = ranked.argsort(descending=True).tolist()
-    names = list(pool)
-    ranking = {names[i]: float(ranked[i]) for i in order}
-    best_name = names[order[0]]
-    T = pool[best_name]
-
     bound = torch.tensor([max_trans_m] * 3 + [math.radians(max_rot_deg)] * 3, dtype=torch.float64)
-    xi = _log(T_start, T).clamp(-bound, bound)
-    fine: RigObjective | None = None
+    networks = [_log(T_start, T) for name, T in pool.items() if name.startswith("network on")]
+    if len(networks) >= 2:  # the per-frame estimates scatter; their median is often nearer than any one of them
+        pool["network median"] = _poses(T_start, torch.stack(networks).median(0).values[None])[0]
+    wide = RigObjective(frames, T_start, max_points=max_points, seed=seed)
+    with torch.no_grad():
+        initial = wide.scores(torch.stack(list(pool.values())), ascent_blurs[0]).mean(1)
+    others = sorted(
+        (n for n in pool if n not in ("start", "network median")), key=lambda n: -float(initial[list(pool).index(n)])
+    )
+    kept = [n for n in ("start", "network median") if n in pool] + others
+    screened = {}
+    for name in kept[:max_candidates]:
+        T = pool[name]
+        xi = _log(T_start, T).clamp(-bound, bound)
+        wide.set_reference(_poses(T_start, xi[None])[0])
+        if ascent_steps:
+            screened[name] = _ascend(wide, T_start, xi, ascent_blurs, ascent_steps, ascent_lr, bound)
+        else:
+            with torch.no_grad():
+                screened[name] = (xi, float(wide.scores(_poses(T_start, xi[None])[0], ascent_blurs[-1]).mean()))
+    ranking = dict(sorted(((name, value) for name, (_, value) in screened.items()), key=lambda kv: -kv[1]))
+    best_name = next(iter(ranking))
+    xi = screened[best_name][0]
+    # The local search stays within a few degrees of the winner: only points that can reach the image from there.
+    fine = RigObjective(frames, _poses(T_start, xi[None])[0], max_points=max_points, margin_deg=4.0, seed=seed)
+    coarse = (
+        RigObjective(frames, T_start, max_points=coarse_points, seed=seed) if any(st.coarse for st in stages) else fine
+    )
+
     history = []
     for stage in stages:
-        if stage.coarse:
-            objective = coarse
-        else:
-            if fine is None:
-                fine = RigObjective(frames, T_start, seed=seed)
-            objective = fine
+        objective = coarse if stage.coarse else fine
         objective.set_reference(_poses(T_start, xi[None])[0])
         xi, value = _cross_entropy_stage(objective, T_start, xi, stage, bound, generator)
         history.append(value)
     T = _poses(T_start, xi[None])[0]
 
-    final = fine if fine is not None else coarse
     last_blur = stages[-1].blur_px
+    # Judged on the points around the start (wide margin), so the start is not scored on the winner's point set.
+    final = wide
     final.set_reference(T)
+    folds = 1 if len(frames) >= 3 else 8 // len(frames)  # with 1-2 frames, disjoint point subsets are the samples
     with torch.no_grad():
         new_scores = final.scores(T, last_blur)
         old_scores = final.scores(T_start, last_blur)
-    accepted = _significantly_better(new_scores, old_scores)
+        accepted = _significantly_better(final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds))
     result_T = T if accepted else T_start
     winner = f"{best_name} -> search" if accepted else "start"
     seconds = time.perf_counter() - start_time
-    health = landscape(final, result_T, blur_px=last_blur) if check else None
+    around = fine if accepted else wide  # the local point set was chosen around the search result
+    if check:
+        around.set_reference(result_T)
+    health = landscape(around, result_T, blur_px=last_blur) if check else None
     score = float((new_scores if accepted else old_scores).mean())
     return RigCalibration(result_T.to(T_init.dtype), score, float(old_scores.mean()), ranking, winner, accepted,
                           seconds, health, history)  # fmt: skip
