@@ -160,15 +160,14 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from kcalib.data import Frame, read_extrinsic, write_calibration
-    from kcalib.data.folder import IMAGE_SUFFIXES, SCAN_SUFFIXES, read_calibration, read_scan
-    from kcalib.data.kitti import read_image, read_object_calib
+    from kcalib.data import Frame, read_extrinsic, read_intrinsics_and_extrinsic, write_calibration
+    from kcalib.data.folder import IMAGE_SUFFIXES, SCAN_SUFFIXES, read_scan
+    from kcalib.data.kitti import read_image
 
     if args.per_frame and args.no_network:
         raise ValueError("--per-frame gives the network's estimate per frame; it cannot be combined with --no-network")
     model, checkpoint = _load_model(args.model)
-    calib = Path(args.calib)
-    K, T_file = read_object_calib(calib) if calib.suffix.lower() == ".txt" else read_calibration(calib)
+    K, T_file = read_intrinsics_and_extrinsic(args.calib)
     T_init = read_extrinsic(args.init) if args.init else T_file
     image_path, points_path = Path(args.image), Path(args.points)
     if image_path.is_dir() != points_path.is_dir():
@@ -455,7 +454,9 @@ A folder of frames gives one extrinsic for the rig (T_cam_lidar.json/.yaml/.txt)
     p.add_argument("--image", required=True, help="image file, or a folder of images")
     p.add_argument("--points", required=True, help="scan (.bin/.npy/.pcd), or a folder of scans (matched by name)")
     p.add_argument(
-        "--calib", required=True, help="KITTI calib .txt (P2, R0_rect, Tr_velo_to_cam) or YAML/JSON with K, T"
+        "--calib",
+        required=True,
+        help="K and T_cam_lidar: KITTI object/raw .txt, K:/D:/T: text, or JSON/YAML (see kcalib.data.calibration_io)",
     )
     p.add_argument("--init", help="initial T_cam_lidar (JSON/YAML/KITTI txt); default: the one in --calib")
     p.add_argument("--model")

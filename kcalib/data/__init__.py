@@ -1,8 +1,14 @@
 """Frames (KITTI object/raw, generic folders) and the miscalibration dataset CalibDNN trains on."""
 
+from kcalib.data.calibration_io import (
+    Calibration,
+    read_calibration_file,
+    read_extrinsic,
+    read_intrinsics_and_extrinsic,
+)
 from kcalib.data.dataset import CalibrationDataset, collate_calibration, load_perturbations, save_perturbations
-from kcalib.data.export import calibration_record, read_extrinsic, write_calibration
-from kcalib.data.folder import FolderFrames, open_frames, read_calibration, read_pcd, read_scan
+from kcalib.data.export import calibration_record, write_calibration
+from kcalib.data.folder import FolderFrames, open_frames, read_pcd, read_scan
 from kcalib.data.frame import Frame, kitti_cam2_extrinsic
 from kcalib.data.kitti import (
     KittiObjectFrames,
@@ -18,6 +24,7 @@ from kcalib.data.resize import pad_frame, resize_frame
 from kcalib.data.synthetic import SimulatorConfig, SyntheticFrames
 
 __all__ = [
+    "Calibration",
     "CalibrationDataset",
     "FolderFrames",
     "Frame",
@@ -32,9 +39,10 @@ __all__ = [
     "open_frames",
     "pad_frame",
     "read_calib_file",
-    "read_calibration",
+    "read_calibration_file",
     "read_extrinsic",
     "read_image",
+    "read_intrinsics_and_extrinsic",
     "read_object_calib",
     "read_pcd",
     "read_raw_calib",

@@ -5,13 +5,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
 import torch
 import yaml
 from kornia.geometry.conversions import euler_from_quaternion, rotation_matrix_to_quaternion
 
 from kcalib._checks import check_transform
-from kcalib.data.kitti import read_calib_file
+from kcalib.data.calibration_io import WRITTEN_BY_KCALIB
 
 EULER_CONVENTION = "R = Rz(yaw) @ Ry(pitch) @ Rx(roll), extrinsic x-y-z (scipy 'xyz'), radians"
 
@@ -70,7 +69,7 @@ def write_calibration(path: str | Path, T_cam_lidar: torch.Tensor, overwrite: bo
     if suffix == ".txt":
         check_transform(T_cam_lidar, "T_cam_lidar")
         T = T_cam_lidar.detach().double().cpu().numpy()
-        lines = ["calib_time: written by kcalib", "R: " + " ".join(f"{v:.9e}" for v in T[:3, :3].reshape(-1)),
+        lines = [f"calib_time: {WRITTEN_BY_KCALIB}", "R: " + " ".join(f"{v:.9e}" for v in T[:3, :3].reshape(-1)),
                  "T: " + " ".join(f"{v:.9e}" for v in T[:3, 3]), "delta_f: 0 0", "delta_c: 0 0"]  # fmt: skip
         path.write_text("\n".join(lines) + "\n")
         return path
@@ -84,42 +83,4 @@ def write_calibration(path: str | Path, T_cam_lidar: torch.Tensor, overwrite: bo
     return path
 
 
-def read_extrinsic(path: str | Path) -> torch.Tensor:
-    """Read ``T_cam_lidar (4, 4)`` (float32) from a calibration file.
-
-    Accepted: files written by :func:`write_calibration`, a KITTI ``calib_velo_to_cam.txt`` (``R``/``T``) or
-    object-format calib (``Tr_velo_to_cam``), or a JSON/YAML file holding ``T_cam_lidar`` (or ``T_lidar_cam``) as a
-    4x4 matrix or as 16 numbers.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"calibration file not found: {path}")
-    if path.suffix.lower() == ".txt":
-        calib = read_calib_file(path)
-        if "Tr_velo_to_cam" in calib:
-            top = calib["Tr_velo_to_cam"].reshape(3, 4)
-        elif "R" in calib and "T" in calib:
-            top = np.concatenate([calib["R"].reshape(3, 3), calib["T"].reshape(3, 1)], axis=1)
-        else:
-            raise ValueError(f"{path}: expected R and T (calib_velo_to_cam.txt) or Tr_velo_to_cam")
-        T = np.eye(4)
-        T[:3] = top
-        return torch.from_numpy(T).float()
-    text = path.read_text()
-    data = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
-    for key, invert in (("T_cam_lidar", False), ("T_lidar_cam", True)):
-        if isinstance(data, dict) and key in data:
-            value = data[key]
-            value = value.get("matrix_row_major", value) if isinstance(value, dict) else value
-            try:
-                T = np.asarray(value, dtype=np.float64).reshape(4, 4)
-            except (TypeError, ValueError):
-                raise ValueError(f"{path}: {key} must be a 4x4 matrix, got {value!r}") from None
-            T = np.linalg.inv(T) if invert else T
-            out = torch.from_numpy(T).float()
-            check_transform(out, f"{key} in {path}")
-            return out
-    raise ValueError(f"{path}: no T_cam_lidar or T_lidar_cam entry")
-
-
-__all__ = ["EULER_CONVENTION", "calibration_record", "read_extrinsic", "write_calibration"]
+__all__ = ["EULER_CONVENTION", "calibration_record", "write_calibration"]

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import json
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
+from kcalib.data.calibration_io import read_intrinsics_and_extrinsic
 from kcalib.data.frame import Frame
 from kcalib.data.kitti import KittiObjectFrames, check_principal_point, read_image, read_velodyne_bin
 
@@ -106,41 +105,6 @@ def read_scan(path: str | Path) -> torch.Tensor:
     raise ValueError(f"{path}: unsupported scan format {suffix!r} (expected one of {SCAN_SUFFIXES})")
 
 
-def read_calibration(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
-    """Read ``K`` and ``T_cam_lidar`` from a YAML or JSON file.
-
-    The file holds ``K`` (3x3, nested lists or 9 numbers row-major) and ``T_cam_lidar`` (4x4 or 16 numbers,
-    LiDAR -> camera). ``T_lidar_cam`` (camera -> LiDAR) is accepted instead and inverted.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"calibration file not found: {path}")
-    text = path.read_text()
-    try:
-        data = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as err:
-        raise ValueError(f"{path}: not valid {path.suffix.lstrip('.').upper()}: {err}") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a mapping with K and T_cam_lidar, got {type(data).__name__}")
-
-    def matrix(key: str, n: int) -> np.ndarray:
-        try:
-            return np.asarray(data[key], dtype=np.float64).reshape(n, n)
-        except (ValueError, TypeError):
-            raise ValueError(f"{path}: {key} must be {n}x{n} numbers, got {data[key]!r}") from None
-
-    if "K" not in data:
-        raise ValueError(f"{path}: missing K (found keys {sorted(data)})")
-    K = matrix("K", 3)
-    if "T_cam_lidar" in data:
-        T = matrix("T_cam_lidar", 4)
-    elif "T_lidar_cam" in data:
-        T = np.linalg.inv(matrix("T_lidar_cam", 4))
-    else:
-        raise ValueError(f"{path}: missing T_cam_lidar (or T_lidar_cam); found keys {sorted(data)}")
-    return torch.from_numpy(K).float(), torch.from_numpy(T).float()
-
-
 def _index_by_stem(folder: Path, suffixes: tuple[str, ...]) -> dict[str, Path]:
     return {p.stem: p for p in sorted(folder.iterdir()) if p.suffix.lower() in suffixes}
 
@@ -151,7 +115,7 @@ class FolderFrames(Sequence[Frame]):
     Args:
         root: folder holding the calibration file (``calib.yaml``, ``calib.yml`` or ``calib.json`` unless ``calib``
             is given) and the data, either in ``images/`` and ``points/`` subfolders or side by side in ``root``.
-        calib: path of the calibration file (see :func:`read_calibration`).
+        calib: path of the calibration file (any format of :mod:`kcalib.data.calibration_io`).
 
     Frames whose image has no scan (or the reverse) are not silently dropped: the constructor raises, listing them.
     """
@@ -166,7 +130,7 @@ class FolderFrames(Sequence[Frame]):
             if not found:
                 raise FileNotFoundError(f"{self.root}: no calib.yaml / calib.yml / calib.json; pass calib=")
             calib = found[0]
-        self.K, self.T_cam_lidar = read_calibration(calib)
+        self.K, self.T_cam_lidar = read_intrinsics_and_extrinsic(calib)
         image_dir = self.root / "images" if (self.root / "images").is_dir() else self.root
         points_dir = self.root / "points" if (self.root / "points").is_dir() else self.root
         self.images = _index_by_stem(image_dir, IMAGE_SUFFIXES)

@@ -43,11 +43,11 @@ def test_write_and_read_back(tmp_path, T, suffix):
 def test_read_other_layouts(tmp_path, T):
     (tmp_path / "inv.yaml").write_text(yaml.safe_dump({"T_lidar_cam": torch.linalg.inv(T).flatten().tolist()}))
     assert torch.allclose(read_extrinsic(tmp_path / "inv.yaml"), T.float(), atol=1e-6)
-    (tmp_path / "bad.json").write_text(json.dumps({"K": [1, 2, 3]}))
-    with pytest.raises(ValueError, match="no T_cam_lidar"):
+    (tmp_path / "bad.json").write_text(json.dumps({"K": [1, 0, 0, 0, 1, 0, 0, 0, 1]}))
+    with pytest.raises(ValueError, match="holds no extrinsic"):
         read_extrinsic(tmp_path / "bad.json")
     (tmp_path / "shape.json").write_text(json.dumps({"T_cam_lidar": [1, 2, 3]}))
-    with pytest.raises(ValueError, match="4x4"):
+    with pytest.raises(ValueError, match="'T_cam_lidar' must hold 12 or 16 numbers"):
         read_extrinsic(tmp_path / "shape.json")
     with pytest.raises(ValueError, match="unknown calibration format"):
         write_calibration(tmp_path / "x.csv", T)

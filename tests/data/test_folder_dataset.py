@@ -15,7 +15,7 @@ from kcalib.data import (
     collate_calibration,
     load_perturbations,
     pad_frame,
-    read_calibration,
+    read_intrinsics_and_extrinsic,
     read_pcd,
     read_scan,
     resize_frame,
@@ -74,17 +74,17 @@ def test_calibration_json_and_inverse(tmp_path):
     T = kitti_T()
     path = tmp_path / "c.json"
     path.write_text(json.dumps({"K": kitti_K().flatten().tolist(), "T_lidar_cam": torch.linalg.inv(T).tolist()}))
-    K, T_read = read_calibration(path)
+    K, T_read = read_intrinsics_and_extrinsic(path)
     assert torch.allclose(K, kitti_K()) and torch.allclose(T_read, T, atol=1e-6)
     path.write_text('{"K": [1, 2]}')
-    with pytest.raises(ValueError, match="c.json: K must be 3x3"):
-        read_calibration(path)
+    with pytest.raises(ValueError, match="c.json: 'K' must hold 9 numbers"):
+        read_intrinsics_and_extrinsic(path)
     path.write_text('{"K": [[1,0,0],[0,1,0],[0,0,1]]}')
     with pytest.raises(ValueError, match="missing T_cam_lidar"):
-        read_calibration(path)
+        read_intrinsics_and_extrinsic(path)
     path.write_text("{not json")
     with pytest.raises(ValueError, match="not valid JSON"):
-        read_calibration(path)
+        read_intrinsics_and_extrinsic(path)
 
 
 def test_folder_unpaired_and_bad_scans(tmp_path):
