@@ -2,24 +2,30 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
 from kcalib._checks import check_finite, check_intrinsics, check_points, check_transform
+from kcalib.inputs import as_image, normalize_intensity
 
 
 @dataclass
 class Frame:
     """One calibrated camera image and LiDAR scan.
 
+    The image may be given as :func:`kcalib.inputs.as_image` takes it (``uint8`` ``(H, W, 3)`` from PIL or OpenCV,
+    numpy); the intensity in any unit (:func:`kcalib.inputs.normalize_intensity` scales it to ``[0, 1]``).
+
     Attributes:
         image: RGB image ``(3, H, W)`` float in ``[0, 1]``.
-        points: LiDAR points ``(N, 4)`` (x, y, z, intensity) in the LiDAR frame, float32.
+        points: LiDAR points ``(N, 4)`` (x, y, z, intensity in ``[0, 1]``) in the LiDAR frame, float32.
         K: camera matrix ``(3, 3)``.
         T_cam_lidar: extrinsic ``(4, 4)`` mapping LiDAR points into the camera frame.
         name: where the frame came from (file stem or simulator seed), for messages and reports.
+        intensity_unit: the unit the intensity came in (``"0-1"``, ``"0-255"``, ``"0-65535"``, ``"constant"``,
+            ``"none"``).
     """
 
     image: torch.Tensor
@@ -27,13 +33,18 @@ class Frame:
     K: torch.Tensor
     T_cam_lidar: torch.Tensor
     name: str = ""
+    intensity_unit: str = field(default="", init=False)
 
     def __post_init__(self) -> None:
         where = f" of frame {self.name!r}" if self.name else ""
+        self.image = as_image(self.image, f"image{where}")
+        if isinstance(self.points, np.ndarray):
+            self.points = torch.from_numpy(self.points)
         if self.image.dim() != 3 or self.image.shape[0] != 3:
             raise ValueError(f"image{where} must have shape (3, H, W), got {tuple(self.image.shape)}")
         check_points(self.points[None], f"points{where}")
         check_finite(self.points, f"points{where}")
+        self.points, self.intensity_unit = normalize_intensity(self.points, f"points{where}")
         check_intrinsics(self.K, f"K{where}")
         check_transform(self.T_cam_lidar, f"T_cam_lidar{where}")
 

@@ -11,6 +11,7 @@ from torch import nn
 
 from kcalib._checks import check_float_tensor, check_intrinsics, check_transform
 from kcalib.geometry import scale_intrinsics, vec_to_transform
+from kcalib.inputs import as_image
 from kcalib.models.correlation import edge_alignment, local_correlation
 from kcalib.models.resnet import BasicBlock, ResNet18Trunk, read_torchvision_weights, resnet18_stage, stage_channels
 from kcalib.render import densify_depth, depth_map
@@ -257,8 +258,9 @@ class CalibDNN(nn.Module):
         module's device and dtype.
 
         Args:
-            image: RGB ``(B, 3, H, W)`` or ``(3, H, W)`` in ``[0, 1]``, any size (resized to ``config.image_size``).
-            pts: LiDAR points ``(B, N, 3|4)`` or ``(N, 3|4)``.
+            image: RGB ``(B, 3, H, W)`` or ``(3, H, W)`` in ``[0, 1]``, any size (resized to ``config.image_size``);
+                numpy and ``uint8`` ``(H, W, 3)`` images are converted (:func:`kcalib.inputs.as_image`).
+            pts: LiDAR points ``(B, N, 3|4)`` or ``(N, 3|4)`` (torch or numpy).
             K: camera matrices ``(B, 3, 3)`` or ``(3, 3)`` of the given image.
             T_init: initial extrinsics ``T_cam_lidar`` (LiDAR -> camera), ``(B, 4, 4)`` or ``(4, 4)``.
             lengths: valid points per padded cloud ``(B,)``.
@@ -275,7 +277,9 @@ class CalibDNN(nn.Module):
             >>> model.calibrate(torch.rand(3, 64, 192), pts, K, T_init).shape
             torch.Size([4, 4])
         """
-        unbatched = isinstance(image, torch.Tensor) and image.dim() == 3
+        image = as_image(image)
+        pts, K, T_init = (x if isinstance(x, torch.Tensor) else torch.as_tensor(x) for x in (pts, K, T_init))
+        unbatched = image.dim() == 3
         if unbatched:
             image, pts, K, T_init = image[None], pts[None], K[None], T_init[None]
             lengths = lengths[None] if isinstance(lengths, torch.Tensor) and lengths.dim() == 0 else lengths
