@@ -11,9 +11,10 @@
 2. **Local search, coarse to fine**: a cross-entropy method in se(3) (sample a population of corrections around
    the current mean, keep the best quarter, refit the mean and spread), batched over poses, bounded to the start's
    range.
-3. **Never worse**: the result replaces the start only when its score at the finest level beats the start's by more
-   than twice the standard error of the paired gains: over frames, or, with one or two frames, over disjoint point
-   subsets of them (8 in all).
+3. **Never worse**: a translation axis that the frames cannot see (the check's ``not observable``) keeps the
+   start's value, and the rotation is searched again around it; the result then replaces the start only when its
+   score at the finest level beats the start's by more than twice the standard error of the paired gains: over
+   frames, or, with one or two frames, over disjoint point subsets of them (8 in all).
 """
 
 from __future__ import annotations
@@ -111,9 +112,25 @@ def _log(T_from: torch.Tensor, T_to: torch.Tensor) -> torch.Tensor:
     return Se3.from_matrix((T_to.double() @ torch.linalg.inv(T_from.double()))[None]).log()[0].detach()
 
 
-def _cross_entropy_stage(objective, T_start, mean, stage, bound, generator, elite_fraction=0.25):
-    """Search ``exp(xi) @ T_start`` with ``|xi| <= bound`` from ``mean``; return the best ``xi`` and its score."""
+def _decoupled(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
+    """``(P, 4, 4)`` poses ``[exp(omega) R | t + rho]`` for ``xi = (rho, omega)`` ``(P, 6)``: translation alone."""
+    with torch.no_grad():
+        out = T.double().expand(len(xi), 4, 4).clone()
+        rotation = Se3.exp(torch.cat([torch.zeros_like(xi[:, :3]), xi[:, 3:]], 1).double()).matrix()[:, :3, :3]
+        out[:, :3, :3] = rotation @ out[:, :3, :3]
+        out[:, :3, 3] += xi[:, :3].double()
+        return out.float()
+
+
+def _cross_entropy_stage(objective, T_start, mean, stage, bound, generator, elite_fraction=0.25, free=None,
+                         poses=_poses):  # fmt: skip
+    """Search ``poses(T_start, xi)`` with ``|xi| <= bound`` from ``mean``; return the best ``xi`` and its score.
+
+    ``free`` (6,) masks the axes that may move (1) or stay (0).
+    """
     spread = torch.tensor([stage.trans_m] * 3 + [math.radians(stage.rot_deg)] * 3, dtype=torch.float64)
+    if free is not None:
+        spread = spread * free
     best_xi, best = mean.clone(), -math.inf
     elite_count = max(2, int(stage.population * elite_fraction))
     for _ in range(stage.generations):
@@ -121,13 +138,15 @@ def _cross_entropy_stage(objective, T_start, mean, stage, bound, generator, elit
         xi = torch.maximum(torch.minimum(xi, bound), -bound)
         xi[0] = best_xi  # the best so far (the stage's start at first) is always in the population
         with torch.no_grad():
-            values = objective.scores(_poses(T_start, xi), stage.blur_px).mean(1).double()
+            values = objective.scores(poses(T_start, xi), stage.blur_px).mean(1).double()
         order = values.argsort(descending=True)
         if float(values[order[0]]) > best:
             best, best_xi = float(values[order[0]]), xi[order[0]].clone()
         elite = xi[order[:elite_count]]
         mean = elite.mean(0)
         spread = 0.5 * spread + 0.5 * elite.std(0).clamp_min(1e-6)
+        if free is not None:
+            spread = spread * free
     return best_xi, best
 
 
@@ -177,6 +196,7 @@ def calibrate_rig(
     max_candidates: int = 4,
     max_rot_deg: float = 12.0,
     max_trans_m: float = 0.3,
+    keep_unobservable: bool = True,
     check: bool = True,
     seed: int = 0,
 ) -> RigCalibration:
@@ -199,6 +219,8 @@ def calibrate_rig(
             score at the first ascent level.
         max_rot_deg, max_trans_m: the search stays within this of ``T_init`` along each axis (the start's
             uncertainty; the paper's range is 10 deg / 0.25 m).
+        keep_unobservable: translation axes the check around the result finds not observable keep the start's
+            value, and the rotation is searched again with them held.
         check: run the health check (:func:`kcalib.refine.landscape`) around the result.
         seed: seed of the search and the point subsets.
 
@@ -283,8 +305,31 @@ def calibrate_rig(
         new_scores = final.scores(T, last_blur)
         old_scores = final.scores(T_start, last_blur)
         accepted = _significantly_better(final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds))
+    frozen: list[str] = []
+    if accepted and keep_unobservable:
+        # An axis the frames cannot see stays where the start put it: the search would only have moved it by noise.
+        probe = landscape(fine, T, blur_px=last_blur, pair_steps=0, bootstrap=100, seed=seed)
+        frozen = [a for a in ("tx", "ty", "tz") if probe.axes[a].verdict.startswith("not observable")]
+        if frozen:
+            free = torch.ones(6, dtype=torch.float64)
+            T = T.clone()
+            for axis in frozen:
+                index = ("tx", "ty", "tz").index(axis)
+                T[index, 3] = T_start[index, 3]
+                free[index] = 0.0
+            fine.set_reference(T)
+            xi, _ = _cross_entropy_stage(fine, T, torch.zeros(6, dtype=torch.float64), stages[-1], 2 * bound,
+                                         generator, free=free, poses=_decoupled)  # fmt: skip
+            T = _decoupled(T, xi[None])[0]
+            final.set_reference(T)
+            with torch.no_grad():
+                new_scores = final.scores(T, last_blur)
+                accepted = _significantly_better(final.scores(T, last_blur, folds),
+                                                 final.scores(T_start, last_blur, folds))  # fmt: skip
     result_T = T if accepted else T_start
     winner = f"{best_name} -> search" if accepted else "start"
+    if accepted and frozen:
+        winner += f" ({', '.join(frozen)} kept at the start: not observable)"
     seconds = time.perf_counter() - start_time
     around = fine if accepted else wide  # the local point set was chosen around the search result
     if check:

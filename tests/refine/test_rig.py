@@ -116,7 +116,7 @@ def test_calibrate_rig_reduces_a_small_error_and_never_returns_a_worse_score(fra
     assert float(after.angle) < 0.5 * float(before.angle)
     # Translation is not pinned here: one frame does not determine it (5.5 -> 8.0 cm measured; see the CHANGELOG).
     assert float(after.translation) < 0.15
-    assert result.accepted and result.winner == "start -> search" and result.score > result.start_score
+    assert result.accepted and result.winner.startswith("start -> search") and result.score > result.start_score
 
 
 class _Wrong:
