@@ -20,6 +20,7 @@ from kcalib.data.kitti import (
     read_velodyne_bin,
     write_kitti_object,
 )
+from kcalib.data.nuscenes import NuScenesKeyframe, read_nuscenes_bin
 from kcalib.data.resize import pad_frame, resize_frame
 from kcalib.data.synthetic import SimulatorConfig, SyntheticFrames
 
@@ -30,6 +31,7 @@ __all__ = [
     "Frame",
     "KittiObjectFrames",
     "KittiRawFrames",
+    "NuScenesKeyframe",
     "SimulatorConfig",
     "SyntheticFrames",
     "calibration_record",
@@ -43,6 +45,7 @@ __all__ = [
     "read_extrinsic",
     "read_image",
     "read_intrinsics_and_extrinsic",
+    "read_nuscenes_bin",
     "read_object_calib",
     "read_pcd",
     "read_raw_calib",

@@ -154,17 +154,24 @@ class FolderFrames(Sequence[Frame]):
 
 
 def open_frames(root: str | Path, ids: Sequence[str] | None = None) -> Sequence[Frame]:
-    """Open a data folder: a KITTI object split when it has ``velodyne/``, else a :class:`FolderFrames` folder.
+    """Open a data folder as frames, whichever layout it has.
+
+    A KITTI object split (``velodyne/``), a nuScenes keyframe (``calibration.json``, one frame per camera), else a
+    :class:`FolderFrames` folder.
 
     Args:
         root: the folder.
-        ids: KITTI frame ids to keep (KITTI splits only); ``None`` keeps all.
+        ids: KITTI frame ids or nuScenes camera names to keep; ``None`` keeps all.
     """
     root = Path(root)
     if not root.exists():
         raise FileNotFoundError(f"data folder not found: {root}")
     if (root / "velodyne").is_dir():
         return KittiObjectFrames(root, ids=ids)
+    if (root / "calibration.json").is_file() and not any(root.glob("calib.*")):
+        from kcalib.data.nuscenes import NuScenesKeyframe
+
+        return NuScenesKeyframe(root, cameras=ids)
     if ids:
-        raise ValueError(f"{root}: frame ids select KITTI frames, but this is not a KITTI split (no velodyne/)")
+        raise ValueError(f"{root}: frame ids select KITTI frames or nuScenes cameras, but this is neither")
     return FolderFrames(root)
