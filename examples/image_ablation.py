@@ -19,8 +19,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from kcalib import CalibDNN
-from kcalib.cli import TEST_SEED_OFFSET  # the scenes of `kcalib eval` on simulated data
-from kcalib.data import CalibrationDataset, SimulatorConfig, SyntheticFrames, collate_calibration
+from kcalib.data import CalibrationDataset, SimulatorConfig, SyntheticFrames, collate_calibration, split_seed
 from kcalib.geometry import pose_errors, vec_to_transform
 
 VARIANTS = ("matched image", "another scene's image", "grey image")
@@ -39,7 +38,11 @@ def main() -> None:
         parser.error("--scenes must be >= 2 (the swapped image must come from another scene)")
     model = CalibDNN.load(args.model).eval()
     size = model.config.image_size
-    scenes = SyntheticFrames(args.scenes, seed=TEST_SEED_OFFSET, config=SimulatorConfig.kitti_like(size))
+    scenes = SyntheticFrames(
+        args.scenes,
+        seed=split_seed("test"),  # the scenes of `kcalib eval` on simulated data
+        config=SimulatorConfig.kitti_like(size),
+    )
     frames = [scenes[i] for i in range(args.scenes)]
     fixed = CalibrationDataset(frames, max_rot_deg=args.max_rot_deg).fixed_perturbations(args.samples, seed=0)
     dataset = CalibrationDataset(frames, size, densify_kernel=model.config.densify_kernel,

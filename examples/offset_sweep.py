@@ -18,8 +18,7 @@ import argparse
 import numpy as np
 import torch
 
-from kcalib.cli import TEST_SEED_OFFSET
-from kcalib.data import SimulatorConfig, SyntheticFrames
+from kcalib.data import SimulatorConfig, SyntheticFrames, split_seed
 from kcalib.geometry import vec_to_transform
 from kcalib.refine.objectives import prepare_frame, score
 
@@ -37,7 +36,11 @@ def main() -> None:
     if args.frames < 1 or args.steps < 3 or args.max_offset <= 0:
         parser.error("--frames >= 1, --steps >= 3 and --max-offset > 0 are required")
     size = tuple(args.image_size)
-    scenes = SyntheticFrames(args.frames, seed=TEST_SEED_OFFSET, config=SimulatorConfig.kitti_like(size))
+    scenes = SyntheticFrames(
+        args.frames,
+        seed=split_seed("test"),  # the scenes of `kcalib eval` on simulated data
+        config=SimulatorConfig.kitti_like(size),
+    )
     offsets = np.linspace(-args.max_offset, args.max_offset, args.steps)
     axis = AXES.index(args.axis)
     total = np.zeros(len(offsets))

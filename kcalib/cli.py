@@ -48,9 +48,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-TEST_SEED_OFFSET = 2_000_000  # simulated test scenes never overlap training (seed) or validation (1,000,000 + seed)
-
-
 def _load_model(path: str | None):
     from kcalib.models.checkpoint import DEFAULT_MODEL, load_model
 
@@ -63,11 +60,11 @@ def _image_size(model) -> tuple[int, int]:
 
 
 def _test_frames(data: str, count: int, seed: int, image_size: tuple[int, int]):
-    from kcalib.data import SimulatorConfig, SyntheticFrames, open_frames
+    from kcalib.data import SimulatorConfig, SyntheticFrames, open_frames, split_seed
 
     if data == "synthetic":
         sim = SimulatorConfig.kitti_like(image_size)
-        scenes = SyntheticFrames(count, seed=TEST_SEED_OFFSET + seed, config=sim)
+        scenes = SyntheticFrames(count, seed=split_seed("test", seed), config=sim)
         return [scenes[i] for i in range(count)]
     return open_frames(data)
 
@@ -126,7 +123,7 @@ def _overlay_figure(image, pts, K, T_init, T_pred, T_gt, path: Path, force: bool
 def _cmd_demo(args: argparse.Namespace) -> int:
     import torch
 
-    from kcalib.data import SimulatorConfig, SyntheticFrames, write_calibration
+    from kcalib.data import SimulatorConfig, SyntheticFrames, split_seed, write_calibration
     from kcalib.eval import format_table
     from kcalib.eval.evaluate import EvalReport
     from kcalib.eval.metrics import summarize_errors
@@ -134,7 +131,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     model, checkpoint = _load_model(args.model)
     size = _image_size(model)
-    frame = SyntheticFrames(1, seed=TEST_SEED_OFFSET + 10_000 + args.seed,
+    frame = SyntheticFrames(1, seed=split_seed("test", 10_000 + args.seed),
                             config=SimulatorConfig.kitti_like(size))[0]  # fmt: skip
     T_rand = random_miscalibration(1, 10.0, 0.25, generator=torch.Generator().manual_seed(args.seed))[0]
     T_init = T_rand @ frame.T_cam_lidar

@@ -22,7 +22,7 @@ from kcalib.data.kitti import (
 )
 from kcalib.data.nuscenes import NuScenesKeyframe, read_nuscenes_bin
 from kcalib.data.resize import pad_frame, resize_frame
-from kcalib.data.synthetic import SimulatorConfig, SyntheticFrames
+from kcalib.data.synthetic import SimulatorConfig, SyntheticFrames, split_seed
 
 __all__ = [
     "Calibration",
@@ -53,6 +53,7 @@ __all__ = [
     "read_velodyne_bin",
     "resize_frame",
     "save_perturbations",
+    "split_seed",
     "write_calibration",
     "write_kitti_object",
 ]

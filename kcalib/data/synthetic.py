@@ -25,6 +25,22 @@ from skimage import data as skdata
 from kcalib.data.frame import Frame
 from kcalib.geometry import invert_transform, vec_to_transform
 
+SPLIT_SEED_OFFSETS = {"train": 0, "validation": 1_000_000, "test": 2_000_000}
+"""Simulated scene seeds per split: a split's scenes never overlap another's (training seeds stay below 1,000,000)."""
+
+
+def split_seed(split: str, seed: int = 0) -> int:
+    """Seed of the first simulated scene of ``split`` (``"train"``, ``"validation"`` or ``"test"``).
+
+    Example:
+        >>> split_seed("test", 3)
+        2000003
+    """
+    if split not in SPLIT_SEED_OFFSETS:
+        raise ValueError(f"split must be one of {sorted(SPLIT_SEED_OFFSETS)}, got {split!r}")
+    return SPLIT_SEED_OFFSETS[split] + seed
+
+
 _NOMINAL_CAM_FROM_LIDAR = torch.tensor(
     [[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, -0.08], [1.0, 0.0, 0.0, -0.27], [0.0, 0.0, 0.0, 1.0]], dtype=torch.float64
 )

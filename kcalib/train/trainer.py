@@ -19,7 +19,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
-from kcalib.data import CalibrationDataset, Frame, SimulatorConfig, SyntheticFrames, open_frames
+from kcalib.data import CalibrationDataset, Frame, SimulatorConfig, SyntheticFrames, open_frames, split_seed
 from kcalib.data.dataset import collate_calibration
 from kcalib.geometry import pose_errors, vec_to_transform
 from kcalib.models import CalibDNN
@@ -38,7 +38,8 @@ def load_frames(config: TrainConfig, validation: bool) -> Sequence[Frame]:
     """Load the frames of a run: simulated scenes (validation scenes have other seeds), or a KITTI/folder dataset."""
     if config.data == "synthetic":
         sim = SimulatorConfig.kitti_like(config.model.image_size)
-        count, seed = (config.val_scenes, 1_000_000 + config.seed) if validation else (config.num_scenes, config.seed)
+        split, count = ("validation", config.val_scenes) if validation else ("train", config.num_scenes)
+        seed = split_seed(split, config.seed)
         scenes = SyntheticFrames(count, seed=seed, config=sim)
         return [scenes[i] for i in range(count)]  # simulate once; every epoch re-perturbs these
     return open_frames(config.data)
