@@ -222,7 +222,7 @@ def _rig_record(result) -> dict:
     return {"frames": result.check.frames if result.check else None, "winner": result.winner,
             "accepted": result.accepted, "score": result.score, "start_score": result.start_score,
             "candidates": result.candidates, "seconds": result.seconds, "reliable": result.reliable,
-            "uncertainty_cm_deg": result.uncertainty,
+            "uncertainty_cm_deg": result.uncertainty, "kept_at_start_not_observable": result.kept_axes,
             "verdicts": {k: a.verdict for k, a in result.check.axes.items()} if result.check else None}  # fmt: skip
 
 

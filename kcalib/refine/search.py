@@ -11,10 +11,10 @@
 2. **Local search, coarse to fine**: a cross-entropy method in se(3) (sample a population of corrections around
    the current mean, keep the best quarter, refit the mean and spread), batched over poses, bounded to the start's
    range.
-3. **Never worse**: a translation axis that the frames cannot see (the check's ``not observable``) keeps the
-   start's value, and the rotation is searched again around it; the result then replaces the start only when its
-   score at the finest level beats the start's by more than twice the standard error of the paired gains: over
-   frames, or, with one or two frames, over disjoint point subsets of them (8 in all).
+3. **Never worse**: with one or two frames, a translation axis they cannot see (the check's ``not observable``)
+   keeps the start's value, and the rotation is searched again around it. The result then replaces the start only
+   when its score at the finest level beats the start's by more than twice the standard error of the paired gains:
+   over frames, or, with one or two frames, over disjoint point subsets of them (8 in all).
 """
 
 from __future__ import annotations
@@ -77,6 +77,7 @@ class RigCalibration:
         seconds: wall time of candidates, search and acceptance (not of the check).
         check: the health check around the result (:func:`kcalib.refine.landscape`), when asked for.
         history: best mean score after each stage.
+        kept_axes: translation axes left at the start's value because the frames cannot see them.
     """
 
     T_cam_lidar: torch.Tensor
@@ -88,6 +89,7 @@ class RigCalibration:
     seconds: float
     check: Landscape | None = None
     history: list[float] = field(default_factory=list)
+    kept_axes: list[str] = field(default_factory=list)
 
     @property
     def reliable(self) -> bool:
@@ -196,7 +198,7 @@ def calibrate_rig(
     max_candidates: int = 4,
     max_rot_deg: float = 12.0,
     max_trans_m: float = 0.3,
-    keep_unobservable: bool = True,
+    keep_unobservable: bool | None = None,
     check: bool = True,
     seed: int = 0,
 ) -> RigCalibration:
@@ -220,7 +222,9 @@ def calibrate_rig(
         max_rot_deg, max_trans_m: the search stays within this of ``T_init`` along each axis (the start's
             uncertainty; the paper's range is 10 deg / 0.25 m).
         keep_unobservable: translation axes the check around the result finds not observable keep the start's
-            value, and the rotation is searched again with them held.
+            value, and the rotation is searched again with them held; ``None`` (default): only with fewer than 3
+            frames, where the acceptance test has no independent frames to go by (on 5 KITTI frames the search's
+            forward translation beat the start's on average although its bootstrap spread was 8 cm).
         check: run the health check (:func:`kcalib.refine.landscape`) around the result.
         seed: seed of the search and the point subsets.
 
@@ -306,6 +310,8 @@ def calibrate_rig(
         old_scores = final.scores(T_start, last_blur)
         accepted = _significantly_better(final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds))
     frozen: list[str] = []
+    if keep_unobservable is None:
+        keep_unobservable = len(frames) < 3
     if accepted and keep_unobservable:
         # An axis the frames cannot see stays where the start put it: the search would only have moved it by noise.
         probe = landscape(fine, T, blur_px=last_blur, pair_steps=0, bootstrap=100, seed=seed)
@@ -337,4 +343,4 @@ def calibrate_rig(
     health = landscape(around, result_T, blur_px=last_blur) if check else None
     score = float((new_scores if accepted else old_scores).mean())
     return RigCalibration(result_T.to(T_init.dtype), score, float(old_scores.mean()), ranking, winner, accepted,
-                          seconds, health, history)  # fmt: skip
+                          seconds, health, history, frozen if accepted else [])  # fmt: skip
