@@ -173,5 +173,8 @@ def open_frames(root: str | Path, ids: Sequence[str] | None = None) -> Sequence[
 
         return NuScenesKeyframe(root, cameras=ids)
     if ids:
-        raise ValueError(f"{root}: frame ids select KITTI frames or nuScenes cameras, but this is neither")
+        raise ValueError(
+            f"{root}: frame ids select KITTI frames or nuScenes cameras, but this is not a KITTI split "
+            "(no velodyne/) nor a nuScenes keyframe (no calibration.json)"
+        )
     return FolderFrames(root)
