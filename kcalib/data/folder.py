@@ -20,15 +20,40 @@ _PCD_TYPES = {("F", 4): np.float32, ("F", 8): np.float64, ("U", 1): np.uint8, ("
               ("U", 4): np.uint32, ("I", 1): np.int8, ("I", 2): np.int16, ("I", 4): np.int32}  # fmt: skip
 
 
-def read_pcd(path: str | Path) -> torch.Tensor:
-    """Read a PCD file (``DATA ascii`` or ``binary``) as ``(N, 4)`` float32 x, y, z, intensity.
+def _decompress_pcd(path, raw, offset, fields, types, sizes, counts, n) -> dict[str, np.ndarray]:
+    """Columns of a ``DATA binary_compressed`` body: two uint32 sizes, then LZF of the fields one after another."""
+    import lzf
 
-    The intensity is the ``intensity`` (or ``reflectance``) field when present, else 0. Points with NaN coordinates
+    if len(raw) - offset < 8:
+        raise ValueError(f"{path}: binary_compressed PCD body is truncated (no size header)")
+    packed, unpacked = np.frombuffer(raw, dtype="<u4", count=2, offset=offset)
+    body = raw[offset + 8 : offset + 8 + int(packed)]
+    if len(body) < packed:
+        raise ValueError(f"{path}: binary_compressed PCD body holds {len(body)} bytes, its header says {packed}")
+    data = lzf.decompress(body, int(unpacked)) if unpacked else b""
+    if data is None or len(data) != unpacked:
+        raise ValueError(f"{path}: binary_compressed PCD body does not decompress to {unpacked} bytes")
+    columns, start = {}, 0
+    for name, t, size, count in zip(fields, types, sizes, counts, strict=True):
+        length = n * size * count
+        if start + length > len(data):
+            raise ValueError(f"{path}: binary_compressed PCD holds {len(data)} bytes, {n} points need more")
+        values = np.frombuffer(data, dtype=_PCD_TYPES[(t, size)], count=n * count, offset=start)
+        columns[name] = values.reshape(n, count)[:, 0].astype(np.float64)
+        start += length
+    return columns
+
+
+def read_pcd(path: str | Path) -> torch.Tensor:
+    """Read a PCD file (``DATA ascii``, ``binary`` or ``binary_compressed``) as ``(N, 4)`` float32 x, y, z, intensity.
+
+    The intensity is the ``intensity`` (or ``reflectance``) field when present, else 0. ``binary_compressed``
+    (PCL's default) is LZF-compressed field by field. Points with NaN coordinates
     (PCD's marker for "no return" in organised clouds) are dropped with a warning that gives their count; any
     other non-finite value is an error.
 
     Raises:
-        ValueError: naming the file, for ``binary_compressed`` data, missing x/y/z fields or a truncated body.
+        ValueError: naming the file, for missing x/y/z fields or a truncated or corrupt body.
     """
     path = Path(path)
     raw = path.read_bytes()
@@ -69,8 +94,10 @@ def read_pcd(path: str | Path) -> torch.Tensor:
             raise ValueError(f"{path}: PCD body holds {len(raw) - offset} bytes, {n} points need {n * dtype.itemsize}")
         table = np.frombuffer(raw, dtype=dtype, count=n, offset=offset)
         columns = {name: table[name].astype(np.float64) for name in fields if name in table.dtype.names}
+    elif mode == "binary_compressed":
+        columns = _decompress_pcd(path, raw, offset, fields, types, sizes, counts, n)
     else:
-        raise ValueError(f"{path}: PCD DATA {mode!r} is not supported (use ascii or binary)")
+        raise ValueError(f"{path}: PCD DATA {mode!r} is not supported (use ascii, binary or binary_compressed)")
     intensity = columns.get("intensity", columns.get("reflectance", np.zeros(len(columns["x"]))))
     pts = np.stack([columns["x"], columns["y"], columns["z"], intensity], axis=1).astype(np.float32)
     no_return = np.isnan(pts[:, :3]).any(axis=1)

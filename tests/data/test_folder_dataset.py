@@ -223,3 +223,37 @@ def test_open_frames_picks_the_layout(tmp_path):
         open_frames(tmp_path / "none")
     kitti = require_shared_data() / "kitti_object" / "training"
     assert isinstance(open_frames(kitti, ids=["000001"]), KittiObjectFrames)
+
+
+def _write_compressed_pcd(path, columns):
+    """Write a PCD the way PCL does by default: DATA binary_compressed, LZF over the fields one after another."""
+    import lzf
+
+    names = list(columns)
+    types = {np.dtype(np.float32): ("F", 4), np.dtype(np.uint16): ("U", 2), np.dtype(np.float64): ("F", 8)}
+    n = len(columns[names[0]])
+    header = "\n".join(["VERSION 0.7", "FIELDS " + " ".join(names),
+                        "SIZE " + " ".join(str(types[columns[k].dtype][1]) for k in names),
+                        "TYPE " + " ".join(types[columns[k].dtype][0] for k in names),
+                        "COUNT " + " ".join("1" for _ in names), f"WIDTH {n}", "HEIGHT 1",
+                        "VIEWPOINT 0 0 0 1 0 0 0", f"POINTS {n}", "DATA binary_compressed"]) + "\n"  # fmt: skip
+    body = b"".join(np.ascontiguousarray(columns[k]).tobytes() for k in names)
+    packed = lzf.compress(body, 2 * len(body) + 16)  # random floats do not shrink: allow growth
+    path.write_bytes(header.encode() + np.array([len(packed), len(body)], "<u4").tobytes() + packed)
+
+
+def test_pcd_binary_compressed_round_trips(tmp_path):
+    rng = np.random.default_rng(0)
+    xyz = rng.normal(size=(500, 3)).astype(np.float32) * 10
+    columns = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "ring": rng.integers(0, 64, 500).astype(np.uint16),
+               "intensity": rng.uniform(0, 255, 500).astype(np.float32)}  # fmt: skip
+    _write_compressed_pcd(tmp_path / "scan.pcd", columns)
+    pts = read_scan(tmp_path / "scan.pcd")
+    assert pts.shape == (500, 4)
+    assert torch.equal(pts[:, :3], torch.from_numpy(xyz)) and torch.equal(
+        pts[:, 3], torch.from_numpy(columns["intensity"])
+    )
+    raw = (tmp_path / "scan.pcd").read_bytes()
+    (tmp_path / "cut.pcd").write_bytes(raw[: len(raw) - 50])
+    with pytest.raises(ValueError, match="cut.pcd: binary_compressed PCD body holds"):
+        read_scan(tmp_path / "cut.pcd")
