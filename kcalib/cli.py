@@ -157,15 +157,21 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from kcalib.data import Frame, read_extrinsic, read_intrinsics_and_extrinsic, write_calibration
+    import torch
+
+    from kcalib.data import (
+        Frame,
+        read_calibration_file,
+        read_extrinsic,
+        read_intrinsics_and_extrinsic,
+        write_calibration,
+    )
     from kcalib.data.folder import IMAGE_SUFFIXES, SCAN_SUFFIXES, read_scan
     from kcalib.data.kitti import read_image
 
     if args.per_frame and args.no_network:
         raise ValueError("--per-frame gives the network's estimate per frame; it cannot be combined with --no-network")
     model, checkpoint = _load_model(args.model)
-    K, T_file = read_intrinsics_and_extrinsic(args.calib)
-    T_init = read_extrinsic(args.init) if args.init else T_file
     image_path, points_path = Path(args.image), Path(args.points)
     if image_path.is_dir() != points_path.is_dir():
         raise ValueError("--image and --points must both be files or both be folders")
@@ -178,15 +184,25 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         pairs = [(images[k], scans[k]) for k in sorted(images)]
     else:
         pairs = [(image_path, points_path)]
+    calibs = [_calibration_for(Path(args.calib), image.stem) for image, _ in pairs]
+    cameras = [read_intrinsics_and_extrinsic(c) for c in calibs]
+    T_file = cameras[0][1]
+    for c, (_, T) in zip(calibs, cameras, strict=True):
+        if not torch.allclose(T, T_file, atol=1e-4):
+            raise ValueError(f"{c} and {calibs[0]} hold different extrinsics: these frames are not one rig "
+                             "(calibrate them apart, or give --init)")  # fmt: skip
+    names = {"parent": read_calibration_file(calibs[0]).camera_frame, "child": "lidar", "K": cameras[0][0]}
+    T_init = read_extrinsic(args.init) if args.init else T_file
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    frames = [Frame(read_image(i), read_scan(p), K, T_init, name=i.stem) for i, p in pairs]
+    frames = [Frame(read_image(i), read_scan(p), K, T_init, name=i.stem)
+              for (i, p), (K, _) in zip(pairs, cameras, strict=True)]  # fmt: skip
     if args.per_frame:
         for frame in frames:
             T_pred = model.calibrate(frame.image, frame.points, frame.K, T_init)
-            written = [write_calibration(out / f"{frame.name}_T_cam_lidar{ext}", T_pred, overwrite=args.force)
-                       for ext in (".json", ".yaml", ".txt")]  # fmt: skip
-            written.append(_overlay_figure(frame.image, frame.points, K, T_init, T_pred, None,
+            written = [write_calibration(out / f"{frame.name}_T_cam_lidar{ext}", T_pred, overwrite=args.force,
+                                         **names) for ext in (".json", ".yaml", ".txt")]  # fmt: skip
+            written.append(_overlay_figure(frame.image, frame.points, frame.K, T_init, T_pred, None,
                                            out / f"{frame.name}_overlay.png", args.force))  # fmt: skip
             print(f"{frame.name}: wrote " + ", ".join(str(p) for p in written))
         print(f"model {checkpoint}")
@@ -197,23 +213,32 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     result = calibrate_rig(frames, T_init, model=None if args.no_network else model, seed=args.seed)
     _print_rig(result, len(frames), None if args.no_network else checkpoint)
     record = {"rig_calibration": _rig_record(result)}
-    written = [write_calibration(out / f"T_cam_lidar{ext}", result.T_cam_lidar, overwrite=args.force,
-                                 **({"extra": record} if ext != ".txt" else {}))
-               for ext in (".json", ".yaml", ".txt")]  # fmt: skip
+    written = [write_calibration(out / f"T_cam_lidar{ext}", result.T_cam_lidar, overwrite=args.force, extra=record,
+                                 **names) for ext in (".json", ".yaml", ".txt")]  # fmt: skip
     written.append(_write_json(out / "check.json", result.check.to_dict(), args.force))
     written.append(plot_landscape(result.check, out / "check.png", overwrite=args.force))
     for frame in frames:
-        written.append(_overlay_figure(frame.image, frame.points, K, T_init, result.T_cam_lidar, None,
+        written.append(_overlay_figure(frame.image, frame.points, frame.K, T_init, result.T_cam_lidar, None,
                                        out / f"{frame.name}_overlay.png", args.force))  # fmt: skip
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
+
+
+def _calibration_for(calib: Path, stem: str) -> Path:
+    """Return the calibration of frame ``stem``: ``calib`` itself, or the file of that name in a ``calib/`` folder."""
+    if not calib.is_dir():
+        return calib
+    for suffix in (".txt", ".json", ".yaml", ".yml"):
+        if (calib / f"{stem}{suffix}").is_file():
+            return calib / f"{stem}{suffix}"
+    raise FileNotFoundError(f"{calib}: no calibration named {stem}.txt, .json or .yaml for frame {stem}")
 
 
 def _write_json(path: Path, payload: dict, force: bool) -> Path:
     import json
 
     if path.exists() and not force:
-        raise FileExistsError(f"{path} exists; pass --force to overwrite")
+        raise FileExistsError(f"{path} exists; not overwritten")
     path.write_text(json.dumps(payload, indent=2))
     return path
 
@@ -284,8 +309,9 @@ def _cmd_refine(args: argparse.Namespace) -> int:
                               "initial_score": result.initial_score, "curvature": result.curvature.tolist(),
                               "restart_spread_deg": result.restart_spread_deg,
                               "restart_spread_m": result.restart_spread_m}}  # fmt: skip
-    written = [write_calibration(out / "T_cam_lidar.json", result.T_cam_lidar, overwrite=args.force, extra=quality),
-               write_calibration(out / "calib_velo_to_cam.txt", result.T_cam_lidar, overwrite=args.force)]  # fmt: skip
+    names = {"parent": getattr(source, "camera_frame", "camera"), "child": "lidar", "K": frames[0].K}
+    written = [write_calibration(out / name, result.T_cam_lidar, overwrite=args.force, extra=quality, **names)
+               for name in ("T_cam_lidar.json", "T_cam_lidar.txt")]  # fmt: skip
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
@@ -302,7 +328,7 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
     out = Path(args.out)
     path = out / "refine_metrics.json"
     if path.exists() and not args.force:
-        raise FileExistsError(f"{path} exists; pass --force to overwrite")
+        raise FileExistsError(f"{path} exists; not overwritten")
     if args.method == "rig":
         report = evaluate_rig(group, args.samples, args.max_rot_deg, args.max_trans_m, args.seed,
                               single_frame=not args.no_single, model=model)  # fmt: skip
@@ -453,7 +479,8 @@ A folder of frames gives one extrinsic for the rig (T_cam_lidar.json/.yaml/.txt)
     p.add_argument(
         "--calib",
         required=True,
-        help="K and T_cam_lidar: KITTI object/raw .txt, K:/D:/T: text, or JSON/YAML (see kcalib.data.calibration_io)",
+        help="K and T_cam_lidar: KITTI object/raw .txt, K:/D:/T: text, or JSON/YAML (see kcalib.data.calibration_io);"
+        " or a calib/ folder with one file per frame, matched by name",
     )
     p.add_argument("--init", help="initial T_cam_lidar (JSON/YAML/KITTI txt); default: the one in --calib")
     p.add_argument("--model")
@@ -552,7 +579,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (FileNotFoundError, FileExistsError, ValueError) as err:
+    except FileExistsError as err:
+        print(f"kcalib {args.command}: error: {err} (pass --force to overwrite)", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, ValueError) as err:
         print(f"kcalib {args.command}: error: {err}", file=sys.stderr)
         return 2
 

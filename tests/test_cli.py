@@ -156,6 +156,33 @@ def test_calibrate_real_kitti_folder_gives_one_rig_extrinsic_and_its_check(tmp_p
     assert main(args) == 2  # outputs are not overwritten without --force
 
 
+def test_calibrate_takes_a_kitti_calib_folder_and_init_from_a_kitti_file(tmp_path, model_path, capsys):
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip(f"real KITTI sample data not found at {split}")
+    from kcalib.data import KittiObjectFrames
+
+    args = ["calibrate", "--image", str(split / "image_2"), "--points", str(split / "velodyne"), "--calib",
+            str(split / "calib"), "--model", str(model_path), "--per-frame", "--out", str(tmp_path / "a")]  # fmt: skip
+    assert main(args) == 2  # 000000 is another day: not one rig
+    assert "hold different extrinsics" in capsys.readouterr().err
+    folder = tmp_path / "frames"
+    for sub, suffix in (("image_2", ".png"), ("velodyne", ".bin"), ("calib", ".txt")):
+        (folder / sub).mkdir(parents=True)
+        (folder / sub / f"000003{suffix}").symlink_to(split / sub / f"000003{suffix}")
+    init = split / "calib" / "000003.txt"  # --init with a KITTI object file means what --calib means
+    args = ["calibrate", "--image", str(folder / "image_2"), "--points", str(folder / "velodyne"), "--calib",
+            str(folder / "calib"), "--init", str(init), "--model", str(model_path), "--no-network", "--out",
+            str(tmp_path / "b")]  # fmt: skip
+    assert main(args) == 0
+    record = json.loads((tmp_path / "b" / "T_cam_lidar.json").read_text())
+    assert record["T_cam_lidar"]["parent_frame"] == "camera_2_rectified"
+    assert "ros_static_transform_publisher" in record["T_cam_lidar"]
+    truth = KittiObjectFrames(split, ids=["000003"])[0].T_cam_lidar
+    if not record["rig_calibration"]["accepted"]:  # the start was kept: it is the file's own rectified extrinsic
+        assert torch.allclose(torch.tensor(record["T_cam_lidar"]["matrix_row_major"]), truth, atol=1e-6)
+
+
 def test_check_names_the_axis_of_a_one_degree_error(tmp_path, capsys):
     split = SHARED_DATA / "kitti_object" / "training"
     if not split.is_dir():

@@ -93,7 +93,11 @@ def _read_text(path: Path) -> Calibration:
                             for line in path.read_text().splitlines())  # fmt: skip
     if "P2" in values or "R0_rect" in values or "Tr_velo_to_cam" in values:
         K, T = read_object_calib(path)
-        return Calibration(K, T, None, None, "camera_2_rectified", path)
+        frame = "camera_2_rectified"
+        for line in path.read_text().splitlines():  # kcalib names the frame in its own files
+            if line.startswith("#") and WRITTEN_BY_KCALIB in line and " into " in line:
+                frame = line.split(" into ", 1)[1].split()[0]
+        return Calibration(K, T, None, None, frame, path)
     if "K" in values or ("T" in values and "R" not in values):  # the plain K: / D: / T: layout
         K = _numbers_of(path, values, "K", 9).reshape(3, 3) if "K" in values else None
         T = _transform(path, "T", values["T"]) if "T" in values else None

@@ -1,10 +1,11 @@
-"""Calibration results as files that say their frames: JSON, YAML and KITTI ``calib_velo_to_cam.txt``."""
+"""Calibration results as files that say their frames: JSON, YAML and a KITTI object-layout ``.txt``."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+import numpy as np
 import torch
 import yaml
 from kornia.geometry.conversions import euler_from_quaternion, rotation_matrix_to_quaternion
@@ -48,6 +49,10 @@ def calibration_record(
             "quaternion_xyzw": [float(q[1]), float(q[2]), float(q[3]), float(q[0])],
             "roll_pitch_yaw_rad": [float(roll), float(pitch), float(yaw)],
             "euler_convention": EULER_CONVENTION,
+            # tf's static_transform_publisher takes the pose of child_frame in frame_id: x y z yaw pitch roll.
+            "ros_static_transform_publisher": " ".join(
+                [f"{float(v):.6f}" for v in (*M[:3, 3], yaw, pitch, roll)] + [parent_frame, child_frame]
+            ),
         }
 
     record = {"T_cam_lidar": describe(T, parent, child), "T_lidar_cam": describe(inverse, child, parent)}
@@ -56,24 +61,49 @@ def calibration_record(
     return record
 
 
-def write_calibration(path: str | Path, T_cam_lidar: torch.Tensor, overwrite: bool = False, **kwargs: object) -> Path:
-    """Write ``T_cam_lidar`` to ``.json``, ``.yaml``/``.yml`` (:func:`calibration_record`) or KITTI ``.txt``.
+def write_calibration(
+    path: str | Path,
+    T_cam_lidar: torch.Tensor,
+    overwrite: bool = False,
+    K: torch.Tensor | None = None,
+    parent: str = "camera",
+    child: str = "lidar",
+    extra: dict | None = None,
+) -> Path:
+    """Write ``T_cam_lidar`` (LiDAR -> camera) to ``.json``, ``.yaml``/``.yml`` or a KITTI object-layout ``.txt``.
 
-    The KITTI format is ``calib_velo_to_cam.txt``: ``R:`` (9 numbers, row-major) and ``T:`` (3 numbers) of the
-    LiDAR -> camera transform. An existing file is only replaced with ``overwrite=True``.
+    JSON and YAML hold :func:`calibration_record` (both directions, quaternion, the ROS
+    ``static_transform_publisher`` arguments, the frame names). The ``.txt`` is a KITTI object calibration, which
+    every KITTI tool reads as ``P2 @ R0_rect @ Tr_velo_to_cam``: ``Tr_velo_to_cam`` is the extrinsic, ``R0_rect``
+    the identity and ``P2 = K [I | 0]``, because the extrinsic already maps into ``parent`` (camera 2, rectified, for
+    KITTI data); it needs ``K``. An existing file is only replaced with ``overwrite=True``.
+
+    Args:
+        path: the file; its suffix picks the format.
+        T_cam_lidar: ``(4, 4)`` extrinsic, LiDAR -> camera.
+        overwrite: replace an existing file.
+        K: ``(3, 3)`` camera matrix (needed for ``.txt``).
+        parent, child: frame names (e.g. ``"camera_2_rectified"``, ``"lidar"``).
+        extra: more fields for JSON/YAML.
     """
     path = Path(path)
     if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass --force to overwrite")
+        raise FileExistsError(f"{path} exists; not overwritten")
     suffix = path.suffix.lower()
     if suffix == ".txt":
         check_transform(T_cam_lidar, "T_cam_lidar")
+        if K is None:
+            raise ValueError(f"{path}: the KITTI layout holds P2, so writing it needs K")
         T = T_cam_lidar.detach().double().cpu().numpy()
-        lines = [f"calib_time: {WRITTEN_BY_KCALIB}", "R: " + " ".join(f"{v:.9e}" for v in T[:3, :3].reshape(-1)),
-                 "T: " + " ".join(f"{v:.9e}" for v in T[:3, 3]), "delta_f: 0 0", "delta_c: 0 0"]  # fmt: skip
+        P2 = np.concatenate([K.detach().double().cpu().numpy(), np.zeros((3, 1))], axis=1)
+        numbers = lambda a: " ".join(f"{v:.12e}" for v in np.asarray(a).reshape(-1))  # noqa: E731
+        lines = [f"# {WRITTEN_BY_KCALIB}; Tr_velo_to_cam maps points of {child} into {parent} (p = Tr p_lidar)",
+                 f"# R0_rect is the identity and P2 = K [I | 0] because Tr_velo_to_cam already ends in {parent}",
+                 f"P2: {numbers(P2)}", f"R0_rect: {numbers(np.eye(3))}",
+                 f"Tr_velo_to_cam: {numbers(T[:3])}"]  # fmt: skip
         path.write_text("\n".join(lines) + "\n")
         return path
-    record = calibration_record(T_cam_lidar, **kwargs)  # type: ignore[arg-type]
+    record = calibration_record(T_cam_lidar, parent=parent, child=child, extra=extra)
     if suffix == ".json":
         path.write_text(json.dumps(record, indent=2))
     elif suffix in (".yaml", ".yml"):

@@ -130,6 +130,8 @@ def check_principal_point(K: torch.Tensor, image: torch.Tensor, where: str) -> N
 class KittiObjectFrames(Sequence[Frame]):
     """Frames of a KITTI object-detection split (``image_2/``, ``velodyne/``, ``calib/``).
 
+    Their ``T_cam_lidar`` maps into :attr:`camera_frame`, the rectified camera 2.
+
     Args:
         root: the split folder, e.g. ``.../kitti_object/training``.
         ids: frame ids such as ``"000001"``; ``None`` takes every scan in ``velodyne/``.
@@ -139,6 +141,8 @@ class KittiObjectFrames(Sequence[Frame]):
         >>> frames[0].points.shape  # doctest: +SKIP
         torch.Size([115384, 4])
     """
+
+    camera_frame = "camera_2_rectified"
 
     def __init__(self, root: str | Path, ids: Sequence[str] | None = None) -> None:
         self.root = Path(root)
@@ -167,6 +171,8 @@ class KittiRawFrames(Sequence[Frame]):
         date_dir: the recording-day folder holding the calibration files.
         drive: the drive folder name, e.g. ``"2011_09_26_drive_0001_sync"`` (inside ``date_dir``).
     """
+
+    camera_frame = "camera_2_rectified"
 
     def __init__(self, date_dir: str | Path, drive: str) -> None:
         self.date_dir = Path(date_dir)

@@ -89,7 +89,7 @@ def save_report(report: EvalReport, out_dir: str | Path, overwrite: bool = False
     paths = [out_dir / "metrics.json", out_dir / "samples.csv"]
     existing = [p for p in paths if p.exists()]
     if existing and not overwrite:
-        raise FileExistsError(f"{existing[0]} exists; pass --force to overwrite")
+        raise FileExistsError(f"{existing[0]} exists; not overwritten")
     payload = {**report.summary, "seconds_per_frame": report.seconds_per_frame,
                "conventions": {"rotation": "abs roll/pitch/yaw of R_pred^T R_gt (extrinsic xyz, degrees)",
                                "translation": "abs per-axis difference of T_cam_lidar translations (m)"}}  # fmt: skip

@@ -17,7 +17,7 @@ from kcalib.eval.evaluate import EvalReport  # noqa: E402
 def _refuse_overwrite(path: Path, overwrite: bool) -> Path:
     path = Path(path)
     if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass --force to overwrite")
+        raise FileExistsError(f"{path} exists; not overwritten")
     path.parent.mkdir(parents=True, exist_ok=True)
     return path
 

@@ -34,7 +34,7 @@ def test_kitti_raw_velo_to_cam_needs_its_cam_to_cam(tmp_path):
     shutil.copy(day / "calib_velo_to_cam.txt", tmp_path / "calib_velo_to_cam.txt")
     with pytest.raises(ValueError, match="unrectified camera 0.*calib_cam_to_cam.txt"):
         read_extrinsic(tmp_path / "calib_velo_to_cam.txt")
-    written = write_calibration(tmp_path / "result.txt", kitti_T())  # kcalib's own .txt is read as written
+    written = write_calibration(tmp_path / "result.txt", kitti_T(), K=kitti_K())  # kcalib's own .txt, read back
     assert torch.allclose(read_extrinsic(written), kitti_T(), atol=1e-6)
 
 

@@ -6,7 +6,7 @@ import torch
 import yaml
 from scipy.spatial.transform import Rotation
 
-from kcalib.data import calibration_record, read_extrinsic, write_calibration
+from kcalib.data import calibration_record, read_calibration_file, read_extrinsic, write_calibration
 from kcalib.geometry import vec_to_transform
 
 
@@ -33,11 +33,34 @@ def test_record_states_frames_and_conventions(T):
 
 @pytest.mark.parametrize("suffix", [".json", ".yaml", ".txt"])
 def test_write_and_read_back(tmp_path, T, suffix):
-    path = write_calibration(tmp_path / f"calib{suffix}", T)
+    K = torch.tensor([[721.5, 0.0, 609.6], [0.0, 721.5, 172.9], [0.0, 0.0, 1.0]])
+    path = write_calibration(tmp_path / f"calib{suffix}", T, K=K, parent="camera_2_rectified")
     assert torch.allclose(read_extrinsic(path), T.float(), atol=1e-6)
-    with pytest.raises(FileExistsError, match="--force"):
-        write_calibration(path, T)
-    write_calibration(path, T, overwrite=True)
+    with pytest.raises(FileExistsError, match="exists; not overwritten"):
+        write_calibration(path, T, K=K)
+    write_calibration(path, T, overwrite=True, K=K, parent="camera_2_rectified")
+    if suffix == ".txt":  # the KITTI object layout, which every KITTI tool reads as P2 @ R0_rect @ Tr_velo_to_cam
+        text = path.read_text()
+        assert "Tr_velo_to_cam:" in text and "R0_rect:" in text and "P2:" in text and "camera_2_rectified" in text
+        calib = read_calibration_file(path)
+        assert torch.allclose(calib.K, K) and calib.camera_frame == "camera_2_rectified"
+        with pytest.raises(ValueError, match="needs K"):
+            write_calibration(tmp_path / "noK.txt", T)
+    else:
+        record = read_calibration_file(path) if suffix == ".json" else None
+        if record is not None:
+            assert record.camera_frame == "camera_2_rectified"
+
+
+def test_ros_static_transform_publisher_arguments(T):
+    from scipy.spatial.transform import Rotation
+
+    args = calibration_record(T, parent="camera_2_rectified")["T_cam_lidar"]["ros_static_transform_publisher"].split()
+    assert args[-2:] == ["camera_2_rectified", "lidar"]
+    x, y, z, yaw, pitch, roll = (float(v) for v in args[:6])
+    assert np.allclose([x, y, z], T[:3, 3].double().numpy(), atol=1e-6)
+    R = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()  # tf: yaw about z, then pitch, then roll
+    assert np.allclose(R, T[:3, :3].double().numpy(), atol=1e-5)
 
 
 def test_read_other_layouts(tmp_path, T):
