@@ -13,8 +13,8 @@
    range.
 3. **Never worse**: with one or two frames, a translation axis they cannot see (the check's ``not observable``)
    keeps the start's value, and the rotation is searched again around it. The result then replaces the start only
-   when its score at the finest level beats the start's by more than twice the standard error of the paired gains:
-   over frames, or, with one or two frames, over disjoint point subsets of them (8 in all).
+   when its score at the finest level beats the start's by more than twice the standard error of the paired gains
+   over frames, or, with one or two frames, four times that over disjoint point subsets of them (8 in all).
 """
 
 from __future__ import annotations
@@ -178,10 +178,10 @@ def _ascend(objective, T_start, xi, blurs, steps, lr, bound, translation_scale=1
     return xi, value
 
 
-def _significantly_better(new: torch.Tensor, old: torch.Tensor) -> bool:
-    """Paired scores ``(K,)`` (frames, or point folds of few frames): higher on average by > 2 standard errors."""
+def _significantly_better(new: torch.Tensor, old: torch.Tensor, errors: float) -> bool:
+    """Paired scores ``(K,)`` (frames, or point folds of few frames): higher on average by > ``errors`` std. errors."""
     gain = (new - old).double()
-    return float(gain.mean()) > 0 and float(gain.mean()) > 2.0 * float(gain.std()) / math.sqrt(len(gain))
+    return float(gain.mean()) > 0 and float(gain.mean()) > errors * float(gain.std()) / math.sqrt(len(gain))
 
 
 def calibrate_rig(
@@ -305,10 +305,14 @@ def calibrate_rig(
     final = wide
     final.set_reference(T)
     folds = 1 if len(frames) >= 3 else 8 // len(frames)  # with 1-2 frames, disjoint point subsets are the samples
+    # Point folds of one image share its structure, so their spread understates the noise: a stricter bar (4 standard
+    # errors, against 2 for independent frames; on single development frames it halved the moves away from the truth).
+    errors = 2.0 if folds == 1 else 4.0
     with torch.no_grad():
         new_scores = final.scores(T, last_blur)
         old_scores = final.scores(T_start, last_blur)
-        accepted = _significantly_better(final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds))
+        accepted = _significantly_better(final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds),
+                                         errors)  # fmt: skip
     frozen: list[str] = []
     if keep_unobservable is None:
         keep_unobservable = len(frames) < 3
@@ -331,7 +335,7 @@ def calibrate_rig(
             with torch.no_grad():
                 new_scores = final.scores(T, last_blur)
                 accepted = _significantly_better(final.scores(T, last_blur, folds),
-                                                 final.scores(T_start, last_blur, folds))  # fmt: skip
+                                                 final.scores(T_start, last_blur, folds), errors)  # fmt: skip
     result_T = T if accepted else T_start
     winner = f"{best_name} -> search" if accepted else "start"
     if accepted and frozen:
