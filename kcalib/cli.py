@@ -114,7 +114,7 @@ def _overlay_figure(image, pts, K, T_init, T_pred, T_gt, path: Path, force: bool
     from kcalib.render import depth_map
 
     size = tuple(image.shape[-2:])
-    depths = {"input (T_init)": depth_map(pts, K, T_init, size), "predicted": depth_map(pts, K, T_pred, size)}
+    depths = {"start (T_init)": depth_map(pts, K, T_init, size), "result": depth_map(pts, K, T_pred, size)}
     if T_gt is not None:
         depths["ground truth"] = depth_map(pts, K, T_gt, size)
     return plot_overlays(image, depths, path, overwrite=force)

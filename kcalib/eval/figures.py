@@ -41,20 +41,55 @@ def depth_overlay(image: torch.Tensor, depth: torch.Tensor, max_depth: float = 5
 
 
 def plot_overlays(
-    image: torch.Tensor, depths: dict[str, torch.Tensor], path: str | Path, overwrite: bool = False
+    image: torch.Tensor,
+    depths: dict[str, torch.Tensor],
+    path: str | Path,
+    overwrite: bool = False,
+    max_depth: float | None = None,
 ) -> Path:
-    """Draw the paper's Figure 4: the input image, then each named depth map (input, predicted, truth) over it."""
+    """Draw the paper's Figure 4 for a person to judge: the image, then each named depth map over it.
+
+    Every LiDAR return is a dot sized to the image (about 2 px on a 1242-px-wide KITTI image, more on wider ones),
+    coloured by depth (turbo, with a colour bar in metres), over the image dimmed to half brightness, so that the
+    start, the result and the truth can be compared panel by panel.
+
+    Args:
+        image: RGB ``(3, H, W)`` in ``[0, 1]``.
+        depths: name -> depth map ``(1, H, W)`` in metres (0 = no return), e.g. ``{"start": ..., "result": ...}``.
+        path: PNG to write.
+        overwrite: replace an existing file.
+        max_depth: the colour bar's top; default the 95th percentile of the depths shown.
+    """
     path = _refuse_overwrite(path, overwrite)
-    panels = [("RGB input", (image.detach().permute(1, 2, 0).cpu().numpy() * 255).astype(np.uint8))]
-    panels += [(name, depth_overlay(image, depth)) for name, depth in depths.items()]
-    height, width = image.shape[1:]
-    fig, axes = plt.subplots(len(panels), 1, figsize=(10, 10 * height / width * len(panels) + 0.3 * len(panels)))
-    for ax, (title, picture) in zip(np.atleast_1d(axes), panels, strict=True):
-        ax.imshow(picture)
-        ax.set_title(title, fontsize=9)
+    rgb = image.detach().permute(1, 2, 0).cpu().numpy()
+    height, width = rgb.shape[:2]
+    hits = {name: d.detach()[0].cpu().numpy() for name, d in depths.items()}
+    values = np.concatenate([d[d > 0] for d in hits.values()] or [np.ones(1)])
+    top = max_depth or float(np.percentile(values, 95)) if values.size else 50.0
+    fig_width, dpi = 12.0, 110
+    panels = 1 + len(hits)
+    fig, axes = plt.subplots(panels, 1, figsize=(fig_width, fig_width * height / width * panels + 0.35 * panels),
+                             squeeze=False)  # fmt: skip
+    axes = axes[:, 0]
+    axes[0].imshow(rgb)
+    axes[0].set_title("RGB input", fontsize=9)
+    radius_px = max(1.0, width / 1242.0)  # dot radius in image pixels
+    size = (2 * radius_px * fig_width * dpi / width * 72.0 / dpi) ** 2  # matplotlib marker area in points^2
+    scatter = None
+    for ax, (name, d) in zip(axes[1:], hits.items(), strict=True):
+        ax.imshow(rgb * 0.5)
+        v, u = np.nonzero(d > 0)
+        scatter = ax.scatter(u, v, c=d[v, u], s=size, cmap="turbo", vmin=0.0, vmax=top, linewidths=0, marker="o")
+        ax.set_title(f"{name} ({len(u)} returns in view)", fontsize=9)
+    for ax in axes:
+        ax.set_xlim(-0.5, width - 0.5)
+        ax.set_ylim(height - 0.5, -0.5)
         ax.axis("off")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    if scatter is not None:
+        bar = fig.colorbar(scatter, ax=list(axes), fraction=0.02, pad=0.01)
+        bar.set_label("depth (m)")
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     return path
 

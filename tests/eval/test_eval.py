@@ -65,8 +65,15 @@ def test_figures(report, tmp_path):
             fn(report, tmp_path / name)
     depth = torch.zeros(1, *SIZE)
     depth[0, 10:20, 30:60] = 12.0
-    path = plot_overlays(torch.rand(3, *SIZE), {"input": depth, "predicted": depth}, tmp_path / "overlay.png")
+    image = torch.full((3, *SIZE), 0.2)
+    path = plot_overlays(image, {"input": depth, "predicted": depth}, tmp_path / "overlay.png", max_depth=20.0)
     assert path.stat().st_size > 5000
+    from skimage import io
+
+    picture = io.imread(path)[..., :3].astype(float)
+    assert picture.shape[0] > 2.5 * picture.shape[1] * SIZE[0] / SIZE[1]  # three panels stacked
+    # The dots are drawn in colour (turbo at 12 of 20 m: orange-yellow) on the grey image: some pixels are not grey.
+    assert (picture.max(-1) - picture.min(-1) > 60).mean() > 0.002
 
 
 def test_cascade_evaluates(report):
