@@ -1,4 +1,4 @@
-"""Evaluate a CalibDNN or a Cascade on a fixed test set and write the report (JSON, CSV, figures)."""
+"""Evaluate any calibrator (a CalibDNN, a Cascade, a refinement pipeline) on a fixed test set and write the report."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from tqdm import tqdm
 from kcalib.data.dataset import CalibrationDataset, collate_calibration
 from kcalib.eval.metrics import concat_errors, summarize_errors
 from kcalib.geometry import PoseErrors, pose_errors, transform_to_vec
-from kcalib.models import CalibDNN, Cascade
+from kcalib.models.calibrator import Calibrator
 
 
 @dataclass
@@ -40,9 +40,7 @@ class EvalReport:
     T_rand: torch.Tensor
 
 
-def evaluate(
-    model: CalibDNN | Cascade, dataset: CalibrationDataset, batch_size: int = 4, progress: bool = True
-) -> EvalReport:
+def evaluate(model: Calibrator, dataset: CalibrationDataset, batch_size: int = 4, progress: bool = True) -> EvalReport:
     """Run ``model.calibrate`` on every sample of ``dataset`` (use a fixed split) and measure the errors."""
     loader = DataLoader(dataset, batch_size=batch_size, collate_fn=collate_calibration)
     predicted, initial, names, preds, rands = [], [], [], [], []

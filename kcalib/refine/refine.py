@@ -13,6 +13,7 @@ from kornia.geometry.liegroup import Se3
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
 from kcalib.geometry import geodesic_error
+from kcalib.models.calibrator import Calibrator
 from kcalib.refine.objectives import OBJECTIVES, FrameObjective, prepare_frame, score
 
 
@@ -200,8 +201,8 @@ class PerFrameRefinement:
         torch.Size([4, 4])
     """
 
-    def __init__(self, model: object | None, **refine_kwargs: object) -> None:
-        if model is not None and not callable(getattr(model, "calibrate", None)):
+    def __init__(self, model: Calibrator | None, **refine_kwargs: object) -> None:
+        if model is not None and not isinstance(model, Calibrator):
             raise TypeError(f"model must have a calibrate() method or be None, got {type(model).__name__}")
         objective = refine_kwargs.get("objective", "nmi")
         if objective not in OBJECTIVES:
@@ -249,7 +250,7 @@ class PerFrameRefinement:
 
 
 def calibrate_and_refine(
-    model: object, frames: Sequence[Frame], T_init: torch.Tensor, **refine_kwargs: object
+    model: Calibrator, frames: Sequence[Frame], T_init: torch.Tensor, **refine_kwargs: object
 ) -> RefineResult:
     """Run a network on every frame, then :func:`refine` over all ``frames`` (which share the extrinsic).
 

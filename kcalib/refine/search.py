@@ -29,6 +29,7 @@ from kornia.geometry.liegroup import Se3
 
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
+from kcalib.models.calibrator import Calibrator
 from kcalib.refine.landscape import Landscape, landscape
 from kcalib.refine.rig_objective import RigObjective
 
@@ -187,7 +188,7 @@ def _significantly_better(new: torch.Tensor, old: torch.Tensor, errors: float) -
 def calibrate_rig(
     frames: Sequence[Frame],
     T_init: torch.Tensor,
-    model: object | None = None,
+    model: Calibrator | None = None,
     candidates: Mapping[str, torch.Tensor] | None = None,
     stages: Sequence[SearchStage] = DEFAULT_STAGES,
     max_points: int | None = None,
@@ -247,7 +248,7 @@ def calibrate_rig(
         raise ValueError(f"T_init must be one (4, 4) transform, got {tuple(T_init.shape)}")
     if len(stages) == 0:
         raise ValueError("stages is empty")
-    if model is not None and not callable(getattr(model, "calibrate", None)):
+    if model is not None and not isinstance(model, Calibrator):
         raise TypeError(f"model must have a calibrate() method or be None, got {type(model).__name__}")
     start_time = time.perf_counter()
     generator = torch.Generator().manual_seed(seed)
