@@ -14,7 +14,7 @@ from kcalib.data.frame import Frame
 from kcalib.data.kitti import KittiObjectFrames, check_principal_point, read_image, read_velodyne_bin
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-SCAN_SUFFIXES = (".bin", ".npy", ".pcd")
+SCAN_SUFFIXES = (".bin", ".npy", ".pcd", ".ply")
 
 _PCD_TYPES = {("F", 4): np.float32, ("F", 8): np.float64, ("U", 1): np.uint8, ("U", 2): np.uint16,
               ("U", 4): np.uint32, ("I", 1): np.int8, ("I", 2): np.int16, ("I", 4): np.int32}  # fmt: skip
@@ -109,16 +109,87 @@ def read_pcd(path: str | Path) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(pts))
 
 
+_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2", "ushort": "u2",
+              "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4", "float": "f4",
+              "float32": "f4", "double": "f8", "float64": "f8"}  # fmt: skip
+
+
+def read_ply(path: str | Path) -> torch.Tensor:
+    """Read the vertices of a PLY file (``ascii``, ``binary_little_endian`` or ``binary_big_endian``) as ``(N, 4)``.
+
+    Columns are x, y, z and the ``intensity`` (or ``reflectance``, ``reflectivity``) property found by name, else 0.
+    Only the vertex element is read; it must come first, as point-cloud writers put it.
+
+    Raises:
+        ValueError: naming the file, for a missing header, x/y/z, list properties in the vertices, or a short body.
+    """
+    path = Path(path)
+    raw = path.read_bytes()
+    end = raw.find(b"end_header")
+    if not raw.startswith(b"ply") or end < 0:
+        raise ValueError(f"{path}: not a PLY file (no 'ply' ... 'end_header' header)")
+    body = raw.index(b"\n", end) + 1
+    fmt, count, props, element = None, 0, [], None
+    for line in raw[:end].decode("ascii", errors="replace").splitlines():
+        words = line.split()
+        if not words:
+            continue
+        if words[0] == "format":
+            fmt = words[1]
+        elif words[0] == "element":
+            element = words[1]
+            if element == "vertex":
+                count = int(words[2])
+            elif not props:
+                raise ValueError(f"{path}: PLY element {element!r} comes before the vertices")
+        elif words[0] == "property" and element == "vertex":
+            if words[1] == "list":
+                raise ValueError(f"{path}: PLY vertex property {words[-1]!r} is a list; expected scalars")
+            if words[1] not in _PLY_TYPES:
+                raise ValueError(f"{path}: PLY property type {words[1]!r} is unknown")
+            props.append((words[2], _PLY_TYPES[words[1]]))
+    names = [n for n, _ in props]
+    if not {"x", "y", "z"} <= set(names):
+        raise ValueError(f"{path}: PLY vertices need x, y, z properties, got {names}")
+    if fmt == "ascii":
+        table = np.loadtxt(raw[body:].decode("ascii").splitlines()[:count], dtype=np.float64, ndmin=2)
+        columns = {n: table[:, i] for i, n in enumerate(names)}
+    elif fmt in ("binary_little_endian", "binary_big_endian"):
+        order = "<" if fmt == "binary_little_endian" else ">"
+        dtype = np.dtype([(n, order + t) for n, t in props])
+        if len(raw) - body < count * dtype.itemsize:
+            raise ValueError(f"{path}: PLY body holds {len(raw) - body} bytes, {count} vertices need more")
+        table = np.frombuffer(raw, dtype=dtype, count=count, offset=body)
+        columns = {n: table[n].astype(np.float64) for n in names}
+    else:
+        raise ValueError(f"{path}: PLY format {fmt!r} is not supported")
+    intensity = next((columns[k] for k in ("intensity", "reflectance", "reflectivity") if k in columns),
+                     np.zeros(count))  # fmt: skip
+    pts = np.stack([columns["x"], columns["y"], columns["z"], intensity], axis=1).astype(np.float32)
+    if not np.isfinite(pts).all():
+        raise ValueError(f"{path}: PLY holds non-finite values")
+    return torch.from_numpy(np.ascontiguousarray(pts))
+
+
 def read_scan(path: str | Path) -> torch.Tensor:
-    """Read a LiDAR scan ``.bin`` (KITTI float32 x4), ``.npy`` ``(N, 3|4)`` or ``.pcd`` as ``(N, 4)`` float32."""
+    """Read a LiDAR scan as ``(N, 4)`` float32 x, y, z, intensity.
+
+    Formats: ``.bin`` (KITTI, 4 float32; ``.pcd.bin``: nuScenes, 5 float32), ``.npy`` ``(N, 3|4)``, ``.pcd``, ``.ply``.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"scan not found: {path}")
     suffix = path.suffix.lower()
+    if path.name.lower().endswith(".pcd.bin"):
+        from kcalib.data.nuscenes import read_nuscenes_bin
+
+        return read_nuscenes_bin(path)
     if suffix == ".bin":
         return read_velodyne_bin(path)
     if suffix == ".pcd":
         return read_pcd(path)
+    if suffix == ".ply":
+        return read_ply(path)
     if suffix == ".npy":
         array = np.load(path)
         if array.ndim != 2 or array.shape[1] not in (3, 4):

@@ -257,3 +257,33 @@ def test_pcd_binary_compressed_round_trips(tmp_path):
     (tmp_path / "cut.pcd").write_bytes(raw[: len(raw) - 50])
     with pytest.raises(ValueError, match="cut.pcd: binary_compressed PCD body holds"):
         read_scan(tmp_path / "cut.pcd")
+
+
+@pytest.mark.parametrize("fmt", ["ascii", "binary_little_endian", "binary_big_endian"])
+def test_ply_scans_by_property_name(tmp_path, fmt):
+    rng = np.random.default_rng(1)
+    n = 200
+    xyz = rng.normal(size=(n, 3)).astype(np.float32)
+    reflectivity = rng.integers(0, 255, n).astype(np.uint8)
+    header = "\n".join(["ply", f"format {fmt} 1.0", f"element vertex {n}", "property float x", "property float y",
+                        "property float z", "property uchar reflectivity", "property ushort ring",
+                        "element face 0", "property list uchar int vertex_indices", "end_header"]) + "\n"  # fmt: skip
+    ring = np.arange(n, dtype=np.uint16)
+    if fmt == "ascii":
+        body = "".join(
+            f"{a} {b} {c} {r} {g}\n" for (a, b, c), r, g in zip(xyz.tolist(), reflectivity, ring, strict=True)
+        )
+        data = header.encode() + body.encode()
+    else:
+        order = "<" if fmt == "binary_little_endian" else ">"
+        rows = np.zeros(n, dtype=[("x", order + "f4"), ("y", order + "f4"), ("z", order + "f4"), ("r", "u1"),
+                                  ("g", order + "u2")])  # fmt: skip
+        rows["x"], rows["y"], rows["z"], rows["r"], rows["g"] = xyz[:, 0], xyz[:, 1], xyz[:, 2], reflectivity, ring
+        data = header.encode() + rows.tobytes()
+    (tmp_path / "scan.ply").write_bytes(data)
+    pts = read_scan(tmp_path / "scan.ply")
+    assert torch.allclose(pts[:, :3], torch.from_numpy(xyz), atol=1e-6)
+    assert torch.equal(pts[:, 3], torch.from_numpy(reflectivity.astype(np.float32)))
+    (tmp_path / "bad.ply").write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n")
+    with pytest.raises(ValueError, match="bad.ply: PLY vertices need x, y, z"):
+        read_scan(tmp_path / "bad.ply")
