@@ -83,24 +83,32 @@ def read_raw_calib(date_dir: str | Path) -> tuple[torch.Tensor, torch.Tensor, tu
     return torch.from_numpy(K).float(), torch.from_numpy(T).float(), (height, width)
 
 
-def read_velodyne_bin(path: str | Path) -> torch.Tensor:
-    """Read a KITTI Velodyne scan (float32 x, y, z, reflectance) as an ``(N, 4)`` tensor.
+def read_float32_scan(path: str | Path, columns: int = 4) -> torch.Tensor:
+    """Read a headerless float32 scan of ``columns`` values per point; return its first 4 as ``(N, 4)``.
+
+    KITTI's Velodyne ``.bin`` has 4 columns (x, y, z, reflectance), nuScenes' ``.pcd.bin`` 5 (and the ring index).
 
     Raises:
         FileNotFoundError: if the file is missing.
-        ValueError: if its size is not a multiple of 16 bytes, or it holds NaN/inf (the count is given).
+        ValueError: if its size is not a multiple of ``4 * columns`` bytes, or it holds NaN/inf (the count is given).
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"scan not found: {path}")
     size = path.stat().st_size
-    if size % 16:
-        raise ValueError(f"{path}: {size} bytes is not a multiple of 16 (4 float32 per point); truncated or not a scan")
-    pts = np.fromfile(path, dtype=np.float32).reshape(-1, 4)
+    if size % (4 * columns):
+        raise ValueError(f"{path}: {size} bytes is not a multiple of {4 * columns} ({columns} float32 per point); "
+                         "truncated or not a scan")  # fmt: skip
+    pts = np.ascontiguousarray(np.fromfile(path, dtype=np.float32).reshape(-1, columns)[:, :4])
     bad = int((~np.isfinite(pts)).any(axis=1).sum())
     if bad:
         raise ValueError(f"{path}: {bad} of {len(pts)} points hold NaN or inf")
     return torch.from_numpy(pts)
+
+
+def read_velodyne_bin(path: str | Path) -> torch.Tensor:
+    """Read a KITTI Velodyne scan (float32 x, y, z, reflectance) as an ``(N, 4)`` tensor (see read_float32_scan)."""
+    return read_float32_scan(path, 4)
 
 
 def read_image(path: str | Path) -> torch.Tensor:

@@ -6,11 +6,10 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from kcalib.data.frame import Frame
-from kcalib.data.kitti import read_image
+from kcalib.data.kitti import read_float32_scan, read_image
 
 
 def read_nuscenes_bin(path: str | Path) -> torch.Tensor:
@@ -20,17 +19,7 @@ def read_nuscenes_bin(path: str | Path) -> torch.Tensor:
         FileNotFoundError: if the file is missing.
         ValueError: naming the file, if its size is not a multiple of 20 bytes or it holds NaN/inf.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"scan not found: {path}")
-    size = path.stat().st_size
-    if size % 20:
-        raise ValueError(f"{path}: {size} bytes is not a multiple of 20 (5 float32 per nuScenes point)")
-    pts = np.fromfile(path, dtype=np.float32).reshape(-1, 5)[:, :4]
-    bad = int((~np.isfinite(pts)).any(axis=1).sum())
-    if bad:
-        raise ValueError(f"{path}: {bad} of {len(pts)} points hold NaN or inf")
-    return torch.from_numpy(np.ascontiguousarray(pts))
+    return read_float32_scan(path, 5)
 
 
 class NuScenesKeyframe(Sequence[Frame]):
