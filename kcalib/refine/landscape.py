@@ -122,7 +122,15 @@ class Landscape:
         }
 
 
-def _poses(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
+def perturb(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
+    """Apply corrections ``xi (P, 6)`` (camera-frame translation, then rotation vector) to ``T (4, 4)``.
+
+    Returns ``exp(xi) @ T`` as ``(P, 4, 4)`` float32, without gradients; ``T`` is ``T_cam_lidar`` (LiDAR -> camera).
+
+    Example:
+        >>> perturb(torch.eye(4), torch.tensor([[0.1, 0.0, 0.0, 0.0, 0.0, 0.0]]))[0, 0, 3].item()
+        0.10000000149011612
+    """
     with torch.no_grad():  # kornia's Se3 holds its rotation as a Parameter
         return (Se3.exp(xi.double()).matrix() @ T.double()).float()
 
@@ -214,7 +222,7 @@ def landscape(
             unit, factor = UNITS[axis[0]]
             xi = torch.zeros(len(offsets), 6)
             xi[:, index] = offsets
-            per_frame = objective.scores(_poses(T_cam_lidar, xi), blur_px)  # (P, F)
+            per_frame = objective.scores(perturb(T_cam_lidar, xi), blur_px)  # (P, F)
             mean = per_frame.mean(1)
             shown = offsets.double() * factor
             peak, at_end = _peak(shown, mean)
@@ -242,7 +250,7 @@ def landscape(
                 xi = torch.zeros(a.numel(), 6)
                 xi[:, AXES.index(first)] = a.reshape(-1)
                 xi[:, AXES.index(second)] = b.reshape(-1)
-                grid = objective.scores(_poses(T_cam_lidar, xi), blur_px).mean(1).view(pair_steps, pair_steps)
+                grid = objective.scores(perturb(T_cam_lidar, xi), blur_px).mean(1).view(pair_steps, pair_steps)
                 i, j = divmod(int(grid.argmax()), pair_steps)
                 fa, fb = UNITS[first[0]][1], UNITS[second[0]][1]
                 pairs[f"{first}-{second}"] = {

@@ -30,7 +30,7 @@ from kornia.geometry.liegroup import Se3
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
 from kcalib.models.calibrator import Calibrator
-from kcalib.refine.landscape import Landscape, landscape
+from kcalib.refine.landscape import Landscape, landscape, perturb
 from kcalib.refine.rig_objective import RigObjective
 
 
@@ -105,11 +105,6 @@ class RigCalibration:
         return {} if self.check is None else {k: a.uncertainty for k, a in self.check.axes.items()}
 
 
-def _poses(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
-    with torch.no_grad():  # kornia's Se3 holds its rotation as a Parameter
-        return (Se3.exp(xi.double()).matrix() @ T.double()).float()
-
-
 def _log(T_from: torch.Tensor, T_to: torch.Tensor) -> torch.Tensor:
     """``xi (6,)`` with ``exp(xi) @ T_from = T_to``."""
     return Se3.from_matrix((T_to.double() @ torch.linalg.inv(T_from.double()))[None]).log()[0].detach()
@@ -126,7 +121,7 @@ def _decoupled(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
 
 
 def _cross_entropy_stage(objective, T_start, mean, stage, bound, generator, elite_fraction=0.25, free=None,
-                         poses=_poses):  # fmt: skip
+                         poses=perturb):  # fmt: skip
     """Search ``poses(T_start, xi)`` with ``|xi| <= bound`` from ``mean``; return the best ``xi`` and its score.
 
     ``free`` (6,) masks the axes that may move (1) or stay (0).
@@ -175,7 +170,7 @@ def _ascend(objective, T_start, xi, blurs, steps, lr, bound, translation_scale=1
         lr *= 0.5
     xi = (u * scale).detach()
     with torch.no_grad():
-        value = float(objective.scores(_poses(T_start, xi[None])[0], blurs[-1]).mean())
+        value = float(objective.scores(perturb(T_start, xi[None])[0], blurs[-1]).mean())
     return xi, value
 
 
@@ -266,7 +261,7 @@ def calibrate_rig(
     bound = torch.tensor([max_trans_m] * 3 + [math.radians(max_rot_deg)] * 3, dtype=torch.float64)
     networks = [_log(T_start, T) for name, T in pool.items() if name.startswith("network on")]
     if len(networks) >= 2:  # the per-frame estimates scatter; their median is often nearer than any one of them
-        pool["network median"] = _poses(T_start, torch.stack(networks).median(0).values[None])[0]
+        pool["network median"] = perturb(T_start, torch.stack(networks).median(0).values[None])[0]
     wide = RigObjective(frames, T_start, max_points=max_points, seed=seed)
     with torch.no_grad():
         initial = wide.scores(torch.stack(list(pool.values())), ascent_blurs[0]).mean(1)
@@ -278,17 +273,17 @@ def calibrate_rig(
     for name in kept[:max_candidates]:
         T = pool[name]
         xi = _log(T_start, T).clamp(-bound, bound)
-        wide.set_reference(_poses(T_start, xi[None])[0])
+        wide.set_reference(perturb(T_start, xi[None])[0])
         if ascent_steps:
             screened[name] = _ascend(wide, T_start, xi, ascent_blurs, ascent_steps, ascent_lr, bound)
         else:
             with torch.no_grad():
-                screened[name] = (xi, float(wide.scores(_poses(T_start, xi[None])[0], ascent_blurs[-1]).mean()))
+                screened[name] = (xi, float(wide.scores(perturb(T_start, xi[None])[0], ascent_blurs[-1]).mean()))
     ranking = dict(sorted(((name, value) for name, (_, value) in screened.items()), key=lambda kv: -kv[1]))
     best_name = next(iter(ranking))
     xi = screened[best_name][0]
     # The local search stays within a few degrees of the winner: only points that can reach the image from there.
-    fine = RigObjective(frames, _poses(T_start, xi[None])[0], max_points=max_points, margin_deg=4.0, seed=seed)
+    fine = RigObjective(frames, perturb(T_start, xi[None])[0], max_points=max_points, margin_deg=4.0, seed=seed)
     coarse = (
         RigObjective(frames, T_start, max_points=coarse_points, seed=seed) if any(st.coarse for st in stages) else fine
     )
@@ -296,10 +291,10 @@ def calibrate_rig(
     history = []
     for stage in stages:
         objective = coarse if stage.coarse else fine
-        objective.set_reference(_poses(T_start, xi[None])[0])
+        objective.set_reference(perturb(T_start, xi[None])[0])
         xi, value = _cross_entropy_stage(objective, T_start, xi, stage, bound, generator)
         history.append(value)
-    T = _poses(T_start, xi[None])[0]
+    T = perturb(T_start, xi[None])[0]
 
     last_blur = stages[-1].blur_px
     # Judged on the points around the start (wide margin), so the start is not scored on the winner's point set.
