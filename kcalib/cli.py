@@ -156,22 +156,50 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_calibrate(args: argparse.Namespace) -> int:
+def _add_bag_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("ROS bags (ROS 1 .bag or a ROS 2 sqlite3/MCAP folder; read with rosbags, no ROS needed)")
+    g.add_argument("--bag", help="read the frames from this bag instead of files")
+    g.add_argument("--image-topic", help="sensor_msgs/Image or CompressedImage topic")
+    g.add_argument("--points-topic", help="sensor_msgs/PointCloud2 topic")
+    g.add_argument("--camera-info-topic", help="sensor_msgs/CameraInfo topic for K (default: --calib's K, else the "
+                   "CameraInfo beside the image topic)")  # fmt: skip
+    g.add_argument("--tolerance-ms", type=float, default=20.0, help="largest image/scan stamp difference of a pair")
+    g.add_argument("--max-frames", type=int, help="keep at most this many pairs, spread over the bag")
+
+
+def _open_bag(args: argparse.Namespace, calib: str | None, init: str | None):
+    from kcalib.data import open_bag
+
+    missing = [f"--{n}" for n in ("image-topic", "points-topic") if not getattr(args, n.replace("-", "_"))]
+    if missing:
+        raise ValueError(f"--bag needs {' and '.join(missing)}")
+    bag = open_bag(args.bag, args.image_topic, args.points_topic, calib=calib, init=init,
+                   camera_info_topic=args.camera_info_topic, tolerance_s=args.tolerance_ms / 1000.0,
+                   max_frames=args.max_frames, progress=sys.stderr.isatty())  # fmt: skip
+    frames = [bag[i] for i in range(len(bag))]
+    print(bag.report.summary())
+    if bag.report.dropped_points:
+        print(f"dropped {bag.report.dropped_points} non-finite points (no return) from the {len(frames)} scans")
+    return frames, bag.report
+
+
+def _calibrate_frames(args: argparse.Namespace):
+    """Return the frames of ``kcalib calibrate``, the start, the output's frame names and the bag report."""
     import torch
 
-    from kcalib.data import (
-        Frame,
-        read_calibration_file,
-        read_extrinsic,
-        read_intrinsics_and_extrinsic,
-        write_calibration,
-    )
+    from kcalib.data import Frame, read_calibration_file, read_extrinsic, read_intrinsics_and_extrinsic
     from kcalib.data.folder import IMAGE_SUFFIXES, SCAN_SUFFIXES, read_scan
     from kcalib.data.kitti import read_image
 
-    if args.per_frame and args.no_network:
-        raise ValueError("--per-frame gives the network's estimate per frame; it cannot be combined with --no-network")
-    model, checkpoint = _load_model(args.model)
+    if args.bag:
+        if args.image or args.points:
+            raise ValueError("give --bag or --image/--points, not both")
+        frames, report = _open_bag(args, args.calib, args.init)
+        camera = report.camera_frame or (read_calibration_file(args.calib).camera_frame if args.calib else "camera")
+        names = {"parent": camera, "child": report.lidar_frame or "lidar", "K": frames[0].K}
+        return frames, frames[0].T_cam_lidar, names, report
+    if not (args.image and args.points and args.calib):
+        raise ValueError("give --image, --points and --calib (or --bag with its topics)")
     image_path, points_path = Path(args.image), Path(args.points)
     if image_path.is_dir() != points_path.is_dir():
         raise ValueError("--image and --points must both be files or both be folders")
@@ -193,10 +221,23 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
                              "(calibrate them apart, or give --init)")  # fmt: skip
     names = {"parent": read_calibration_file(calibs[0]).camera_frame, "child": "lidar", "K": cameras[0][0]}
     T_init = read_extrinsic(args.init) if args.init else T_file
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     frames = [Frame(read_image(i), read_scan(p), K, T_init, name=i.stem)
               for (i, p), (K, _) in zip(pairs, cameras, strict=True)]  # fmt: skip
+    return frames, T_init, names, None
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from kcalib.data import write_calibration
+    from kcalib.data.export import ros_snippets
+
+    if args.per_frame and args.no_network:
+        raise ValueError("--per-frame gives the network's estimate per frame; it cannot be combined with --no-network")
+    model, checkpoint = _load_model(args.model)
+    frames, T_init, names, bag_report = _calibrate_frames(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     if args.per_frame:
         for frame in frames:
             T_pred = model.calibrate(frame.image, frame.points, frame.K, T_init)
@@ -213,8 +254,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     result = calibrate_rig(frames, T_init, model=None if args.no_network else model, seed=args.seed)
     _print_rig(result, len(frames), None if args.no_network else checkpoint)
     record = {"rig_calibration": _rig_record(result)}
+    if bag_report is not None:
+        record["bag"] = asdict(bag_report)
     written = [write_calibration(out / f"T_cam_lidar{ext}", result.T_cam_lidar, overwrite=args.force, extra=record,
                                  **names) for ext in (".json", ".yaml", ".txt")]  # fmt: skip
+    written.append(_write_text(out / "T_cam_lidar_ros.txt", ros_snippets(result.T_cam_lidar, names["parent"],
+                                                                          names["child"]), args.force))  # fmt: skip
     written.append(_write_json(out / "check.json", result.check.to_dict(), args.force))
     written.append(plot_landscape(result.check, out / "check.png", overwrite=args.force))
     for frame in frames:
@@ -234,13 +279,17 @@ def _calibration_for(calib: Path, stem: str) -> Path:
     raise FileNotFoundError(f"{calib}: no calibration named {stem}.txt, .json or .yaml for frame {stem}")
 
 
+def _write_text(path: Path, text: str, force: bool) -> Path:
+    if path.exists() and not force:
+        raise FileExistsError(f"{path} exists; not overwritten")
+    path.write_text(text)
+    return path
+
+
 def _write_json(path: Path, payload: dict, force: bool) -> Path:
     import json
 
-    if path.exists() and not force:
-        raise FileExistsError(f"{path} exists; not overwritten")
-    path.write_text(json.dumps(payload, indent=2))
-    return path
+    return _write_text(path, json.dumps(payload, indent=2), force)
 
 
 def _rig_record(result) -> dict:
@@ -263,23 +312,37 @@ def _print_rig(result, count: int, checkpoint) -> None:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from kcalib.data import open_frames, read_extrinsic
+    from kcalib.data import read_extrinsic
     from kcalib.eval import plot_landscape
     from kcalib.refine import RigObjective, landscape
 
-    source = open_frames(args.data, ids=args.ids)
-    frames = [source[i] for i in range(len(source))]
-    T = read_extrinsic(args.calib) if args.calib else frames[0].T_cam_lidar
+    if args.bag:
+        if not args.calib:
+            raise ValueError("--bag needs --calib: the extrinsic to check (and K unless the bag has camera info)")
+        frames, _ = _open_bag(args, args.calib, None)
+        T = frames[0].T_cam_lidar
+    else:
+        frames = _frames_of(args.data, args.ids)
+        T = read_extrinsic(args.calib) if args.calib else frames[0].T_cam_lidar
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     check = landscape(RigObjective(frames, T), T, blur_px=args.blur)
-    print(f"kcalib check: {len(frames)} frame(s) of {args.data} around "
+    print(f"kcalib check: {len(frames)} frame(s) of {args.bag or args.data} around "
           f"{'--calib ' + args.calib if args.calib else 'the data calibration'}")  # fmt: skip
     print(check.summary())
     written = [_write_json(out / "check.json", check.to_dict(), args.force),
                plot_landscape(check, out / "check.png", overwrite=args.force)]  # fmt: skip
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
+
+
+def _frames_of(data: str | None, ids) -> list:
+    from kcalib.data import open_frames
+
+    if not data:
+        raise ValueError("give --data (a folder of frames) or --bag with its topics")
+    source = open_frames(data, ids=ids)
+    return [source[i] for i in range(len(source))]
 
 
 def _print_refinement(result) -> None:
@@ -319,11 +382,17 @@ def _cmd_refine(args: argparse.Namespace) -> int:
 def _cmd_eval_refine(args: argparse.Namespace) -> int:
     import json
 
-    from kcalib.data import open_frames
     from kcalib.refine import evaluate_refinement, evaluate_rig, group_by_calibration
 
-    source = open_frames(args.data, ids=args.ids)
-    group = max(group_by_calibration([source[i] for i in range(len(source))]), key=len)
+    if args.bag:
+        if not args.calib:
+            raise ValueError("--bag needs --calib: the extrinsic taken as the truth (and K unless the bag has one)")
+        frames, _ = _open_bag(args, args.calib, None)
+    else:
+        if args.calib:
+            raise ValueError("--calib is for --bag; a --data folder brings its own calibration")
+        frames = _frames_of(args.data, args.ids)
+    group = max(group_by_calibration(frames), key=len)
     model = _load_model(args.model)[0] if args.model else None
     out = Path(args.out)
     path = out / "refine_metrics.json"
@@ -470,17 +539,19 @@ def build_parser() -> argparse.ArgumentParser:
   kcalib calibrate --image 000001.png --points 000001.bin --calib calib/000001.txt --out result
   kcalib calibrate --image images/ --points scans/ --calib calib.yaml --init T_init.json --out results
   kcalib calibrate --image images/ --points scans/ --calib calib.yaml --per-frame --out per-frame
+  kcalib calibrate --bag run.bag --image-topic /camera/image_raw --points-topic /velodyne_points \\
+      --init T_init.yaml --max-frames 20 --out result          # K from the bag's /camera/camera_info
 
-A folder of frames gives one extrinsic for the rig (T_cam_lidar.json/.yaml/.txt), the health check of it
-(check.json, check.png) and an overlay per frame.
+A folder of frames (or a bag) gives one extrinsic for the rig (T_cam_lidar.json/.yaml/.txt), the ROS commands and
+URDF joint that publish it (T_cam_lidar_ros.txt), the health check of it (check.json, check.png) and an overlay
+per frame.
 """)  # fmt: skip
-    p.add_argument("--image", required=True, help="image file, or a folder of images")
-    p.add_argument("--points", required=True, help="scan (.bin/.npy/.pcd), or a folder of scans (matched by name)")
+    p.add_argument("--image", help="image file, or a folder of images")
+    p.add_argument("--points", help="scan (.bin/.npy/.pcd/.ply), or a folder of scans (matched by name)")
     p.add_argument(
         "--calib",
-        required=True,
         help="K and T_cam_lidar: KITTI object/raw .txt, K:/D:/T: text, or JSON/YAML (see kcalib.data.calibration_io);"
-        " or a calib/ folder with one file per frame, matched by name",
+        " or a calib/ folder with one file per frame, matched by name (with --bag: optional, K and/or the start)",
     )
     p.add_argument("--init", help="initial T_cam_lidar (JSON/YAML/KITTI txt); default: the one in --calib")
     p.add_argument("--model")
@@ -493,19 +564,23 @@ A folder of frames gives one extrinsic for the rig (T_cam_lidar.json/.yaml/.txt)
     p.add_argument("--seed", type=int, default=0, help="seed of the search")
     p.add_argument("--out", default="kcalib-calibration")
     p.add_argument("--force", action="store_true")
+    _add_bag_options(p)
     p.set_defaults(func=_cmd_calibrate)
 
     p = sub.add_parser("check", help="is this extrinsic right? the score around it along each axis, with a verdict",
                        formatter_class=raw, epilog="""examples:
   kcalib check --data ../shared/data/kitti_object/training --ids 000001 000002 000003 --out check
   kcalib check --data my_rig_folder --calib result/T_cam_lidar.json --out check
+  kcalib check --bag run_ros2/ --image-topic /cam/image --points-topic /points --calib result/T_cam_lidar.yaml \\
+      --max-frames 10 --out check
 """)  # fmt: skip
-    p.add_argument("--data", required=True, help="a KITTI object split or a folder (see kcalib.data.FolderFrames)")
+    p.add_argument("--data", help="a KITTI object split or a folder (see kcalib.data.FolderFrames)")
     p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all)")
     p.add_argument("--calib", help="T_cam_lidar to check (JSON/YAML/KITTI txt); default: the data's calibration")
     p.add_argument("--blur", type=float, default=1.0, help="image blur of the check, pixels")
     p.add_argument("--out", default="kcalib-check")
     p.add_argument("--force", action="store_true")
+    _add_bag_options(p)
     p.set_defaults(func=_cmd_check)
 
     p = sub.add_parser("refine", help="refine an extrinsic over frames that share it (no training)",
@@ -531,8 +606,11 @@ A folder of frames gives one extrinsic for the rig (T_cam_lidar.json/.yaml/.txt)
   kcalib eval-refine --data ../shared/data/kitti_object/training --out runs/refine-small
   kcalib eval-refine --data ../shared/data/kitti_object/training --max-rot-deg 10 --max-trans-m 0.25 \\
       --model runs/cpu-small/model.pt --out runs/refine-paper
+  kcalib eval-refine --bag run.bag --image-topic /cam/image --points-topic /points --calib truth.yaml \\
+      --max-frames 6 --out runs/refine-bag                     # --calib: the extrinsic taken as the truth
 """)  # fmt: skip
-    p.add_argument("--data", required=True)
+    p.add_argument("--data", help="a KITTI object split or a folder")
+    p.add_argument("--calib", help="with --bag: the calibration (K and/or the true extrinsic)")
     p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all; the largest calibration group is used)")
     p.add_argument(
         "--method",
@@ -551,6 +629,7 @@ A folder of frames gives one extrinsic for the rig (T_cam_lidar.json/.yaml/.txt)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
     p.add_argument("--force", action="store_true")
+    _add_bag_options(p)
     p.set_defaults(func=_cmd_eval_refine)
 
     p = sub.add_parser("cascade", help="join trained models into one cascade checkpoint (applied in the given order)",

@@ -1,5 +1,6 @@
-"""Frames (KITTI object/raw, generic folders) and the miscalibration dataset CalibDNN trains on."""
+"""Frames (KITTI object/raw, nuScenes, generic folders, ROS bags) and the miscalibration dataset CalibDNN trains on."""
 
+from kcalib.data.bag import BagError, BagFrames, BagReport, open_bag, write_bag
 from kcalib.data.calibration_io import (
     Calibration,
     read_calibration_file,
@@ -25,6 +26,9 @@ from kcalib.data.resize import pad_frame, resize_frame
 from kcalib.data.synthetic import SimulatorConfig, SyntheticFrames, split_seed
 
 __all__ = [
+    "BagError",
+    "BagFrames",
+    "BagReport",
     "Calibration",
     "CalibrationDataset",
     "FolderFrames",
@@ -38,6 +42,7 @@ __all__ = [
     "collate_calibration",
     "kitti_cam2_extrinsic",
     "load_perturbations",
+    "open_bag",
     "open_frames",
     "pad_frame",
     "read_calib_file",
@@ -54,6 +59,7 @@ __all__ = [
     "resize_frame",
     "save_perturbations",
     "split_seed",
+    "write_bag",
     "write_calibration",
     "write_kitti_object",
 ]

@@ -38,27 +38,85 @@ def calibration_record(
     inverse = torch.linalg.inv(T)
 
     def describe(M: torch.Tensor, parent_frame: str, child_frame: str) -> dict:
-        q = rotation_matrix_to_quaternion(M[:3, :3].contiguous())  # (w, x, y, z)
-        roll, pitch, yaw = euler_from_quaternion(*q.unbind(-1))
+        translation, quaternion, (roll, pitch, yaw) = _pose(M)
         return {
             "parent_frame": parent_frame,
             "child_frame": child_frame,
             "maps": f"points in {child_frame} -> {parent_frame}: p_{parent_frame} = T @ p_{child_frame}",
             "matrix_row_major": M.tolist(),
-            "translation_m": M[:3, 3].tolist(),
-            "quaternion_xyzw": [float(q[1]), float(q[2]), float(q[3]), float(q[0])],
-            "roll_pitch_yaw_rad": [float(roll), float(pitch), float(yaw)],
+            "translation_m": translation,
+            "quaternion_xyzw": quaternion,
+            "roll_pitch_yaw_rad": [roll, pitch, yaw],
             "euler_convention": EULER_CONVENTION,
             # tf's static_transform_publisher takes the pose of child_frame in frame_id: x y z yaw pitch roll.
             "ros_static_transform_publisher": " ".join(
-                [f"{float(v):.6f}" for v in (*M[:3, 3], yaw, pitch, roll)] + [parent_frame, child_frame]
+                [f"{v:.6f}" for v in (*translation, yaw, pitch, roll)] + [parent_frame, child_frame]
             ),
+            "urdf_joint": urdf_joint(M, parent_frame, child_frame),
         }
 
     record = {"T_cam_lidar": describe(T, parent, child), "T_lidar_cam": describe(inverse, child, parent)}
     if extra:
         record.update(extra)
     return record
+
+
+def _pose(T: torch.Tensor) -> tuple[list[float], list[float], list[float]]:
+    """Return translation, quaternion ``(x, y, z, w)`` and URDF ``rpy`` (fixed axes x-y-z) of a ``(4, 4)`` pose."""
+    T = T.detach().double().cpu()
+    q = rotation_matrix_to_quaternion(T[:3, :3].contiguous())  # (w, x, y, z)
+    roll, pitch, yaw = euler_from_quaternion(*q.unbind(-1))
+    return (
+        T[:3, 3].tolist(),
+        [float(q[1]), float(q[2]), float(q[3]), float(q[0])],
+        [float(roll), float(pitch), float(yaw)],
+    )
+
+
+def urdf_joint(T_parent_child: torch.Tensor, parent: str, child: str) -> str:
+    """Write a URDF fixed ``<joint>`` placing link ``child`` in link ``parent`` (``p_parent = T @ p_child``).
+
+    URDF's ``rpy`` is roll about x, then pitch about y, then yaw about z, all fixed axes: ``R = Rz Ry Rx``.
+
+    Example:
+        >>> print(urdf_joint(torch.eye(4), "camera", "lidar"))
+        <joint name="camera_to_lidar" type="fixed">
+          <parent link="camera"/>
+          <child link="lidar"/>
+          <origin xyz="0.000000 0.000000 0.000000" rpy="0.000000 0.000000 0.000000"/>
+        </joint>
+    """
+    check_transform(T_parent_child, "T_parent_child")
+    xyz, _, rpy = _pose(T_parent_child)
+    numbers = lambda values: " ".join(f"{v:.6f}" for v in values)  # noqa: E731
+    return "\n".join([f'<joint name="{parent}_to_{child}" type="fixed">', f'  <parent link="{parent}"/>',
+                      f'  <child link="{child}"/>', f'  <origin xyz="{numbers(xyz)}" rpy="{numbers(rpy)}"/>',
+                      "</joint>"])  # fmt: skip
+
+
+def ros_snippets(T_cam_lidar: torch.Tensor, parent: str = "camera", child: str = "lidar") -> str:
+    """Give the extrinsic as a ROS user types it: ``static_transform_publisher`` for ROS 1 and ROS 2, and a URDF joint.
+
+    Both publish the pose of ``child`` (the LiDAR) in ``parent`` (the camera's optical frame: x right, y down,
+    z forward), in the quaternion form, which unlike yaw-pitch-roll stays exact near gimbal lock (a camera optical
+    frame's pitch relative to a LiDAR is about -90 degrees).
+
+    Example:
+        >>> print(ros_snippets(torch.eye(4)).splitlines()[1].split()[-4:])
+        ['0.000000000', '1.000000000', 'camera', 'lidar']
+    """
+    check_transform(T_cam_lidar, "T_cam_lidar")
+    (x, y, z), (qx, qy, qz, qw), _ = _pose(T_cam_lidar)
+    t = f"{x:.6f} {y:.6f} {z:.6f}"
+    q = f"{qx:.9f} {qy:.9f} {qz:.9f} {qw:.9f}"
+    ros2 = (
+        f"ros2 run tf2_ros static_transform_publisher --x {x:.6f} --y {y:.6f} --z {z:.6f} --qx {qx:.9f} "
+        f"--qy {qy:.9f} --qz {qz:.9f} --qw {qw:.9f} --frame-id {parent} --child-frame-id {child}"
+    )
+    return "\n".join([f"# ROS 1 (tf2_ros): the pose of {child} in {parent}, x y z qx qy qz qw parent child",
+                      f"rosrun tf2_ros static_transform_publisher {t} {q} {parent} {child}", "",
+                      "# ROS 2 (Humble and newer)", ros2, "", "# URDF", urdf_joint(T_cam_lidar, parent, child),
+                      ""])  # fmt: skip
 
 
 def write_calibration(
@@ -113,4 +171,4 @@ def write_calibration(
     return path
 
 
-__all__ = ["EULER_CONVENTION", "calibration_record", "write_calibration"]
+__all__ = ["EULER_CONVENTION", "calibration_record", "ros_snippets", "urdf_joint", "write_calibration"]

@@ -15,6 +15,8 @@ from kcalib.data.kitti import KittiObjectFrames, check_principal_point, read_ima
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 SCAN_SUFFIXES = (".bin", ".npy", ".pcd", ".ply")
+# Names a LiDAR driver gives its return strength, in the order taken when a cloud has several.
+INTENSITY_FIELDS = ("intensity", "reflectance", "reflectivity", "i")
 
 _PCD_TYPES = {("F", 4): np.float32, ("F", 8): np.float64, ("U", 1): np.uint8, ("U", 2): np.uint16,
               ("U", 4): np.uint32, ("I", 1): np.int8, ("I", 2): np.int16, ("I", 4): np.int32}  # fmt: skip
@@ -47,7 +49,7 @@ def _decompress_pcd(path, raw, offset, fields, types, sizes, counts, n) -> dict[
 def read_pcd(path: str | Path) -> torch.Tensor:
     """Read a PCD file (``DATA ascii``, ``binary`` or ``binary_compressed``) as ``(N, 4)`` float32 x, y, z, intensity.
 
-    The intensity is the ``intensity`` (or ``reflectance``) field when present, else 0. ``binary_compressed``
+    The intensity is the first of :data:`INTENSITY_FIELDS` present, else 0. ``binary_compressed``
     (PCL's default) is LZF-compressed field by field. Points with NaN coordinates
     (PCD's marker for "no return" in organised clouds) are dropped with a warning that gives their count; any
     other non-finite value is an error.
@@ -98,7 +100,7 @@ def read_pcd(path: str | Path) -> torch.Tensor:
         columns = _decompress_pcd(path, raw, offset, fields, types, sizes, counts, n)
     else:
         raise ValueError(f"{path}: PCD DATA {mode!r} is not supported (use ascii, binary or binary_compressed)")
-    intensity = columns.get("intensity", columns.get("reflectance", np.zeros(len(columns["x"]))))
+    intensity = next((columns[k] for k in INTENSITY_FIELDS if k in columns), np.zeros(len(columns["x"])))
     pts = np.stack([columns["x"], columns["y"], columns["z"], intensity], axis=1).astype(np.float32)
     no_return = np.isnan(pts[:, :3]).any(axis=1)
     if no_return.any():
@@ -117,7 +119,7 @@ _PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short":
 def read_ply(path: str | Path) -> torch.Tensor:
     """Read the vertices of a PLY file (``ascii``, ``binary_little_endian`` or ``binary_big_endian``) as ``(N, 4)``.
 
-    Columns are x, y, z and the ``intensity`` (or ``reflectance``, ``reflectivity``) property found by name, else 0.
+    Columns are x, y, z and the first of :data:`INTENSITY_FIELDS` found by name, else 0.
     Only the vertex element is read; it must come first, as point-cloud writers put it.
 
     Raises:
@@ -163,7 +165,7 @@ def read_ply(path: str | Path) -> torch.Tensor:
         columns = {n: table[n].astype(np.float64) for n in names}
     else:
         raise ValueError(f"{path}: PLY format {fmt!r} is not supported")
-    intensity = next((columns[k] for k in ("intensity", "reflectance", "reflectivity") if k in columns),
+    intensity = next((columns[k] for k in INTENSITY_FIELDS if k in columns),
                      np.zeros(count))  # fmt: skip
     pts = np.stack([columns["x"], columns["y"], columns["z"], intensity], axis=1).astype(np.float32)
     if not np.isfinite(pts).all():

@@ -7,6 +7,7 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from kcalib.data import calibration_record, read_calibration_file, read_extrinsic, write_calibration
+from kcalib.data.export import ros_snippets, urdf_joint
 from kcalib.geometry import vec_to_transform
 
 
@@ -61,6 +62,29 @@ def test_ros_static_transform_publisher_arguments(T):
     assert np.allclose([x, y, z], T[:3, 3].double().numpy(), atol=1e-6)
     R = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()  # tf: yaw about z, then pitch, then roll
     assert np.allclose(R, T[:3, :3].double().numpy(), atol=1e-5)
+
+
+def test_ros_snippets_publish_the_lidar_pose_in_the_camera_near_gimbal_lock():
+    import re
+    import xml.etree.ElementTree as ET
+
+    # KITTI's camera-2 extrinsic: the optical frame's pitch against the LiDAR is about -90 deg (gimbal lock).
+    R = Rotation.from_euler("xyz", [0.01, -1.5603, 1.5483]).as_matrix()
+    T = torch.eye(4, dtype=torch.float64)
+    T[:3, :3], T[:3, 3] = torch.from_numpy(R), torch.tensor([0.06, -0.08, -0.27], dtype=torch.float64)
+    text = ros_snippets(T, "camera_2_rectified", "velodyne")
+    ros1 = next(line for line in text.splitlines() if line.startswith("rosrun")).split()[3:]
+    assert ros1[-2:] == ["camera_2_rectified", "velodyne"]
+    assert np.allclose([float(v) for v in ros1[:3]], [0.06, -0.08, -0.27])
+    assert np.allclose(Rotation.from_quat([float(v) for v in ros1[3:7]]).as_matrix(), R, atol=1e-8)
+    ros2 = next(line for line in text.splitlines() if line.startswith("ros2"))
+    q2 = [float(re.search(f"--{k} (\\S+)", ros2).group(1)) for k in ("qx", "qy", "qz", "qw")]
+    assert np.allclose(q2, [float(v) for v in ros1[3:7]])
+    assert "--frame-id camera_2_rectified --child-frame-id velodyne" in ros2
+    joint = ET.fromstring(urdf_joint(T, "camera_2_rectified", "velodyne"))
+    assert joint.get("type") == "fixed" and joint.find("child").get("link") == "velodyne"
+    rpy = [float(v) for v in joint.find("origin").get("rpy").split()]
+    assert np.allclose(Rotation.from_euler("xyz", rpy).as_matrix(), R, atol=1e-5)  # URDF: fixed-axis x, y, z
 
 
 def test_read_other_layouts(tmp_path, T):
