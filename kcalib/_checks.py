@@ -24,6 +24,14 @@ def check_float_tensor(x: object, name: str) -> torch.Tensor:
     return x
 
 
+def check_depth_map(depth: object, name: str = "depth") -> torch.Tensor:
+    """Raise unless ``depth`` is a floating-point ``(B, 1, H, W)`` tensor."""
+    check_float_tensor(depth, name)
+    if depth.dim() != 4 or depth.shape[1] != 1:  # type: ignore[union-attr]
+        raise ValueError(f"{name} must have shape (B, 1, H, W), got shape {tuple(depth.shape)}")  # type: ignore[union-attr]
+    return depth  # type: ignore[return-value]
+
+
 def check_last_dims(x: torch.Tensor, name: str, dims: tuple[int, ...], layout: str) -> None:
     """Raise ``ValueError`` unless the trailing dimensions of ``x`` are ``dims``."""
     if x.dim() < len(dims) or tuple(x.shape[x.dim() - len(dims) :]) != dims:

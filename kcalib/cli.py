@@ -70,6 +70,8 @@ def _test_frames(data: str, count: int, seed: int, image_size: tuple[int, int]):
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    import torch
+
     from kcalib.data import CalibrationDataset, save_perturbations
     from kcalib.eval import evaluate, format_table, plot_error_histograms, plot_error_vs_miscalibration, save_report
 
@@ -101,6 +103,15 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         written.append(out / "perturbations.csv")
     written.append(plot_error_vs_miscalibration(report, out / "error_vs_miscalibration.png", overwrite=args.force))
     written.append(plot_error_histograms(report, out / "error_histograms.png", overwrite=args.force))
+    # The median and the worst sample, by the larger of rotation / 1 deg and translation / 5 cm, as pictures.
+    badness = torch.maximum(report.predicted.angle, report.predicted.translation / 0.05)
+    order = torch.argsort(badness)
+    for label, i in (("median", int(order[len(order) // 2])), ("worst", int(order[-1]))):
+        frame = dataset.frames[int(dataset.fixed[0][i])]
+        T_gt = frame.T_cam_lidar
+        T_init = report.T_rand[i].to(T_gt.dtype) @ T_gt
+        written += _pictures(frame, T_init, report.T_pred[i].to(T_gt.dtype), T_gt, out / f"sample_{label}",
+                             args.force)  # fmt: skip
     estimator = f"no network (input size of {checkpoint})" if args.no_network else f"model {checkpoint}"
     refined = f", then per-frame {args.refine} refinement at scales {args.refine_scales}" if args.refine else ""
     print(f"{estimator}{refined}, data {args.data}")
@@ -109,15 +120,19 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _overlay_figure(image, pts, K, T_init, T_pred, T_gt, path: Path, force: bool) -> Path:
-    from kcalib.eval import plot_overlays
+def _pictures(frame, T_init, T_pred, T_gt, stem: Path, force: bool, title: str | None = None) -> list[Path]:
+    """Write ``{stem}_overlay.png`` (depth over the image) and ``{stem}_edges.png`` (edges on a zoomed crop)."""
+    from kcalib.eval import plot_edge_check, plot_overlays, pose_error_title
     from kcalib.render import depth_map
 
-    size = tuple(image.shape[-2:])
-    depths = {"start (T_init)": depth_map(pts, K, T_init, size), "result": depth_map(pts, K, T_pred, size)}
+    poses = {"start (T_init)": T_init, "result": T_pred} | ({"ground truth": T_gt} if T_gt is not None else {})
     if T_gt is not None:
-        depths["ground truth"] = depth_map(pts, K, T_gt, size)
-    return plot_overlays(image, depths, path, overwrite=force)
+        title = pose_error_title(T_init, T_gt, "start") + "; " + pose_error_title(T_pred, T_gt)
+    depths = {name: depth_map(frame.points, frame.K, T, frame.image_size) for name, T in poses.items()}
+    overlay = plot_overlays(frame.image, depths, f"{stem}_overlay.png", overwrite=force, title=title)
+    edges = plot_edge_check(frame.image, frame.points, frame.K, poses, f"{stem}_edges.png", overwrite=force,
+                            title=title)  # fmt: skip
+    return [overlay, edges]
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -146,13 +161,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
                         seconds, [frame.name], T_pred[None], T_rand[None])  # fmt: skip
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    figure = _overlay_figure(frame.image, frame.points, frame.K, T_init, T_pred, frame.T_cam_lidar,
-                             out / "demo_overlay.png", args.force)  # fmt: skip
+    figures = _pictures(frame, T_init, T_pred, frame.T_cam_lidar, out / "demo", args.force)
     result = write_calibration(out / "demo_calibration.json", T_pred, overwrite=args.force)
     print(f"kcalib demo: simulated scene {frame.name}, a random +-10 deg / +-0.25 m miscalibration (seed {args.seed}),")
     print(f"calibrated with {checkpoint}")
     print(format_table(report))
-    print(f"wrote {figure} (RGB; depth with T_init, predicted, ground truth) and {result}")
+    print(f"wrote {figures[0]} (RGB; depth with T_init, predicted, ground truth), {figures[1]} (image and LiDAR "
+          f"depth edges on a crop) and {result}")  # fmt: skip
     return 0
 
 
@@ -241,10 +256,10 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if args.per_frame:
         for frame in frames:
             T_pred = model.calibrate(frame.image, frame.points, frame.K, T_init)
-            written = [write_calibration(out / f"{frame.name}_T_cam_lidar{ext}", T_pred, overwrite=args.force,
+            written = [write_calibration(out / f"{_file_stem(frame.name)}_T_cam_lidar{ext}", T_pred, overwrite=args.force,
                                          **names) for ext in (".json", ".yaml", ".txt")]  # fmt: skip
-            written.append(_overlay_figure(frame.image, frame.points, frame.K, T_init, T_pred, None,
-                                           out / f"{frame.name}_overlay.png", args.force))  # fmt: skip
+            written += _pictures(frame, T_init, T_pred, None, out / _file_stem(frame.name), args.force,
+                                 "network estimate")  # fmt: skip
             print(f"{frame.name}: wrote " + ", ".join(str(p) for p in written))
         print(f"model {checkpoint}")
         return 0
@@ -262,9 +277,10 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
                                                                           names["child"]), args.force))  # fmt: skip
     written.append(_write_json(out / "check.json", result.check.to_dict(), args.force))
     written.append(plot_landscape(result.check, out / "check.png", overwrite=args.force))
+    verdict = result.check.summary().splitlines()[0] if result.check is not None else None
     for frame in frames:
-        written.append(_overlay_figure(frame.image, frame.points, frame.K, T_init, result.T_cam_lidar, None,
-                                       out / f"{frame.name}_overlay.png", args.force))  # fmt: skip
+        written += _pictures(frame, T_init, result.T_cam_lidar, None, out / _file_stem(frame.name), args.force,
+                             f"rig result ({result.winner}): {verdict}")  # fmt: skip
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
@@ -277,6 +293,11 @@ def _calibration_for(calib: Path, stem: str) -> Path:
         if (calib / f"{stem}{suffix}").is_file():
             return calib / f"{stem}{suffix}"
     raise FileNotFoundError(f"{calib}: no calibration named {stem}.txt, .json or .yaml for frame {stem}")
+
+
+def _file_stem(name: str) -> str:
+    """Turn a frame name into a file name (KITTI frames are named ``training/000001``)."""
+    return name.replace("/", "_").replace("\\", "_")
 
 
 def _write_text(path: Path, text: str, force: bool) -> Path:
@@ -313,7 +334,7 @@ def _print_rig(result, count: int, checkpoint) -> None:
 
 def _cmd_check(args: argparse.Namespace) -> int:
     from kcalib.data import read_extrinsic
-    from kcalib.eval import plot_landscape
+    from kcalib.eval import plot_edge_check, plot_landscape
     from kcalib.refine import RigObjective, landscape
 
     if args.bag:
@@ -332,6 +353,11 @@ def _cmd_check(args: argparse.Namespace) -> int:
     print(check.summary())
     written = [_write_json(out / "check.json", check.to_dict(), args.force),
                plot_landscape(check, out / "check.png", overwrite=args.force)]  # fmt: skip
+    verdict = check.summary().splitlines()[0]
+    for frame in frames:
+        written.append(plot_edge_check(frame.image, frame.points, frame.K, {"checked extrinsic": T},
+                                       out / f"{_file_stem(frame.name)}_edges.png", overwrite=args.force,
+                                       title=verdict))  # fmt: skip
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 

@@ -33,7 +33,7 @@ def test_help_of_every_command(capsys):
 def test_demo(tmp_path, model_path, capsys):
     assert main(["demo", "--model", str(model_path), "--out", str(tmp_path), "--seed", "1"]) == 0
     out = capsys.readouterr().out
-    assert "initial" in out and "predicted" in out and "demo_overlay.png" in out
+    assert "initial" in out and "predicted" in out and "demo_overlay.png" in out and "demo_edges.png" in out
     assert (tmp_path / "demo_overlay.png").stat().st_size > 5000
     assert json.loads((tmp_path / "demo_calibration.json").read_text())["T_cam_lidar"]["child_frame"] == "lidar"
     assert main(["demo", "--model", str(model_path), "--out", str(tmp_path)]) == 2  # refuses to overwrite

@@ -3,10 +3,12 @@
 from kcalib.eval.evaluate import EvalReport, evaluate, format_table, save_report
 from kcalib.eval.figures import (
     depth_overlay,
+    plot_edge_check,
     plot_error_histograms,
     plot_error_vs_miscalibration,
     plot_landscape,
     plot_overlays,
+    pose_error_title,
 )
 from kcalib.eval.metrics import SUCCESS_THRESHOLDS, concat_errors, summarize_errors
 from kcalib.eval.sensitivity import pose_sensitivity
@@ -18,10 +20,12 @@ __all__ = [
     "depth_overlay",
     "evaluate",
     "format_table",
+    "plot_edge_check",
     "plot_error_histograms",
     "plot_error_vs_miscalibration",
     "plot_landscape",
     "plot_overlays",
+    "pose_error_title",
     "pose_sensitivity",
     "save_report",
     "summarize_errors",

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import matplotlib.patches
+import numpy as np
+import torch
+from matplotlib import colormaps
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+from kcalib.eval.evaluate import EvalReport
 
-from kcalib.eval.evaluate import EvalReport  # noqa: E402
+# Figures are drawn on matplotlib.figure.Figure, never through pyplot, so importing kcalib leaves the user's
+# matplotlib backend and open figures alone.
 
 
 def _refuse_overwrite(path: Path, overwrite: bool) -> Path:
@@ -36,7 +38,7 @@ def depth_overlay(image: torch.Tensor, depth: torch.Tensor, max_depth: float = 5
     rgb = image.detach().permute(1, 2, 0).cpu().numpy() * 0.55
     d = depth.detach()[0].cpu().numpy()
     hit = d > 0
-    rgb[hit] = plt.get_cmap("jet")(np.clip(d[hit] / max_depth, 0.0, 1.0))[:, :3]
+    rgb[hit] = colormaps["jet"](np.clip(d[hit] / max_depth, 0.0, 1.0))[:, :3]
     return (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
 
 
@@ -46,6 +48,7 @@ def plot_overlays(
     path: str | Path,
     overwrite: bool = False,
     max_depth: float | None = None,
+    title: str | None = None,
 ) -> Path:
     """Draw the paper's Figure 4 for a person to judge: the image, then each named depth map over it.
 
@@ -59,6 +62,7 @@ def plot_overlays(
         path: PNG to write.
         overwrite: replace an existing file.
         max_depth: the colour bar's top; default the 95th percentile of the depths shown.
+        title: a line over the figure (e.g. :func:`pose_error_title` or the check's verdict).
     """
     path = _refuse_overwrite(path, overwrite)
     rgb = image.detach().permute(1, 2, 0).cpu().numpy()
@@ -68,8 +72,8 @@ def plot_overlays(
     top = max_depth or float(np.percentile(values, 95)) if values.size else 50.0
     fig_width, dpi = 12.0, 110
     panels = 1 + len(hits)
-    fig, axes = plt.subplots(panels, 1, figsize=(fig_width, fig_width * height / width * panels + 0.35 * panels),
-                             squeeze=False)  # fmt: skip
+    fig = Figure(figsize=(fig_width, fig_width * height / width * panels + 0.35 * panels + (0.3 if title else 0.0)))
+    axes = fig.subplots(panels, 1, squeeze=False)
     axes = axes[:, 0]
     axes[0].imshow(rgb)
     axes[0].set_title("RGB input", fontsize=9)
@@ -85,19 +89,113 @@ def plot_overlays(
         ax.set_xlim(-0.5, width - 0.5)
         ax.set_ylim(height - 0.5, -0.5)
         ax.axis("off")
-    fig.tight_layout()
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - (0.35 / fig.get_figheight() if title else 0.0)))
     if scatter is not None:
         bar = fig.colorbar(scatter, ax=list(axes), fraction=0.02, pad=0.01)
         bar.set_label("depth (m)")
     fig.savefig(path, dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
+    return path
+
+
+def pose_error_title(T: torch.Tensor, T_gt: torch.Tensor, name: str = "result") -> str:
+    """One line of per-axis errors of ``T`` against ``T_gt`` (``(4, 4)`` each), for a figure's title.
+
+    Example:
+        >>> pose_error_title(torch.eye(4), torch.eye(4))
+        'result vs truth: roll 0.00 pitch 0.00 yaw 0.00 deg, X 0.0 Y 0.0 Z 0.0 cm'
+    """
+    from kcalib.geometry import pose_errors
+
+    e = pose_errors(T.double(), T_gt.double())
+    return (f"{name} vs truth: roll {float(e.roll):.2f} pitch {float(e.pitch):.2f} yaw {float(e.yaw):.2f} deg, "
+            f"X {100 * float(e.x):.1f} Y {100 * float(e.y):.1f} Z {100 * float(e.z):.1f} cm")  # fmt: skip
+
+
+def _edge_crop(edges: np.ndarray, crop: tuple[int, int]) -> tuple[int, int]:
+    """Top-left corner of the ``crop`` window holding the most depth edges (where an offset is easiest to see)."""
+    window = torch.from_numpy(edges.astype(np.float32))[None, None]
+    counts = torch.nn.functional.avg_pool2d(window, crop, stride=8)[0, 0]
+    row, col = divmod(int(counts.argmax()), counts.shape[1])
+    return 8 * row, 8 * col
+
+
+def plot_edge_check(
+    image: torch.Tensor,
+    points: torch.Tensor,
+    K: torch.Tensor,
+    poses: dict[str, torch.Tensor],
+    path: str | Path,
+    overwrite: bool = False,
+    crop: tuple[int, int] | None = None,
+    title: str | None = None,
+) -> Path:
+    """Draw image edges and LiDAR depth edges in two colours on a zoomed crop, one panel per pose.
+
+    Cyan: Canny edges of the image (:func:`kcalib.render.image_edges`). Red: the near side of the depth
+    discontinuities of the scan projected with each pose (:func:`kcalib.render.depth_edges`). With the right
+    extrinsic the red outlines of poles, cars and walls lie on cyan ones; an offset shows as a shift between the
+    two. The crop is the window with the most depth edges at the last pose, the same window in every panel; a
+    full-image inset frames where it lies.
+
+    Args:
+        image: RGB ``(3, H, W)`` in ``[0, 1]``.
+        points: ``(N, 3|4)`` LiDAR points.
+        K: ``(3, 3)`` camera matrix.
+        poses: name -> ``T_cam_lidar (4, 4)``, e.g. ``{"start": T0, "result": T1, "truth": T2}``.
+        path: PNG to write.
+        overwrite: replace an existing file.
+        crop: ``(height, width)`` of the zoomed window in pixels; default half the image height and a third of
+            its width (at least 160 px).
+        title: a line over the figure.
+    """
+    from kcalib.render import depth_edges, depth_map, image_edges
+
+    path = _refuse_overwrite(path, overwrite)
+    if not poses:
+        raise ValueError("poses must name at least one T_cam_lidar")
+    height, width = image.shape[-2:]
+    crop = crop or (min(height, max(160, height // 2)), min(width, max(160, width // 3)))
+    if not (0 < crop[0] <= height and 0 < crop[1] <= width):
+        raise ValueError(f"crop {crop} must fit the {height}x{width} image")
+    cyan = image_edges(image[None].detach().float())[0, 0].cpu().numpy()
+    red = {name: depth_edges(depth_map(points, K, T, (height, width))[None])[0, 0].cpu().numpy()
+           for name, T in poses.items()}  # fmt: skip
+    top, left = _edge_crop(list(red.values())[-1], crop)
+    window = (slice(top, top + crop[0]), slice(left, left + crop[1]))
+    rgb = image.detach().permute(1, 2, 0).cpu().numpy()
+    fig_width, dpi = 5.0 * len(poses), 110
+    fig = Figure(figsize=(fig_width, 5.0 * crop[0] / crop[1] + 0.6 + (0.3 if title else 0.0)))
+    axes = fig.subplots(1, len(poses), squeeze=False)[0]
+    radius_px = max(0.6, crop[1] / 500.0)
+    size = (2 * radius_px * 5.0 * dpi / crop[1] * 72.0 / dpi) ** 2
+    for ax, (name, edges) in zip(axes, red.items(), strict=True):
+        ax.imshow(rgb[window] * 0.45)
+        v, u = np.nonzero(cyan[window])
+        ax.scatter(u, v, s=size * 0.5, c="#00e5ff", linewidths=0, marker="s", label="image edges")
+        v, u = np.nonzero(edges[window])
+        ax.scatter(u, v, s=size * 2.0, c="#ff2a2a", linewidths=0, marker="o", label="LiDAR depth edges")
+        ax.set_title(f"{name}: {int(edges.sum())} depth-edge returns", fontsize=9)
+        ax.set_xlim(-0.5, crop[1] - 0.5)
+        ax.set_ylim(crop[0] - 0.5, -0.5)
+        ax.axis("off")
+    inset = axes[0].inset_axes((0.0, 0.0, 0.3, 0.3 * crop[1] / crop[0] * height / width))
+    inset.imshow(rgb)
+    inset.add_patch(matplotlib.patches.Rectangle((left, top), crop[1], crop[0], fill=False, color="yellow", lw=1))
+    inset.axis("off")
+    axes[-1].legend(loc="lower right", fontsize=8, markerscale=2, framealpha=0.7)
+    fig.suptitle((title + "\n" if title else "") + f"crop {crop[1]}x{crop[0]} px at ({left}, {top})", fontsize=9)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - (0.5 if title else 0.3) / fig.get_figheight()))
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
     return path
 
 
 def plot_error_vs_miscalibration(report: EvalReport, path: str | Path, overwrite: bool = False, bins: int = 8) -> Path:
     """Plot the paper's Figure 5 (top): rotation and translation error against the input miscalibration size."""
     path = _refuse_overwrite(path, overwrite)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig = Figure(figsize=(10, 4))
+    axes = fig.subplots(1, 2)
     pairs = [
         (report.initial.angle, report.predicted.angle, "input rotation error (deg)", "rotation error (deg)"),
         (100 * report.initial.translation, 100 * report.predicted.translation, "input translation error (cm)",
@@ -117,14 +215,14 @@ def plot_error_vs_miscalibration(report: EvalReport, path: str | Path, overwrite
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
 def plot_error_histograms(report: EvalReport, path: str | Path, overwrite: bool = False) -> Path:
     """Plot the paper's Figure 5 (bottom): histograms of the per-axis rotation and translation errors."""
     path = _refuse_overwrite(path, overwrite)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig = Figure(figsize=(10, 4))
+    axes = fig.subplots(1, 2)
     e = report.predicted
     for name, values in (("roll", e.roll), ("pitch", e.pitch), ("yaw", e.yaw)):
         axes[0].hist(values.double().cpu().numpy(), bins=30, alpha=0.5, label=name)
@@ -137,7 +235,6 @@ def plot_error_histograms(report: EvalReport, path: str | Path, overwrite: bool 
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
@@ -154,7 +251,8 @@ def plot_landscape(check: object, path: str | Path, overwrite: bool = False) -> 
     pairs = list(check.pairs.items())  # type: ignore[attr-defined]
     columns = max(len(axes_checks) // 2, len(pairs), 1)
     rows = 2 + (1 if pairs else 0)
-    fig, grid = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.2 * rows), squeeze=False)
+    fig = Figure(figsize=(4.2 * columns, 3.2 * rows))
+    grid = fig.subplots(rows, columns, squeeze=False)
     for k, a in enumerate(axes_checks):
         ax = grid[k // columns, k % columns]
         offsets = np.asarray(a.offsets)
@@ -180,5 +278,4 @@ def plot_landscape(check: object, path: str | Path, overwrite: bool = False) -> 
                  fontsize=9)  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
     return path

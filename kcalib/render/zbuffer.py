@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from kcalib._checks import check_float_tensor
+from kcalib._checks import check_depth_map
 from kcalib.geometry.camera import lidar_to_pixels
 from kcalib.render._inputs import prepare_render_inputs
 
@@ -97,9 +97,7 @@ def densify_depth(depth: torch.Tensor, kernel_size: int = 5, mode: str = "max") 
                   [4., 4., 4.],
                   [4., 4., 4.]]]])
     """
-    check_float_tensor(depth, "depth")
-    if depth.dim() != 4 or depth.shape[1] != 1:
-        raise ValueError(f"depth must have shape (B, 1, H, W), got shape {tuple(depth.shape)}")
+    check_depth_map(depth, "depth")
     if not isinstance(kernel_size, int) or kernel_size < 1 or kernel_size % 2 == 0:
         raise ValueError(f"kernel_size must be an odd positive integer, got {kernel_size!r}")
     if mode == "max":
