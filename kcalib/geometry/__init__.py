@@ -1,6 +1,7 @@
-"""Differentiable rigid-body and pinhole-camera geometry on top of :mod:`kornia.geometry`."""
+"""Differentiable rigid-body and camera geometry (pinhole, OpenCV and fisheye lenses) on :mod:`kornia.geometry`."""
 
 from kcalib.geometry.camera import (
+    Camera,
     backproject_depth,
     lidar_to_pixels,
     project_points,
@@ -11,6 +12,7 @@ from kcalib.geometry.metrics import PoseErrors, geodesic_error, pose_errors
 from kcalib.geometry.se3 import invert_transform, random_miscalibration, transform_to_vec, vec_to_transform
 
 __all__ = [
+    "Camera",
     "PoseErrors",
     "backproject_depth",
     "geodesic_error",

@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from kcalib.geometry.camera import lidar_to_pixels
+from kcalib.geometry.camera import Camera, lidar_to_pixels
 from kcalib.render._inputs import prepare_render_inputs
 
 _WINDOW_TINY = 1e-30  # floor of the window term, keeps log() finite where the window is exactly zero
@@ -125,7 +125,7 @@ class _SoftSplat(torch.autograd.Function):
 
 def soft_depth_map(
     pts: torch.Tensor,
-    K: torch.Tensor,
+    K: torch.Tensor | Camera,
     T_cam_lidar: torch.Tensor,
     image_size: tuple[int, int],
     sigma: float = 0.25,
@@ -143,7 +143,8 @@ def soft_depth_map(
 
     Args:
         pts: LiDAR points of shape ``(B, N, 3)`` or ``(B, N, 4)`` (the intensity is ignored), or ``(N, 3|4)``.
-        K: camera matrices of shape ``(B, 3, 3)`` (or ``(3, 3)``).
+        K: camera matrices of shape ``(B, 3, 3)`` (or ``(3, 3)``), or a :class:`~kcalib.geometry.Camera` with lens
+            distortion.
         T_cam_lidar: extrinsics mapping LiDAR points into the camera frame, ``(B, 4, 4)`` (or ``(4, 4)``).
         image_size: ``(H, W)`` in pixels.
         sigma: softness of a point's pixel footprint, pixels (> 0): the logistic scale of the blurred box.

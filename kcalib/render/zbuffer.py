@@ -10,13 +10,13 @@ import torch
 import torch.nn.functional as F
 
 from kcalib._checks import check_depth_map
-from kcalib.geometry.camera import lidar_to_pixels
+from kcalib.geometry.camera import Camera, lidar_to_pixels
 from kcalib.render._inputs import prepare_render_inputs
 
 
 def depth_map(
     pts: torch.Tensor,
-    K: torch.Tensor,
+    K: torch.Tensor | Camera,
     T_cam_lidar: torch.Tensor,
     image_size: tuple[int, int],
     lengths: torch.Tensor | None = None,
@@ -32,7 +32,8 @@ def depth_map(
 
     Args:
         pts: LiDAR points of shape ``(B, N, 3)`` or ``(B, N, 4)`` (x, y, z, intensity), or one cloud ``(N, 3|4)``.
-        K: camera matrices of shape ``(B, 3, 3)`` (or ``(3, 3)``).
+        K: camera matrices of shape ``(B, 3, 3)`` (or ``(3, 3)``), or a :class:`~kcalib.geometry.Camera` with lens
+            distortion.
         T_cam_lidar: extrinsics mapping LiDAR points into the camera frame, ``(B, 4, 4)`` (or ``(4, 4)``).
         image_size: ``(H, W)`` in pixels.
         lengths: number of valid points of each padded cloud, ``(B,)``; ``None`` means all ``N``.

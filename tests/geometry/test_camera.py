@@ -1,10 +1,19 @@
+import math
+
 import cv2
 import numpy as np
 import pytest
 import torch
 from kornia.geometry.linalg import transform_points as kornia_transform_points
 
-from kcalib.geometry import backproject_depth, lidar_to_pixels, project_points, transform_points, vec_to_transform
+from kcalib.geometry import (
+    Camera,
+    backproject_depth,
+    lidar_to_pixels,
+    project_points,
+    transform_points,
+    vec_to_transform,
+)
 from tests.conftest import kitti_K, kitti_T, scan_points
 
 
@@ -140,3 +149,76 @@ def test_bad_inputs():
         backproject_depth(torch.zeros(1, 2, 4, 4), K)
     with pytest.raises(ValueError, match="non-finite"):
         backproject_depth(torch.full((1, 1, 4, 4), float("nan")), K)
+
+
+# Coefficients of real lenses: a wide automotive camera (OpenCV's rational model), a fisheye (KB4).
+RADTAN = [-0.28, 0.09, 1.2e-3, -8e-4, -0.012, 0.05, -0.02, 0.004, 1e-3, -5e-4, 8e-4, 2e-4, 0.002, -0.001]
+FISHEYE = [0.02, -0.01, 0.004, -0.001]
+
+
+def _lens_points(gen, n=400, spread=0.6):
+    z = torch.rand(n, generator=gen, dtype=torch.float64) * 18 + 2
+    xy = (torch.rand(n, 2, generator=gen, dtype=torch.float64) * 2 - 1) * spread * z[:, None]
+    return torch.cat([xy, z[:, None]], dim=1)
+
+
+def _K(dtype=torch.float64):
+    return torch.tensor([[1400.0, 0.0, 959.5], [0.0, 1380.0, 599.5], [0.0, 0.0, 1.0]], dtype=dtype)
+
+
+@pytest.mark.parametrize("n", [4, 5, 8, 12, 14])
+def test_radtan_projection_matches_opencv(n, gen):
+    pts = _lens_points(gen)
+    D = torch.tensor(RADTAN[:n], dtype=torch.float64)
+    uv, z, valid = project_points(pts[None], Camera(_K(), D, "plumb_bob"))
+    expected, _ = cv2.projectPoints(pts.numpy(), np.zeros(3), np.zeros(3), _K().numpy(), D.numpy())
+    assert valid.all()
+    assert np.abs(uv[0].numpy() - expected[:, 0]).max() < 1e-6
+
+
+def test_fisheye_projection_matches_opencv(gen):
+    pts = _lens_points(gen, spread=1.5)  # up to 56 deg off axis
+    D = torch.tensor(FISHEYE, dtype=torch.float64)
+    K = torch.tensor([[600.0, 0.0, 639.5], [0.0, 600.0, 479.5], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    uv, _, valid = project_points(pts[None], Camera(K, D, "equidistant"))
+    expected, _ = cv2.fisheye.projectPoints(pts.numpy()[:, None], np.zeros(3), np.zeros(3), K.numpy(), D.numpy())
+    assert valid.all()
+    assert np.abs(uv[0].numpy() - expected[:, 0]).max() < 1e-6
+
+
+def test_lens_fold_is_found_and_points_beyond_it_are_invalid():
+    camera = Camera(_K(), torch.tensor([-0.4, 0.0, 0.0, 0.0], dtype=torch.float64))
+    # r (1 + k1 r^2) stops rising where 1 + 3 k1 r^2 = 0
+    assert float(camera.max_radius) == pytest.approx(1 / math.sqrt(1.2), abs=5e-3)
+    pts = torch.tensor([[[0.5, 0.0, 1.0], [1.5, 0.0, 1.0], [0.0, 0.0, -1.0]]], dtype=torch.float64)
+    uv, _, valid = project_points(pts, camera)
+    assert valid.tolist() == [[True, False, False]] and torch.isnan(uv[0, 1:]).all()
+    assert math.isinf(float(Camera(_K(), torch.tensor([0.0, 0.0, 0.0, 0.0])).max_radius))
+    assert not Camera(_K(), torch.zeros(5, dtype=torch.float64)).is_distorted  # all-zero coefficients: pinhole
+
+
+def test_lidar_to_pixels_with_a_lens_equals_transform_then_project_and_has_gradients(gen):
+    pts = _lens_points(gen, n=30)[None].clone()
+    T = vec_to_transform(torch.tensor([[0.01, -0.02, 0.03]], dtype=torch.float64), torch.full((1, 3), 0.05).double())
+    camera = Camera(_K(), torch.tensor(RADTAN[:8], dtype=torch.float64))
+    uv, z, valid = lidar_to_pixels(pts, camera, T)
+    uv_ref, z_ref, _ = project_points(transform_points(T, pts), camera)
+    assert valid.all() and torch.allclose(uv, uv_ref) and torch.allclose(z, z_ref)
+    pinhole = lidar_to_pixels(pts, Camera(_K()), T)[0]
+    assert torch.equal(pinhole, lidar_to_pixels(pts, _K()[None], T)[0])  # no distortion: today's fast path
+    for lens in (camera, Camera(_K(), torch.tensor(FISHEYE, dtype=torch.float64), "fisheye")):
+        small = pts[:, :5].clone().requires_grad_(True)
+        torch.autograd.gradcheck(lambda p, lens=lens: lidar_to_pixels(p, lens, T)[0], (small,))
+
+
+def test_camera_checks_its_arguments():
+    with pytest.raises(ValueError, match="model must be one of"):
+        Camera(_K(), torch.zeros(4), "omnidirectional")
+    with pytest.raises(ValueError, match="fisheye camera must hold 4 coefficients"):
+        Camera(_K(), torch.ones(5), "fisheye")
+    with pytest.raises(ValueError, match="radtan camera must hold 4 or 5 or 8 or 12 or 14"):
+        Camera(_K(), torch.ones(6))
+    camera = Camera(_K(), torch.tensor(RADTAN[:5]), image_size=(1200, 1920))
+    half = camera.resized((600, 960))
+    assert half.image_size == (600, 960) and float(half.K[0, 0]) == 700.0
+    assert torch.equal(half.distortion, camera.distortion)

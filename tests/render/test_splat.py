@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from kcalib.geometry import vec_to_transform
+from kcalib.geometry import Camera, vec_to_transform
 from kcalib.render import SoftSplatRasterizer, depth_map, soft_depth_map
 from tests.conftest import kitti_T, scan_points
 
@@ -37,6 +37,22 @@ def test_soft_depth_gradcheck_points(stencil):
         )
 
     assert torch.autograd.gradcheck(fn, (pts,), atol=1e-6)
+
+
+def test_soft_depth_gradcheck_pose_through_a_lens():
+    pts = tiny_cloud()
+    lenses = [Camera(K_TINY, torch.tensor([-0.2, 0.05, 0.01, -0.01, 0.02], dtype=torch.float64)),
+              Camera(K_TINY, torch.tensor([0.05, -0.02, 0.01, 0.0], dtype=torch.float64), "fisheye")]  # fmt: skip
+    params = torch.tensor([0.02, -0.03, 0.01, 0.05, -0.02, 0.1], dtype=torch.float64, requires_grad=True)
+    for lens in lenses:
+
+        def fn(x, lens=lens):
+            return soft_depth_map(pts, lens, vec_to_transform(x[:3], x[3:])[None], (6, 8), sigma=0.3, tau=0.3)
+
+        assert torch.autograd.gradcheck(fn, (params,), atol=1e-6)
+        # the lens moves the splats: not the pinhole picture
+        assert not torch.allclose(fn(params)[0], soft_depth_map(pts, K_TINY[None], torch.eye(4)[None].double(),
+                                                               (6, 8), sigma=0.3, tau=0.3)[0])  # fmt: skip
 
 
 def test_soft_depth_gradcheck_pose():

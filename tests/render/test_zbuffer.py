@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from kcalib.geometry import project_points, transform_points, vec_to_transform
+from kcalib.geometry import Camera, project_points, transform_points, vec_to_transform
 from kcalib.render import densify_depth, depth_map
 from tests.conftest import kitti_K, kitti_T, scan_points
 
@@ -36,6 +36,29 @@ def test_depth_map_matches_brute_force(batch, gen):
         ref = brute_force_depth(pts[b], K[b], T[b], (H, W))
         assert (ref > 0).sum() > 100
         np.testing.assert_allclose(out[b, 0].numpy(), ref, rtol=1e-5)
+
+
+def test_depth_map_through_a_lens_matches_opencv_projection(gen):
+    import cv2
+
+    pts = scan_points(3000, 1, gen)[0].double()
+    T = kitti_T().double().reshape(4, 4)
+    D = np.array([-0.3, 0.1, 0.002, -0.001, -0.02])
+    camera = Camera(K_SMALL.double(), torch.from_numpy(D), image_size=(H, W))
+    out = depth_map(pts, camera, T, (H, W))[0].numpy()
+    cam = transform_points(T[None], pts[None])[0].numpy()
+    # OpenCV folds points beyond the lens' fold (here 56 deg off axis) back into the image; kcalib drops them.
+    radius = np.hypot(cam[:, 0], cam[:, 1]) / np.maximum(cam[:, 2], 1e-9)
+    front = (cam[:, 2] > 1e-3) & (radius < float(camera.max_radius))
+    uv, _ = cv2.projectPoints(cam[front], np.zeros(3), np.zeros(3), K_SMALL.double().numpy(), D)
+    ref = np.zeros((H, W))
+    for (u, v), depth in zip(uv[:, 0], cam[front, 2], strict=True):
+        col, row = int(np.floor(u + 0.5)), int(np.floor(v + 0.5))
+        if 0 <= col < W and 0 <= row < H and (ref[row, col] == 0 or depth < ref[row, col]):
+            ref[row, col] = depth
+    assert (ref > 0).sum() > 100
+    assert (out != ref).sum() <= 2  # points within 1e-9 px of a pixel border may round apart
+    assert not np.array_equal(out, depth_map(pts, K_SMALL.double(), T, (H, W))[0].numpy())
 
 
 def test_depth_map_unbatched_and_float64(gen):
