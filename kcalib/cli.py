@@ -128,9 +128,9 @@ def _pictures(frame, T_init, T_pred, T_gt, stem: Path, force: bool, title: str |
     poses = {"start (T_init)": T_init, "result": T_pred} | ({"ground truth": T_gt} if T_gt is not None else {})
     if T_gt is not None:
         title = pose_error_title(T_init, T_gt, "start") + "; " + pose_error_title(T_pred, T_gt)
-    depths = {name: depth_map(frame.points, frame.K, T, frame.image_size) for name, T in poses.items()}
+    depths = {name: depth_map(frame.points, frame.camera, T, frame.image_size) for name, T in poses.items()}
     overlay = plot_overlays(frame.image, depths, f"{stem}_overlay.png", overwrite=force, title=title)
-    edges = plot_edge_check(frame.image, frame.points, frame.K, poses, f"{stem}_edges.png", overwrite=force,
+    edges = plot_edge_check(frame.image, frame.points, frame.camera, poses, f"{stem}_edges.png", overwrite=force,
                             title=title)  # fmt: skip
     return [overlay, edges]
 
@@ -151,7 +151,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     T_rand = random_miscalibration(1, 10.0, 0.25, generator=torch.Generator().manual_seed(args.seed))[0]
     T_init = T_rand @ frame.T_cam_lidar
     start = time.perf_counter()
-    T_pred = model.calibrate(frame.image, frame.points, frame.K, T_init)
+    T_pred = model.calibrate(frame.image, frame.points, frame.camera, T_init)
     seconds = time.perf_counter() - start
     before, after = (
         pose_errors(T_init[None], frame.T_cam_lidar[None]),
@@ -202,7 +202,7 @@ def _calibrate_frames(args: argparse.Namespace):
     """Return the frames of ``kcalib calibrate``, the start, the output's frame names and the bag report."""
     import torch
 
-    from kcalib.data import Frame, read_calibration_file, read_extrinsic, read_intrinsics_and_extrinsic
+    from kcalib.data import Frame, read_calibration_file, read_camera_and_extrinsic, read_extrinsic
     from kcalib.data.folder import IMAGE_SUFFIXES, SCAN_SUFFIXES, read_scan
     from kcalib.data.kitti import read_image
 
@@ -228,16 +228,16 @@ def _calibrate_frames(args: argparse.Namespace):
     else:
         pairs = [(image_path, points_path)]
     calibs = [_calibration_for(Path(args.calib), image.stem) for image, _ in pairs]
-    cameras = [read_intrinsics_and_extrinsic(c) for c in calibs]
+    cameras = [read_camera_and_extrinsic(c) for c in calibs]
     T_file = cameras[0][1]
     for c, (_, T) in zip(calibs, cameras, strict=True):
         if not torch.allclose(T, T_file, atol=1e-4):
             raise ValueError(f"{c} and {calibs[0]} hold different extrinsics: these frames are not one rig "
                              "(calibrate them apart, or give --init)")  # fmt: skip
-    names = {"parent": read_calibration_file(calibs[0]).camera_frame, "child": "lidar", "K": cameras[0][0]}
+    names = {"parent": read_calibration_file(calibs[0]).camera_frame, "child": "lidar", "K": cameras[0][0].K}
     T_init = read_extrinsic(args.init) if args.init else T_file
-    frames = [Frame(read_image(i), read_scan(p), K, T_init, name=i.stem)
-              for (i, p), (K, _) in zip(pairs, cameras, strict=True)]  # fmt: skip
+    frames = [Frame(read_image(i), read_scan(p), camera.K, T_init, i.stem, camera.distortion, camera.model)
+              for (i, p), (camera, _) in zip(pairs, cameras, strict=True)]  # fmt: skip
     return frames, T_init, names, None
 
 
@@ -255,9 +255,10 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if args.per_frame:
         for frame in frames:
-            T_pred = model.calibrate(frame.image, frame.points, frame.K, T_init)
-            written = [write_calibration(out / f"{_file_stem(frame.name)}_T_cam_lidar{ext}", T_pred, overwrite=args.force,
-                                         **names) for ext in (".json", ".yaml", ".txt")]  # fmt: skip
+            T_pred = model.calibrate(frame.image, frame.points, frame.camera, T_init)
+            stem = _file_stem(frame.name)
+            written = [write_calibration(out / f"{stem}_T_cam_lidar{ext}", T_pred, overwrite=args.force, **names)
+                       for ext in (".json", ".yaml", ".txt")]  # fmt: skip
             written += _pictures(frame, T_init, T_pred, None, out / _file_stem(frame.name), args.force,
                                  "network estimate")  # fmt: skip
             print(f"{frame.name}: wrote " + ", ".join(str(p) for p in written))
@@ -355,7 +356,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
                plot_landscape(check, out / "check.png", overwrite=args.force)]  # fmt: skip
     verdict = check.summary().splitlines()[0]
     for frame in frames:
-        written.append(plot_edge_check(frame.image, frame.points, frame.K, {"checked extrinsic": T},
+        written.append(plot_edge_check(frame.image, frame.points, frame.camera, {"checked extrinsic": T},
                                        out / f"{_file_stem(frame.name)}_edges.png", overwrite=args.force,
                                        title=verdict))  # fmt: skip
     print("wrote " + ", ".join(str(p) for p in written))
@@ -432,7 +433,7 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
         if model is not None:
 
             def initializer(frame, T):
-                return model.calibrate(frame.image, frame.points, frame.K, T)
+                return model.calibrate(frame.image, frame.points, frame.camera, T)
 
         report = evaluate_refinement(group, args.samples, args.max_rot_deg, args.max_trans_m, args.seed,
                                      single_frame=not args.no_single, initializer=initializer,

@@ -4,6 +4,7 @@ from kcalib.data.bag import BagError, BagFrames, BagReport, open_bag, write_bag
 from kcalib.data.calibration_io import (
     Calibration,
     read_calibration_file,
+    read_camera_and_extrinsic,
     read_extrinsic,
     read_intrinsics_and_extrinsic,
 )
@@ -47,6 +48,7 @@ __all__ = [
     "pad_frame",
     "read_calib_file",
     "read_calibration_file",
+    "read_camera_and_extrinsic",
     "read_extrinsic",
     "read_image",
     "read_intrinsics_and_extrinsic",

@@ -21,6 +21,7 @@ import torch
 
 from kcalib.data.folder import INTENSITY_FIELDS
 from kcalib.data.frame import Frame
+from kcalib.geometry.camera import Camera
 
 logger = logging.getLogger("kcalib")
 
@@ -219,7 +220,8 @@ class BagFrames(Sequence[Frame]):
         image_topic: ``sensor_msgs/Image`` or ``CompressedImage`` topic.
         points_topic: ``sensor_msgs/PointCloud2`` topic.
         T_cam_lidar: ``(4, 4)`` extrinsic every frame carries (the initial guess, or the calibration to check).
-        K: ``(3, 3)`` camera matrix; ``None`` takes it from ``camera_info_topic``.
+        K: ``(3, 3)`` camera matrix or a :class:`~kcalib.geometry.Camera` (with distortion); ``None`` takes the
+            camera (``K``, ``D``, distortion model) from ``camera_info_topic``.
         camera_info_topic: ``sensor_msgs/CameraInfo`` topic; ``None`` with no ``K`` looks for the one beside
             ``image_topic`` (``/cam/image_raw`` -> ``/cam/camera_info``).
         tolerance_s: largest image/scan stamp difference of a pair (default 20 ms).
@@ -228,7 +230,7 @@ class BagFrames(Sequence[Frame]):
 
     Raises:
         BagError: one line naming the topic and the problem (missing, wrong type, no pair within the tolerance,
-            unknown point layout or image encoding, distortion kcalib cannot model yet).
+            unknown point layout or image encoding, a distortion model kcalib does not know).
 
     Example:
         >>> frames = BagFrames("run.bag", "/camera/image_raw", "/lidar/points", T_cam_lidar=T)  # doctest: +SKIP
@@ -241,7 +243,7 @@ class BagFrames(Sequence[Frame]):
         image_topic: str,
         points_topic: str,
         T_cam_lidar: torch.Tensor,
-        K: torch.Tensor | None = None,
+        K: torch.Tensor | Camera | None = None,
         camera_info_topic: str | None = None,
         tolerance_s: float = 0.02,
         max_frames: int | None = None,
@@ -282,7 +284,8 @@ class BagFrames(Sequence[Frame]):
                     self.report.camera_frame = self.report.camera_frame or message.header.frame_id
                 else:
                     self.report.lidar_frame = self.report.lidar_frame or message.header.frame_id
-            self.K = self._intrinsics(K, camera_info, camera_info_topic)
+            self.camera = self._camera(K, camera_info, camera_info_topic)
+            self.K = self.camera.K
             self.report.images, self.report.scans = len(stamps[image_topic]), len(stamps[points_topic])
             for topic, kind in ((image_topic, "image"), (points_topic, "points")):
                 if not stamps[topic]:
@@ -319,23 +322,24 @@ class BagFrames(Sequence[Frame]):
         found = [t for t, m in topics.items() if m == CAMERA_INFO_TYPE and t.rsplit("/", 1)[0] == namespace]
         return found[0] if len(found) == 1 else None
 
-    def _intrinsics(self, K: torch.Tensor | None, camera_info: object, topic: str | None) -> torch.Tensor:
+    def _camera(self, K: torch.Tensor | Camera | None, camera_info: object, topic: str | None) -> Camera:
         if K is not None:
             self.report.intrinsics_from = "the given K"
-            return torch.as_tensor(K, dtype=torch.float32)
+            return K if isinstance(K, Camera) else Camera(torch.as_tensor(K, dtype=torch.float32))
         if topic is None:
             raise BagError(f"{self.path}: no K given and no CameraInfo topic beside the image topic; give a "
                            "camera_info_topic (--camera-info-topic) or a calibration with K (--calib)")  # fmt: skip
         if camera_info is None:
             raise BagError(f"{self.path}: camera info topic {topic} has no messages")
-        distortion = np.asarray(_field(camera_info, "d", "D"), dtype=np.float64)
-        if np.any(distortion != 0):
-            model = _field(camera_info, "distortion_model")
-            raise BagError(f"{self.path}: camera info topic {topic} gives {model} distortion "
-                           f"{distortion.round(5).tolist()}, which kcalib does not model yet; record the rectified "
-                           "image (image_rect) with its camera info, or give K of undistorted images")  # fmt: skip
-        self.report.intrinsics_from = topic
-        return torch.from_numpy(np.asarray(_field(camera_info, "k", "K"), dtype=np.float32).reshape(3, 3))
+        distortion = torch.from_numpy(np.asarray(_field(camera_info, "d", "D"), dtype=np.float32))
+        K = torch.from_numpy(np.asarray(_field(camera_info, "k", "K"), dtype=np.float32).reshape(3, 3))
+        model = _field(camera_info, "distortion_model") or "plumb_bob"
+        try:
+            camera = Camera(K, distortion if distortion.numel() else None, model)
+        except ValueError as err:
+            raise BagError(f"{self.path}: camera info topic {topic}: {err}") from None
+        self.report.intrinsics_from = topic + (f" ({camera.model} distortion)" if camera.is_distorted else "")
+        return camera
 
     @staticmethod
     def _messages(reader, connections, progress: bool, what: str):
@@ -376,7 +380,8 @@ class BagFrames(Sequence[Frame]):
             self._counted.add(index % len(self))
             self.report.dropped_points += dropped
         name = f"{pair.stamp_ns // 1_000_000_000}.{pair.stamp_ns % 1_000_000_000:09d}"
-        return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), name=name)
+        return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), name, self.camera.distortion,
+                     self.camera.model)  # fmt: skip
 
 
 def open_bag(
@@ -416,10 +421,10 @@ def open_bag(
         raise BagError(f"{path}: no extrinsic to start from; give init (--init) or a calibration with T (--calib)")
     K = None
     if camera_info_topic is None and calibration is not None and calibration.K is not None:
-        if calibration.distortion is not None and bool((calibration.distortion != 0).any()):
-            raise BagError(f"{calibration.path}: distortion {calibration.distortion.tolist()} is not zero, and kcalib "
-                           "does not model lens distortion yet; record the rectified image with its K")  # fmt: skip
-        K = calibration.K
+        try:
+            K = Camera(calibration.K, calibration.distortion, calibration.distortion_model or "radtan")
+        except ValueError as err:
+            raise BagError(f"{calibration.path}: {err}") from None
     return BagFrames(path, image_topic, points_topic, T, K=K, camera_info_topic=camera_info_topic,
                      tolerance_s=tolerance_s, max_frames=max_frames, progress=progress)  # fmt: skip
 

@@ -15,8 +15,10 @@ Formats, told apart by content:
   ``T_cam_lidar``), each 4x4, 3x4 or as written by :func:`kcalib.data.write_calibration`.
 - **ROS camera_info YAML** (``camera_matrix``, ``distortion_coefficients``, ``distortion_model``): intrinsics only.
 
-kcalib has no lens-distortion model yet, so intrinsics with non-zero distortion coefficients are refused where
-they would be used (:func:`read_intrinsics_and_extrinsic`), never silently ignored.
+Distortion coefficients (OpenCV order) and the model (``model`` / ``distortion_model``: ``plumb_bob``, ``radtan``,
+``rational_polynomial``, ``equidistant``, ``fisheye``, ...) become a :class:`kcalib.geometry.Camera` with
+:func:`read_camera_and_extrinsic`; :func:`read_intrinsics_and_extrinsic`, which gives ``K`` alone, refuses
+non-zero coefficients rather than ignore them.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import yaml
 
 from kcalib._checks import check_transform
 from kcalib.data.kitti import read_calib_file, read_object_calib, read_raw_calib
+from kcalib.geometry.camera import Camera
 
 WRITTEN_BY_KCALIB = "written by kcalib"
 
@@ -194,19 +197,36 @@ def read_extrinsic(path: str | Path) -> torch.Tensor:
     return calib.T_cam_lidar
 
 
+def read_camera_and_extrinsic(path: str | Path) -> tuple[Camera, torch.Tensor]:
+    """Read the camera (``K``, distortion, model) and ``T_cam_lidar (4, 4)`` (LiDAR -> camera) from one file.
+
+    Raises:
+        ValueError: naming the file, when ``K`` or the extrinsic is missing, or the coefficients do not fit the model
+            (4, 5, 8, 12 or 14 for OpenCV's pinhole model, 4 for fisheye).
+    """
+    calib = read_calibration_file(path)
+    if calib.K is None or calib.T_cam_lidar is None:
+        missing = " and ".join(n for n, v in (("K", calib.K), ("T_cam_lidar", calib.T_cam_lidar)) if v is None)
+        raise ValueError(f"{calib.path}: missing {missing}")
+    try:
+        camera = Camera(calib.K, calib.distortion, calib.distortion_model or "radtan")
+    except ValueError as err:
+        raise ValueError(f"{calib.path}: {err}") from None
+    return camera, calib.T_cam_lidar
+
+
 def read_intrinsics_and_extrinsic(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
     """Read ``K (3, 3)`` and ``T_cam_lidar (4, 4)`` (LiDAR -> camera) from one file, for projecting points.
 
     Raises:
         ValueError: naming the file, when either is missing, or when the file gives non-zero distortion
-            coefficients (kcalib has no distortion model yet: undistort the images and give the new ``K``).
+            coefficients, which ``K`` alone cannot carry (use :func:`read_camera_and_extrinsic`).
     """
     calib = read_calibration_file(path)
     if calib.K is None or calib.T_cam_lidar is None:
         missing = " and ".join(n for n, v in (("K", calib.K), ("T_cam_lidar", calib.T_cam_lidar)) if v is None)
         raise ValueError(f"{calib.path}: missing {missing}")
     if calib.distortion is not None and bool((calib.distortion != 0).any()):
-        raise ValueError(f"{calib.path}: distortion coefficients {calib.distortion.tolist()} are not zero, and kcalib "
-                         "does not model lens distortion yet; undistort the images (cv2.undistort) and give the "
-                         "new K with zero D")  # fmt: skip
+        raise ValueError(f"{calib.path}: distortion coefficients {calib.distortion.tolist()} are not zero and K alone "
+                         "cannot carry them; read it with read_camera_and_extrinsic")  # fmt: skip
     return calib.K, calib.T_cam_lidar

@@ -156,7 +156,7 @@ class CalibrationDataset(Dataset):
             frame = (resize_frame if self.fit == "resize" else pad_frame)(frame, self.image_size)
         T_rand = T_rand.to(frame.T_cam_lidar.dtype)
         T_init = T_rand @ frame.T_cam_lidar
-        depth = depth_map(frame.points, frame.K, T_init, frame.image_size)
+        depth = depth_map(frame.points, frame.camera, T_init, frame.image_size)
         dense = depth
         if self.densify_kernel > 1:
             dense = densify_depth(depth[None], self.densify_kernel, self.densify_mode)[0]

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kcalib.data.calibration_io import read_intrinsics_and_extrinsic
+from kcalib.data.calibration_io import read_camera_and_extrinsic
 from kcalib.data.frame import Frame
 from kcalib.data.kitti import KittiObjectFrames, check_principal_point, read_image, read_velodyne_bin
 
@@ -230,7 +230,8 @@ class FolderFrames(Sequence[Frame]):
             if not found:
                 raise FileNotFoundError(f"{self.root}: no calib.yaml / calib.yml / calib.json; pass calib=")
             calib = found[0]
-        self.K, self.T_cam_lidar = read_intrinsics_and_extrinsic(calib)
+        self.camera, self.T_cam_lidar = read_camera_and_extrinsic(calib)
+        self.K = self.camera.K
         image_dir = self.root / "images" if (self.root / "images").is_dir() else self.root
         points_dir = self.root / "points" if (self.root / "points").is_dir() else self.root
         self.images = _index_by_stem(image_dir, IMAGE_SUFFIXES)
@@ -250,7 +251,8 @@ class FolderFrames(Sequence[Frame]):
         image = read_image(self.images[stem])
         check_principal_point(self.K, image, str(self.images[stem]))
         points = read_scan(self.scans[stem])
-        return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), name=stem)
+        return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), stem, self.camera.distortion,
+                     self.camera.model)  # fmt: skip
 
 
 def open_frames(root: str | Path, ids: Sequence[str] | None = None) -> Sequence[Frame]:

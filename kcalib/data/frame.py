@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from kcalib._checks import check_finite, check_intrinsics, check_points, check_transform
+from kcalib.geometry.camera import Camera
 from kcalib.inputs import as_image, normalize_intensity
 
 
@@ -24,6 +25,9 @@ class Frame:
         K: camera matrix ``(3, 3)``.
         T_cam_lidar: extrinsic ``(4, 4)`` mapping LiDAR points into the camera frame.
         name: where the frame came from (file stem or simulator seed), for messages and reports.
+        distortion: lens distortion coefficients (OpenCV order) or ``None`` for an undistorted (pinhole) image.
+        camera_model: ``"radtan"`` (OpenCV, 4-14 coefficients) or ``"fisheye"`` (Kannala-Brandt, 4), see
+            :class:`kcalib.geometry.Camera`.
         intensity_unit: the unit the intensity came in (``"0-1"``, ``"0-255"``, ``"0-65535"``, ``"constant"``,
             ``"none"``).
     """
@@ -33,6 +37,8 @@ class Frame:
     K: torch.Tensor
     T_cam_lidar: torch.Tensor
     name: str = ""
+    distortion: torch.Tensor | None = None
+    camera_model: str = "radtan"
     intensity_unit: str = field(default="", init=False)
 
     def __post_init__(self) -> None:
@@ -47,6 +53,12 @@ class Frame:
         self.points, self.intensity_unit = normalize_intensity(self.points, f"points{where}")
         check_intrinsics(self.K, f"K{where}")
         check_transform(self.T_cam_lidar, f"T_cam_lidar{where}")
+        self.camera_model = self.camera.model  # checks the model and the coefficients, and names the model once
+
+    @property
+    def camera(self) -> Camera:
+        """The :class:`~kcalib.geometry.Camera` (``K``, distortion, model, image size) to project with."""
+        return Camera(self.K, self.distortion, self.camera_model, self.image_size)
 
     @property
     def image_size(self) -> tuple[int, int]:

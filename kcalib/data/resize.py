@@ -10,7 +10,7 @@ from kcalib.geometry.camera import scale_intrinsics
 
 
 def resize_frame(frame: Frame, image_size: tuple[int, int]) -> Frame:
-    """Resize the image to ``(H, W)`` (bilinear, antialiased) and scale ``K`` with it.
+    """Resize the image to ``(H, W)`` (bilinear, antialiased) and scale ``K`` with it (the distortion is kept).
 
     ``K`` follows :func:`kcalib.geometry.scale_intrinsics`. The aspect ratio may change, as in the paper's RELLIS-3D
     preprocessing (1920x1200 -> 1242x375).
@@ -27,7 +27,8 @@ def resize_frame(frame: Frame, image_size: tuple[int, int]) -> Frame:
     size = check_image_size(image_size)
     image = F.interpolate(frame.image[None], size=size, mode="bilinear", antialias=True, align_corners=False)
     K = scale_intrinsics(frame.K, frame.image_size, size)
-    return Frame(image[0].clamp(0, 1), frame.points, K, frame.T_cam_lidar, frame.name)
+    return Frame(image[0].clamp(0, 1), frame.points, K, frame.T_cam_lidar, frame.name, frame.distortion,
+                 frame.camera_model)  # fmt: skip
 
 
 def pad_frame(frame: Frame, image_size: tuple[int, int]) -> Frame:
@@ -43,4 +44,4 @@ def pad_frame(frame: Frame, image_size: tuple[int, int]) -> Frame:
     if h0 > height or w0 > width:
         raise ValueError(f"image_size {image_size} is smaller than the image {h0}x{w0} of {frame.name!r}; resize it")
     image = F.pad(frame.image, (0, width - w0, 0, height - h0))
-    return Frame(image, frame.points, frame.K, frame.T_cam_lidar, frame.name)
+    return Frame(image, frame.points, frame.K, frame.T_cam_lidar, frame.name, frame.distortion, frame.camera_model)

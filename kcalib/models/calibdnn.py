@@ -10,7 +10,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from kcalib._checks import check_float_tensor, check_intrinsics, check_transform
-from kcalib.geometry import scale_intrinsics, vec_to_transform
+from kcalib.geometry import Camera, scale_intrinsics, vec_to_transform
 from kcalib.inputs import as_image
 from kcalib.models.correlation import edge_alignment, local_correlation
 from kcalib.models.resnet import BasicBlock, ResNet18Trunk, read_torchvision_weights, resnet18_stage, stage_channels
@@ -218,7 +218,7 @@ class CalibDNN(nn.Module):
         self,
         image: torch.Tensor,
         pts: torch.Tensor,
-        K: torch.Tensor,
+        K: torch.Tensor | Camera,
         T_init: torch.Tensor,
         lengths: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -227,7 +227,7 @@ class CalibDNN(nn.Module):
         Args:
             image: ``(B, 3, H, W)`` in ``[0, 1]``.
             pts: LiDAR points ``(B, N, 3|4)``.
-            K: camera matrices ``(B, 3, 3)`` of the given image size.
+            K: camera matrices ``(B, 3, 3)`` of the given image size, or a :class:`~kcalib.geometry.Camera`.
             T_init: extrinsics to render with, ``(B, 4, 4)`` (LiDAR -> camera).
             lengths: valid points per padded cloud ``(B,)``, or ``None``.
 
@@ -236,7 +236,8 @@ class CalibDNN(nn.Module):
         """
         size = self.config.image_size
         if tuple(image.shape[2:]) != size:
-            K = scale_intrinsics(K, tuple(image.shape[2:]), size)
+            given = tuple(image.shape[2:])
+            K = K.resized(size, given) if isinstance(K, Camera) else scale_intrinsics(K, given, size)
             image = F.interpolate(image, size=size, mode="bilinear", antialias=True, align_corners=False).clamp(0, 1)
         sparse = depth_map(pts, K, T_init, size, lengths=lengths)
         if self.config.densify_kernel > 1:
@@ -247,7 +248,7 @@ class CalibDNN(nn.Module):
         self,
         image: torch.Tensor,
         pts: torch.Tensor,
-        K: torch.Tensor,
+        K: torch.Tensor | Camera,
         T_init: torch.Tensor,
         lengths: torch.Tensor | None = None,
         grad: bool = False,
@@ -261,7 +262,8 @@ class CalibDNN(nn.Module):
             image: RGB ``(B, 3, H, W)`` or ``(3, H, W)`` in ``[0, 1]``, any size (resized to ``config.image_size``);
                 numpy and ``uint8`` ``(H, W, 3)`` images are converted (:func:`kcalib.inputs.as_image`).
             pts: LiDAR points ``(B, N, 3|4)`` or ``(N, 3|4)`` (torch or numpy).
-            K: camera matrices ``(B, 3, 3)`` or ``(3, 3)`` of the given image.
+            K: camera matrices ``(B, 3, 3)`` or ``(3, 3)`` of the given image, or a :class:`~kcalib.geometry.Camera`
+                with lens distortion (the depth map is then drawn through the lens, aligned with the image).
             T_init: initial extrinsics ``T_cam_lidar`` (LiDAR -> camera), ``(B, 4, 4)`` or ``(4, 4)``.
             lengths: valid points per padded cloud ``(B,)``.
             grad: keep the autograd graph.
@@ -278,6 +280,8 @@ class CalibDNN(nn.Module):
             torch.Size([4, 4])
         """
         image = as_image(image)
+        lens = K if isinstance(K, Camera) else None
+        K = lens.K if lens is not None else K
         pts, K, T_init = (x if isinstance(x, torch.Tensor) else torch.as_tensor(x) for x in (pts, K, T_init))
         unbatched = image.dim() == 3
         if unbatched:
@@ -290,6 +294,9 @@ class CalibDNN(nn.Module):
         check_transform(T_init, "T_init")
         param = next(self.parameters())
         image, pts, K, T_init = (x.to(device=param.device, dtype=param.dtype) for x in (image, pts, K, T_init))
+        if lens is not None:
+            D = None if lens.distortion is None else lens.distortion.to(device=param.device, dtype=param.dtype)
+            K = Camera(K, D, lens.model, lens.image_size)
         was_training = self.training
         self.eval()
         try:

@@ -6,6 +6,8 @@ from typing import Protocol, runtime_checkable
 
 import torch
 
+from kcalib.geometry import Camera
+
 
 @runtime_checkable
 class Calibrator(Protocol):
@@ -15,8 +17,9 @@ class Calibrator(Protocol):
     :func:`kcalib.eval.evaluate`, :func:`kcalib.refine.calibrate_rig` and the CLI take any of them.
 
     Shapes: image ``(B, 3, H, W)`` or ``(3, H, W)`` in ``[0, 1]``, points ``(B, N, 3|4)`` or ``(N, 3|4)`` in the
-    LiDAR frame, ``K`` ``(B, 3, 3)``, ``T_init`` ``(B, 4, 4)`` (LiDAR -> camera), ``lengths`` ``(B,)`` valid points
-    per padded cloud; returns ``T_cam_lidar`` ``(B, 4, 4)`` (unbatched in, unbatched out).
+    LiDAR frame, ``K`` ``(B, 3, 3)`` or a :class:`~kcalib.geometry.Camera` (with distortion), ``T_init``
+    ``(B, 4, 4)`` (LiDAR -> camera), ``lengths`` ``(B,)`` valid points per padded cloud; returns ``T_cam_lidar``
+    ``(B, 4, 4)`` (unbatched in, unbatched out).
 
     Example:
         >>> from kcalib import CalibDNN
@@ -28,7 +31,7 @@ class Calibrator(Protocol):
         self,
         image: torch.Tensor,
         pts: torch.Tensor,
-        K: torch.Tensor,
+        K: torch.Tensor | Camera,
         T_init: torch.Tensor,
         lengths: torch.Tensor | None = None,
     ) -> torch.Tensor:

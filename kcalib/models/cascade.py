@@ -8,6 +8,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from kcalib.geometry import Camera
 from kcalib.models.calibdnn import CalibDNN
 
 CASCADE_FORMAT = "kcalib.Cascade"
@@ -43,7 +44,7 @@ class Cascade(nn.Module):
         self,
         image: torch.Tensor,
         pts: torch.Tensor,
-        K: torch.Tensor,
+        K: torch.Tensor | Camera,
         T_init: torch.Tensor,
         lengths: torch.Tensor | None = None,
         grad: bool = False,

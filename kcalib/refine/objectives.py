@@ -123,11 +123,11 @@ def score(obj: FrameObjective, T_cam_lidar: torch.Tensor, objective: str, scale:
     T = T_cam_lidar.to(frame.points.dtype)
     edge_map = torch.exp(-obj.edge_distance / scale)
     if objective == "edges":
-        uv, _, valid = lidar_to_pixels(obj.edge_points[None], frame.K[None], T[None])
+        uv, _, valid = lidar_to_pixels(obj.edge_points[None], frame.camera, T[None])
         uv = torch.where(valid[0, :, None], uv[0], torch.full_like(uv[0], -1e4))
         return _sample(edge_map, uv).mean()
     if objective == "soft_edges":
-        depth, alpha = soft_depth_map(frame.points, frame.K, T, frame.image_size, sigma=0.5, tau=0.5)
+        depth, alpha = soft_depth_map(frame.points, frame.camera, T, frame.image_size, sigma=0.5, tau=0.5)
         inverse = torch.where(alpha > 1e-3, alpha / (depth + 1e-3), torch.zeros_like(depth))  # inverse depth
         smooth = gaussian_blur2d(inverse[None], (7, 7), (1.5, 1.5))
         magnitude = spatial_gradient(smooth).square().sum(2).add(1e-12).sqrt()[0, 0]
@@ -137,7 +137,7 @@ def score(obj: FrameObjective, T_cam_lidar: torch.Tensor, objective: str, scale:
             where = f" of frame {frame.name!r}" if frame.name else ""
             raise ValueError(f'objective "nmi" needs LiDAR intensity, but the points{where} have '
                              f'{frame.points.shape[1]} columns; pass (N, 4) points or use "edges"')  # fmt: skip
-        uv, _, valid = lidar_to_pixels(frame.points[None], frame.K[None], T[None])
+        uv, _, valid = lidar_to_pixels(frame.points[None], frame.camera, T[None])
         h, w = frame.image_size
         inside = valid[0] & (uv[0, :, 0] > 0) & (uv[0, :, 0] < w - 1) & (uv[0, :, 1] > 0) & (uv[0, :, 1] < h - 1)
         if int(inside.sum()) < _MIN_NMI_POINTS:  # too few points in the image for a histogram: no information

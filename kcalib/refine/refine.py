@@ -265,7 +265,7 @@ def calibrate_and_refine(
         refine_kwargs: passed to :func:`refine` (``objective``, ``restarts``, ...).
     """
     objs = _prepared(frames)
-    estimates = [model.calibrate(o.frame.image, o.frame.points, o.frame.K, T_init) for o in objs]  # type: ignore[attr-defined]
+    estimates = [model.calibrate(o.frame.image, o.frame.points, o.frame.camera, T_init) for o in objs]  # type: ignore[attr-defined]
     objective = str(refine_kwargs.get("objective", "nmi"))
     start = max(estimates, key=lambda T: score_frames(objs, T, objective))
     return refine(objs, start, **refine_kwargs)  # type: ignore[arg-type]

@@ -134,6 +134,8 @@ class RigObjective:
             self.points.append(pts[:, :3].contiguous())
             self.rbins.append(reflectance_bins(pts[:, 3], bins, name))
         self.visible = [torch.ones(len(p), dtype=torch.bool) for p in self.points]
+        # Frames with lens distortion project through kcalib.geometry.Camera; pinhole ones take the folded fast path.
+        self._lenses = [f.camera if f.camera.is_distorted else None for f in self.frames]
         self._to_grid = []
         for frame in self.frames:
             h, w = frame.image_size
@@ -166,7 +168,7 @@ class RigObjective:
         T = T_cam_lidar.detach().float()
         for i, (frame, pts) in enumerate(zip(self.frames, self.points, strict=True)):
             h, w = frame.image_size
-            uv, z, inside = self._project(pts, frame.K.float(), T[None], h, w)
+            uv, z, inside = self._project(i, pts, T[None])
             u, v, z, inside = uv[0, :, 0].round().long(), uv[0, :, 1].round().long(), z[0], inside[0]
             if self.occlusion_window:
                 pix = v.clamp(0, h - 1) * w + u.clamp(0, w - 1)
@@ -181,20 +183,26 @@ class RigObjective:
         """``(F,)`` number of kept, visible points of each frame that land in its image at ``T_cam_lidar (4, 4)``."""
         T = T_cam_lidar.detach().float()[None]
         counts = []
-        for i, frame in enumerate(self.frames):
-            h, w = frame.image_size
-            _, _, inside = self._project(self.points[i][self.visible[i]], frame.K.float(), T, h, w)
+        for i in range(len(self.frames)):
+            _, _, inside = self._project(i, self.points[i][self.visible[i]], T)
             counts.append(float(inside.sum()))
         return torch.tensor(counts)
 
-    @staticmethod
-    def _project(pts, K, T, h, w):
+    def _project(self, i: int, pts: torch.Tensor, T: torch.Tensor):
+        """Project points ``(N, 3)`` of frame ``i`` at poses ``(P, 4, 4)``: pixels ``(P, N, 2)``, depths, in-image."""
+        h, w = self.frames[i].image_size
         cam = pts[None] @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]  # (P, N, 3)
         z = cam[..., 2]
-        zc = z.clamp_min(1e-3)
-        u = K[0, 0] * cam[..., 0] / zc + K[0, 1] * cam[..., 1] / zc + K[0, 2]
-        v = K[1, 1] * cam[..., 1] / zc + K[1, 2]
-        inside = (z > 0.5) & (u > 0) & (u < w - 1) & (v > 0) & (v < h - 1)
+        if self._lenses[i] is not None:
+            uv, _, valid = self._lenses[i].to(torch.float32).project(cam)
+            u, v = uv.unbind(-1)
+        else:
+            K = self.frames[i].K.float()
+            zc = z.clamp_min(1e-3)
+            u = K[0, 0] * cam[..., 0] / zc + K[0, 1] * cam[..., 1] / zc + K[0, 2]
+            v = K[1, 1] * cam[..., 1] / zc + K[1, 2]
+            valid = torch.ones_like(z, dtype=torch.bool)
+        inside = valid & (z > 0.5) & (u > 0) & (u < w - 1) & (v > 0) & (v < h - 1)
         return torch.stack([u, v], -1), z, inside
 
     def gray(self, frame_index: int, blur_px: float) -> torch.Tensor:
@@ -234,14 +242,21 @@ class RigObjective:
             if folds > 1:
                 pts, rbins = pts[:, fold::folds], rbins[fold::folds]
             h, w = frame.image_size
-            # K and the pixel -> grid_sample normalisation folded into one matrix: q = M (R p + t), grid = q_xy / q_z.
-            M = self._to_grid[i]
-            A = M @ T[:, :3, :3]
-            q = torch.matmul(A, pts) + M @ T[:, :3, 3:]  # (P, 3, N): a (3, N) layout multiplies 5x faster
-            z = q[:, 2]
-            depth = z.clamp_min(0.5)
-            gx, gy = q[:, 0] / depth, q[:, 1] / depth
-            inside = (z > 0.5) & (gx.abs() < 1.0 - 1.0 / w) & (gy.abs() < 1.0 - 1.0 / h)
+            if self._lenses[i] is None:
+                # K and the pixel -> grid_sample normalisation folded into one matrix: q = M (R p + t),
+                # grid = q_xy / q_z.
+                M = self._to_grid[i]
+                q = torch.matmul(M @ T[:, :3, :3], pts) + M @ T[:, :3, 3:]  # (P, 3, N): 5x faster than (N, 3)
+                z = q[:, 2]
+                depth = z.clamp_min(0.5)
+                gx, gy = q[:, 0] / depth, q[:, 1] / depth
+                valid = z > 0.5
+            else:
+                cam = torch.matmul(T[:, :3, :3], pts) + T[:, :3, 3:]
+                uv, z, valid = self._lenses[i].to(torch.float32).project(cam.transpose(1, 2))
+                gx, gy = (uv[..., 0] + 0.5) * (2.0 / w) - 1.0, (uv[..., 1] + 0.5) * (2.0 / h) - 1.0
+                valid = valid & (z > 0.5)
+            inside = valid & (gx.abs() < 1.0 - 1.0 / w) & (gy.abs() < 1.0 - 1.0 / h)
             grid = torch.stack([gx, gy], -1)[None]  # (1, P, N, 2): one image for every pose, not P copies of it
             gray = self.gray(i, blur_px)
             g = F.grid_sample(gray[None, None], grid, align_corners=False)[0, 0]

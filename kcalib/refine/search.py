@@ -252,7 +252,7 @@ def calibrate_rig(
     if model is not None:
         with torch.no_grad():
             for i, f in enumerate(frames):
-                T_net = model.calibrate(f.image, f.points, f.K, T_start)  # type: ignore[attr-defined]
+                T_net = model.calibrate(f.image, f.points, f.camera, T_start)  # type: ignore[attr-defined]
                 pool[f"network on {f.name or f'frame {i}'}"] = T_net.detach().float()
     for name, T in (candidates or {}).items():
         check_transform(T, f"candidates[{name!r}]")

@@ -8,6 +8,7 @@ import yaml
 from kcalib.data import (
     KittiObjectFrames,
     read_calibration_file,
+    read_camera_and_extrinsic,
     read_extrinsic,
     read_intrinsics_and_extrinsic,
     read_raw_calib,
@@ -60,13 +61,24 @@ def test_plain_text_json_yaml_and_camera_info(tmp_path):
         read_extrinsic(tmp_path / "camera_info.yaml")
 
 
-def test_distortion_is_refused_not_ignored(tmp_path):
+def test_distortion_becomes_a_camera_and_is_never_dropped(tmp_path):
     T = kitti_T()
     values = " ".join(map(str, T[:3].flatten().tolist()))
     (tmp_path / "rig.txt").write_text(f"K: 700 0 960 0 700 600 0 0 1\nD: -0.12 0.16 0.0007 0.0014\nT: {values}\n")
-    with pytest.raises(ValueError, match=r"rig.txt: distortion coefficients .* undistort"):
-        read_intrinsics_and_extrinsic(tmp_path / "rig.txt")
+    with pytest.raises(ValueError, match=r"rig.txt: distortion coefficients .* read_camera_and_extrinsic"):
+        read_intrinsics_and_extrinsic(tmp_path / "rig.txt")  # K alone would drop the lens
     assert torch.allclose(read_extrinsic(tmp_path / "rig.txt"), T)  # the extrinsic alone does not need the lens
+    camera, T_read = read_camera_and_extrinsic(tmp_path / "rig.txt")
+    assert camera.model == "radtan" and camera.distortion.tolist() == pytest.approx([-0.12, 0.16, 0.0007, 0.0014])
+    assert torch.allclose(T_read, T)
+    (tmp_path / "fish.yaml").write_text(yaml.safe_dump({"K": [400, 0, 640, 0, 400, 480, 0, 0, 1],
+                                                        "D": [0.01, -0.002, 0.0, 0.0], "model": "equidistant",
+                                                        "T_cam_lidar": T.flatten().tolist()}))  # fmt: skip
+    assert read_camera_and_extrinsic(tmp_path / "fish.yaml")[0].model == "fisheye"
+    bad = {"K": [400, 0, 640, 0, 400, 480, 0, 0, 1], "D": [0.01, -0.002, 0.0], "T": T.flatten().tolist()}
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(bad))
+    with pytest.raises(ValueError, match="bad.yaml: distortion of a radtan camera must hold 4 or 5"):
+        read_camera_and_extrinsic(tmp_path / "bad.yaml")
 
 
 def test_bad_files_name_the_file_and_the_problem(tmp_path):
