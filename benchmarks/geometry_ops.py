@@ -7,6 +7,8 @@ Inputs are KITTI-sized: a 120k-point HDL-64E-like scan (64 rings x 1875 azimuths
 Velodyne delivers it) and a 1242x375 image with KITTI's camera-2 intrinsics, at batch 1 and 8. Baselines:
 
 - depth map: a numpy ``np.minimum.at`` z-buffer (CPU), and the naive torch mask-compact + ``scatter_reduce``;
+- depth map through a lens (``kcalib.geometry.Camera``, OpenCV's 5 coefficients): ``cv2.projectPoints`` + the
+  numpy z-buffer (CPU); and a ``Camera`` without distortion against the plain ``K`` (the fast path, ratio ~1);
 - transform: ``kornia.geometry.linalg.transform_points`` (homogeneous);
 - soft splat: the same formulas through plain autograd (``index_add`` per tap), forward + backward;
 - Chamfer 20k x 20k: chunked ``torch.cdist`` brute force, both directions, forward + backward.
@@ -22,7 +24,7 @@ import torch
 from _common import camera, kitti_like_scan, timed_ms
 from kornia.geometry.linalg import transform_points as kornia_transform_points
 
-from kcalib.geometry import lidar_to_pixels, transform_points
+from kcalib.geometry import Camera, lidar_to_pixels, transform_points
 from kcalib.losses import chamfer_distance
 from kcalib.render import depth_map, soft_depth_map
 from kcalib.render.splat import _axis_weights
@@ -42,6 +44,29 @@ def numpy_zbuffer(pts: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> list[n
         inside = (col >= 0) & (col < W) & (row >= 0) & (row < H)
         depth = np.full(H * W, np.inf)
         np.minimum.at(depth, row[inside] * W + col[inside], z[front][inside])
+        depth[np.isinf(depth)] = 0.0
+        out.append(depth)
+    return out
+
+
+LENS = torch.tensor([-0.28, 0.09, 1.2e-3, -8e-4, -0.012])
+
+
+def opencv_lens_zbuffer(pts: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> list[np.ndarray]:
+    import cv2
+
+    out = []
+    for b in range(pts.shape[0]):
+        p = pts[b].cpu().double().numpy() @ T[b, :3, :3].cpu().double().numpy().T + T[b, :3, 3].cpu().double().numpy()
+        front = p[:, 2] > 1e-3
+        uv, _ = cv2.projectPoints(
+            p[front], np.zeros(3), np.zeros(3), K[b].cpu().double().numpy(), LENS.double().numpy()
+        )
+        col = np.floor(uv[:, 0, 0] + 0.5).astype(np.int64)
+        row = np.floor(uv[:, 0, 1] + 0.5).astype(np.int64)
+        inside = (col >= 0) & (col < W) & (row >= 0) & (row < H)
+        depth = np.full(H * W, np.inf)
+        np.minimum.at(depth, row[inside] * W + col[inside], p[front, 2][inside])
         depth[np.isinf(depth)] = 0.0
         out.append(depth)
     return out
@@ -110,6 +135,14 @@ def bench_batch(batch: int, device: torch.device, repeats: int, record) -> None:
         timed_ms(lambda: naive_torch_zbuffer(pts, K, T), device, repeats),
         note,
     )
+    pinhole = Camera(K)
+    record("depth_map Camera, no lens", batch, timed_ms(lambda: depth_map(pts, pinhole, T, (H, W)), device, repeats),
+           "depth_map with K", ours, note)  # fmt: skip
+    if device.type == "cpu":
+        lens = Camera(K, LENS.expand(batch, 5).to(device))
+        record("depth_map radtan lens", batch, timed_ms(lambda: depth_map(pts, lens, T, (H, W)), device, repeats),
+               "cv2.projectPoints+numpy", timed_ms(lambda: opencv_lens_zbuffer(pts, K, T), device, repeats),
+               note)  # fmt: skip
     record(
         "transform_points",
         batch,

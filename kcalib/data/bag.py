@@ -445,8 +445,8 @@ def write_bag(
     """Write frames as a bag, e.g. to hand a reproducible case to someone (the tests and benchmarks use it).
 
     Images go out as ``rgb8`` ``Image`` (or PNG ``CompressedImage``), scans as ``PointCloud2`` with float32 x, y, z,
-    intensity, the camera matrix as ``CameraInfo``. Frame ``i`` is stamped ``i * period_s``, its scan
-    ``offset_s`` later.
+    intensity, the camera (``K``, the lens' coefficients and model) as ``CameraInfo``. Frame ``i`` is stamped
+    ``i * period_s``, its scan ``offset_s`` later.
 
     Args:
         path: ``.bag`` file (``version="ros1"``) or a new ROS 2 bag folder (``"ros2"`` sqlite3, ``"mcap"``).
@@ -530,9 +530,13 @@ def write_bag(
                 P = np.concatenate([K, np.zeros((3, 1))], axis=1).reshape(-1)
                 roi = msg["RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
                 names = ("D", "K", "R", "P") if version == "ros1" else ("d", "k", "r", "p")
-                values = (np.zeros(5), K.reshape(-1), np.eye(3).reshape(-1), P)
+                lens = frame.camera
+                D = np.zeros(5) if lens.distortion is None else lens.distortion.double().numpy()
+                model = "plumb_bob" if len(D) <= 5 else "rational_polynomial"
+                model = "equidistant" if lens.model == "fisheye" else model
+                values = (D, K.reshape(-1), np.eye(3).reshape(-1), P)
                 info = msg["CameraInfo"](header=header(t_image, camera_frame), height=height, width=width,
-                                         distortion_model="plumb_bob", binning_x=0, binning_y=0, roi=roi,
+                                         distortion_model=model, binning_x=0, binning_y=0, roi=roi,
                                          **dict(zip(names, values, strict=True)))  # fmt: skip
                 writer.write(info_conn, t_image, serialize(info, CAMERA_INFO_TYPE))
     return path

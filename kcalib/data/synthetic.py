@@ -24,6 +24,7 @@ from skimage import data as skdata
 
 from kcalib.data.frame import Frame
 from kcalib.geometry import invert_transform, vec_to_transform
+from kcalib.geometry.camera import Camera
 
 SPLIT_SEED_OFFSETS = {"train": 0, "validation": 1_000_000, "test": 2_000_000}
 """Simulated scene seeds per split: a split's scenes never overlap another's (training seeds stay below 1,000,000)."""
@@ -48,7 +49,11 @@ _NOMINAL_CAM_FROM_LIDAR = torch.tensor(
 
 @dataclass
 class SimulatorConfig:
-    """Settings of :class:`SyntheticFrames` (defaults: KITTI camera 2 and a Velodyne HDL-64E)."""
+    """Settings of :class:`SyntheticFrames` (defaults: KITTI camera 2 and a Velodyne HDL-64E).
+
+    ``distortion`` and ``camera_model`` give the camera a lens (:class:`kcalib.geometry.Camera`): the image is then
+    rendered through it, pixel by pixel, and the frames carry the coefficients.
+    """
 
     image_size: tuple[int, int] = (375, 1242)
     focal: float = 721.5
@@ -62,6 +67,8 @@ class SimulatorConfig:
     lever_arm_m: float = 0.1
     mount_rot_deg: float = 3.0
     focal_jitter: float = 0.05
+    distortion: tuple[float, ...] | None = None
+    camera_model: str = "radtan"
 
     @classmethod
     def kitti_like(cls, image_size: tuple[int, int]) -> SimulatorConfig:
@@ -344,27 +351,22 @@ def _corners(bound: tuple[float, ...]) -> torch.Tensor:
     return torch.tensor(corners, dtype=torch.float64)
 
 
-def _camera_candidates(bounds, T_cam_lidar, K, size, device) -> list[torch.Tensor | None]:
-    """Pixel rays that can hit each primitive: the image rectangle of its projected bounding-box corners.
+def _camera_candidates(bounds, T_cam_lidar, rays_xy, device) -> list[torch.Tensor | None]:
+    """Pixel rays that can hit each primitive: those inside the rectangle its bounding-box corners span on z = 1.
 
-    Exact for a convex shape whose corners all lie in front of the camera; otherwise every ray is kept.
+    ``rays_xy (H * W, 2)`` is each pixel's ray on the normalized plane (through the lens, if any). Exact for a
+    convex shape whose corners all lie in front of the camera; otherwise every ray is kept.
     """
-    height, width = size
     out: list[torch.Tensor | None] = []
+    x, y = rays_xy[:, 0].to(device), rays_xy[:, 1].to(device)
     for bound in bounds:
         cam = _corners(bound) @ T_cam_lidar[:3, :3].T + T_cam_lidar[:3, 3]
         if bool((cam[:, 2] <= 0.05).any()):
             out.append(None)
             continue
-        uv = cam @ K.T
-        u, v = uv[:, 0] / uv[:, 2], uv[:, 1] / uv[:, 2]
-        c0, c1 = max(int(math.floor(float(u.min()))) - 1, 0), min(int(math.ceil(float(u.max()))) + 2, width)
-        r0, r1 = max(int(math.floor(float(v.min()))) - 1, 0), min(int(math.ceil(float(v.max()))) + 2, height)
-        if c0 >= c1 or r0 >= r1:
-            out.append(torch.zeros(0, dtype=torch.int64, device=device))
-            continue
-        rows = torch.arange(r0, r1, device=device)[:, None] * width
-        out.append((rows + torch.arange(c0, c1, device=device)[None, :]).reshape(-1))
+        cx, cy = cam[:, 0] / cam[:, 2], cam[:, 1] / cam[:, 2]
+        inside = (x >= float(cx.min())) & (x <= float(cx.max())) & (y >= float(cy.min())) & (y <= float(cy.max()))
+        out.append(inside.nonzero().squeeze(1))
     return out
 
 
@@ -455,13 +457,16 @@ class SyntheticFrames(Sequence[Frame]):
         T_lidar_cam = invert_transform(T_cam_lidar)
         rows, cols = torch.meshgrid(torch.arange(height, dtype=torch.float64), torch.arange(width, dtype=torch.float64),
                                     indexing="ij")  # fmt: skip
-        rays_cam = torch.stack([(cols - K[0, 2]) / focal, (rows - K[1, 2]) / focal, torch.ones_like(cols)], -1)
-        dirs = rays_cam.reshape(-1, 3) @ T_lidar_cam[:3, :3].T
+        lens = None
+        if cfg.distortion is not None:
+            lens = Camera(K, torch.tensor(cfg.distortion, dtype=torch.float64), cfg.camera_model, (height, width))
+        pixels = torch.stack([cols, rows], -1).reshape(1, -1, 2)
+        xy = (lens or Camera(K)).undistort(pixels)[0]  # the ray of each pixel centre, on the z = 1 plane
+        rays_cam = torch.cat([xy, torch.ones_like(xy[:, :1])], -1)
+        dirs = rays_cam @ T_lidar_cam[:3, :3].T
         dirs = (dirs / dirs.norm(dim=1, keepdim=True)).float().to(device)
         origin = T_lidar_cam[:3, 3].float().to(device)
-        t, prim, normal = scene.cast(
-            origin, dirs, _camera_candidates(scene.bounds(), T_cam_lidar, K, (height, width), device)
-        )
+        t, prim, normal = scene.cast(origin, dirs, _camera_candidates(scene.bounds(), T_cam_lidar, xy, device))
         sky = torch.tensor([0.55, 0.7, 0.9], device=device).expand(len(dirs), 3)
         point = origin + t.clamp(max=1e6)[:, None] * dirs
         rgb = torch.where(torch.isinf(t)[:, None], sky, scene.shade(point, prim, normal))
@@ -483,4 +488,6 @@ class SyntheticFrames(Sequence[Frame]):
         albedo = scene.albedo(xyz, prim[keep], normal[keep]).mean(1)
         intensity = (albedo * (normal[keep] * -beams[keep]).sum(1).abs()).clamp(0, 1)
         points = torch.cat([xyz, intensity[:, None]], dim=1).float().cpu()
-        return Frame(image, points, K.float(), T_cam_lidar.float(), name=f"synthetic/{seed}")
+        distortion = None if lens is None or lens.distortion is None else lens.distortion.float()
+        return Frame(image, points, K.float(), T_cam_lidar.float(), f"synthetic/{seed}", distortion,
+                     cfg.camera_model)  # fmt: skip

@@ -13,8 +13,8 @@ from functools import cached_property
 
 import torch
 import torch.nn.functional as F
-from kornia.geometry.calibration import distort_points
-from kornia.geometry.camera import distort_points_kannala_brandt
+from kornia.geometry.calibration import distort_points, undistort_points
+from kornia.geometry.camera import distort_points_kannala_brandt, undistort_points_kannala_brandt
 from kornia.geometry.camera import project_points as kornia_project_points
 from kornia.geometry.depth import depth_to_3d_v2
 
@@ -373,6 +373,22 @@ class Camera:
             return distort_points_kannala_brandt(xy, params)
         pixels = torch.stack([fx * xy[..., 0] + cx, fy * xy[..., 1] + cy], dim=-1)
         return distort_points(pixels, K, D)
+
+    def undistort(self, uv: torch.Tensor, iterations: int = 20) -> torch.Tensor:
+        """Points on the normalized ``z = 1`` plane whose rays the lens images at pixels ``uv``, ``(B, N, 2)``.
+
+        The inverse of :meth:`distort` within the lens' monotonic range (fixed-point iteration for ``radtan``,
+        kornia's Gauss-Newton for ``fisheye``).
+        """
+        camera = self.batched(uv.shape[0])
+        K = camera.K.to(uv.dtype)
+        fx, fy, cx, cy = K[:, 0, 0, None], K[:, 1, 1, None], K[:, 0, 2, None], K[:, 1, 2, None]
+        if camera.distortion is not None:
+            D = camera.distortion.to(uv.dtype)
+            if self.model == "fisheye":
+                return undistort_points_kannala_brandt(uv, torch.cat([fx, fy, cx, cy, D], dim=-1)[:, None])
+            uv = undistort_points(uv, K, D, num_iters=iterations)
+        return torch.stack([(uv[..., 0] - cx) / fx, (uv[..., 1] - cy) / fy], dim=-1)
 
     def project(
         self, pts_cam: torch.Tensor, min_depth: float = 1e-3

@@ -173,3 +173,20 @@ def test_calibrate_from_bags_gives_the_folder_result(tmp_path, capsys):
         assert record["T_cam_lidar"]["child_frame"] == "velodyne" and record["bag"]["pairs"] == 6
         assert "--child-frame-id velodyne" in (out / "T_cam_lidar_ros.txt").read_text()
     assert "6 pairs within 20 ms" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("model", "D"), [("radtan", (-0.3, 0.1, 5e-4, -3e-4, -0.02)), ("fisheye", (0.03, -0.01, 0, 0))]
+)
+def test_camera_info_distortion_becomes_the_frames_lens(tmp_path, model, D):
+    from dataclasses import replace
+
+    from kcalib.data import SimulatorConfig, SyntheticFrames
+
+    config = replace(SimulatorConfig(image_size=(60, 96), focal=50.0, beams=16), distortion=D, camera_model=model)
+    frames = [SyntheticFrames(1, seed=0, config=config)[0]]
+    path = write_bag(tmp_path / "run", frames)
+    bag = BagFrames(path, "/camera/image_raw", "/lidar/points", frames[0].T_cam_lidar, progress=False)
+    read = bag[0]
+    assert read.camera.model == model and torch.allclose(read.distortion, frames[0].distortion)
+    assert "distortion" in bag.report.intrinsics_from

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -101,7 +103,9 @@ def test_culling_gives_the_same_hits_as_testing_every_ray():
     dirs = rays @ T_lidar_cam[:3, :3].T
     dirs = (dirs / dirs.norm(dim=1, keepdim=True)).float()
     origin = T_lidar_cam[:3, 3].float()
-    culled = scene.cast(origin, dirs, _camera_candidates(scene.bounds(), frame.T_cam_lidar.double(), K, (h, w), "cpu"))
+    culled = scene.cast(
+        origin, dirs, _camera_candidates(scene.bounds(), frame.T_cam_lidar.double(), rays[:, :2], "cpu")
+    )
     full = scene.cast(origin, dirs)
     assert torch.equal(culled[1], full[1]) and torch.allclose(culled[0], full[0])
     assert (full[1] >= 0).sum() > 1000  # the camera sees primitives, not only ground and sky
@@ -113,3 +117,20 @@ def test_culling_gives_the_same_hits_as_testing_every_ray():
     full = scene.cast(torch.zeros(3), beams)
     assert torch.equal(culled[1], full[1]) and torch.allclose(culled[0], full[0])
     assert (full[1] >= 0).sum() > 1000
+
+
+def test_a_distorted_camera_is_rendered_through_its_lens():
+    from kcalib.data import Frame
+    from kcalib.refine import RigObjective
+
+    lens = replace(SMALL, distortion=(-0.3, 0.1, 0.0005, -0.0003, -0.02), image_size=(150, 240), focal=125.0,
+                   mount_rot_deg=0.0)  # fmt: skip
+    frame = SyntheticFrames(1, seed=4, config=lens)[0]
+    assert frame.camera.is_distorted and frame.camera.model == "radtan"
+    plain = SyntheticFrames(1, seed=4, config=replace(lens, distortion=None))[0]
+    assert torch.equal(plain.points, frame.points) and not torch.equal(plain.image, frame.image)
+    # Image and scan agree through the lens, and less so through the pinhole K alone.
+    pinhole = Frame(frame.image, frame.points, frame.K, frame.T_cam_lidar)
+    with_lens = float(RigObjective([frame], frame.T_cam_lidar).scores(frame.T_cam_lidar, 1.0)[0])
+    without = float(RigObjective([pinhole], frame.T_cam_lidar).scores(frame.T_cam_lidar, 1.0)[0])
+    assert with_lens > without + 0.01

@@ -222,3 +222,10 @@ def test_camera_checks_its_arguments():
     half = camera.resized((600, 960))
     assert half.image_size == (600, 960) and float(half.K[0, 0]) == 700.0
     assert torch.equal(half.distortion, camera.distortion)
+
+
+@pytest.mark.parametrize(("model", "D"), [("radtan", RADTAN[:8]), ("fisheye", FISHEYE)])
+def test_undistort_inverts_distort(model, D, gen):
+    camera = Camera(_K(), torch.tensor(D, dtype=torch.float64), model)
+    xy = (torch.rand(1, 200, 2, generator=gen, dtype=torch.float64) * 2 - 1) * 0.6
+    assert torch.allclose(camera.undistort(camera.batched(1).distort(xy)), xy, atol=1e-9)

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from kcalib import CalibDNN, CalibDNNConfig, Cascade
-from kcalib.geometry import invert_transform, vec_to_transform
+from kcalib.geometry import Camera, invert_transform, vec_to_transform
 from kcalib.models import ResNet18Trunk
 from tests.conftest import kitti_T, scan_points
 
@@ -97,6 +97,21 @@ def test_calibrate_resizes_with_k():
     small_img, small_depth = model.prepare_inputs(torch.rand(1, 3, 64, 192), pts[None], K[None], kitti_T()[None])
     big_img, big_depth = model.prepare_inputs(torch.rand(1, 3, 128, 384), pts[None], big_K[None], kitti_T()[None])
     assert big_img.shape == small_img.shape and torch.allclose(big_depth, small_depth)
+
+
+def test_calibrate_takes_a_camera_and_draws_the_depth_through_its_lens():
+    torch.manual_seed(0)
+    model = CalibDNN(SMALL).eval()
+    pts = torch.cat([scan_points(800, 1)[0], torch.rand(800, 1)], 1)
+    big_K = torch.tensor([[200.0, 0.0, 191.5], [0.0, 200.0, 63.5], [0.0, 0.0, 1.0]])
+    lens = Camera(big_K, torch.tensor([-0.3, 0.1, 0.0, 0.0]), image_size=(128, 384))
+    image = torch.rand(3, 128, 384)
+    _, through_lens = model.prepare_inputs(image[None], pts[None], lens, kitti_T()[None])
+    _, expected = model.prepare_inputs(torch.rand(1, 3, 64, 192), pts[None], lens.resized((64, 192)), kitti_T()[None])
+    _, pinhole = model.prepare_inputs(image[None], pts[None], big_K[None], kitti_T()[None])
+    assert torch.equal(through_lens, expected) and not torch.equal(through_lens, pinhole)
+    T = model.calibrate(image, pts, lens, kitti_T())
+    assert T.shape == (4, 4) and not torch.allclose(T, model.calibrate(image, pts, big_K, kitti_T()))
 
 
 def test_calibrate_bad_inputs():
