@@ -249,3 +249,36 @@ def test_shipped_checkpoints_match_their_presets():
     for name in ("cpu-small", "cpu-small-fine", "cpu-small-late"):
         model = CalibDNN.load(DEFAULT_MODEL.with_name(f"{name}.pt"))
         assert asdict(model.config) == asdict(preset(name).model)
+
+
+@pytest.mark.slow
+def test_calibrate_a_distorted_rig_started_at_the_truth_stays_there(tmp_path):
+    """Issue 14's goal: through the lens, the truth is kept within 0.1 deg / 1 cm."""
+    import json
+
+    import numpy as np
+    import yaml
+    from skimage import io
+
+    from kcalib.data import SimulatorConfig, SyntheticFrames
+    from kcalib.geometry import pose_errors
+
+    rig = {"mount_rot_deg": 0.0, "lever_arm_m": 0.0, "focal_jitter": 0.0, "elevation_deg": (10.0, -25.0)}
+    config = SimulatorConfig(image_size=(300, 480), focal=350.0, distortion=(-0.12, 0.16, 7e-4, 1.4e-3), **rig)
+    frames = [SyntheticFrames(3, seed=2000, config=config)[i] for i in range(3)]
+    (tmp_path / "images").mkdir()
+    (tmp_path / "scans").mkdir()
+    for i, frame in enumerate(frames):
+        pixels = (frame.image.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        io.imsave(tmp_path / "images" / f"{i:04d}.png", pixels, check_contrast=False)
+        np.save(tmp_path / "scans" / f"{i:04d}.npy", frame.points.numpy())
+    T = frames[0].T_cam_lidar
+    calib = {"K": frames[0].K.flatten().tolist(), "D": list(config.distortion), "model": "plumb_bob",
+             "T_cam_lidar": T.flatten().tolist()}  # fmt: skip
+    (tmp_path / "calib.yaml").write_text(yaml.safe_dump(calib))
+    assert main(["calibrate", "--image", str(tmp_path / "images"), "--points", str(tmp_path / "scans"), "--calib",
+                 str(tmp_path / "calib.yaml"), "--no-network", "--out", str(tmp_path / "out")]) == 0  # fmt: skip
+    result = torch.tensor(json.loads((tmp_path / "out" / "T_cam_lidar.json").read_text())["T_cam_lidar"]
+                          ["matrix_row_major"])  # fmt: skip
+    e = pose_errors(result.double(), T.double())
+    assert float(e.angle) <= 0.1 and float(e.translation) <= 0.01

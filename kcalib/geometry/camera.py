@@ -398,11 +398,11 @@ class Camera:
         Invalid: ``z <= min_depth`` or beyond :attr:`max_radius`; their ``uv`` is the principal point (finite, so
         gradients stay finite), not a pixel to use.
         """
+        limit = self.max_radius.to(pts_cam.dtype)  # cached on this object: reuse one Camera across calls
         camera = self.batched(pts_cam.shape[0])
         z = pts_cam[..., 2]
         valid = z > min_depth
         xy = pts_cam[..., :2] / torch.where(valid, z, torch.ones_like(z))[..., None]
-        limit = camera.max_radius.to(xy.dtype)
         valid = valid & ((xy * xy).sum(-1) < (limit[:, None] if limit.dim() else limit) ** 2)
         xy = torch.where(valid[..., None], xy, torch.zeros_like(xy))
         return camera.distort(xy), z, valid

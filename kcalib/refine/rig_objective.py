@@ -135,7 +135,7 @@ class RigObjective:
             self.rbins.append(reflectance_bins(pts[:, 3], bins, name))
         self.visible = [torch.ones(len(p), dtype=torch.bool) for p in self.points]
         # Frames with lens distortion project through kcalib.geometry.Camera; pinhole ones take the folded fast path.
-        self._lenses = [f.camera if f.camera.is_distorted else None for f in self.frames]
+        self._lenses = [f.camera.to(torch.float32) if f.camera.is_distorted else None for f in self.frames]
         self._to_grid = []
         for frame in self.frames:
             h, w = frame.image_size
@@ -194,7 +194,7 @@ class RigObjective:
         cam = pts[None] @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]  # (P, N, 3)
         z = cam[..., 2]
         if self._lenses[i] is not None:
-            uv, _, valid = self._lenses[i].to(torch.float32).project(cam)
+            uv, _, valid = self._lenses[i].project(cam)
             u, v = uv.unbind(-1)
         else:
             K = self.frames[i].K.float()
@@ -253,7 +253,7 @@ class RigObjective:
                 valid = z > 0.5
             else:
                 cam = torch.matmul(T[:, :3, :3], pts) + T[:, :3, 3:]
-                uv, z, valid = self._lenses[i].to(torch.float32).project(cam.transpose(1, 2))
+                uv, z, valid = self._lenses[i].project(cam.transpose(1, 2))
                 gx, gy = (uv[..., 0] + 0.5) * (2.0 / w) - 1.0, (uv[..., 1] + 0.5) * (2.0 / h) - 1.0
                 valid = valid & (z > 0.5)
             inside = valid & (gx.abs() < 1.0 - 1.0 / w) & (gy.abs() < 1.0 - 1.0 / h)

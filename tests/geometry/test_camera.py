@@ -166,6 +166,27 @@ def _K(dtype=torch.float64):
     return torch.tensor([[1400.0, 0.0, 959.5], [0.0, 1380.0, 599.5], [0.0, 0.0, 1.0]], dtype=dtype)
 
 
+# The real lens of the issue (k1 k2 p1 p2) and a 5-coefficient set with a strong k3, on a 1920x1200 camera.
+ISSUE_LENSES = [[-0.12, 0.16, 7e-4, 1.4e-3], [-0.12, 0.16, 7e-4, 1.4e-3, 0.43]]
+
+
+@pytest.mark.parametrize("D", ISSUE_LENSES)
+def test_real_lens_projection_matches_opencv_to_1e4_px_over_a_1920x1200_image(D):
+    K = _K()
+    camera = Camera(K, torch.tensor(D, dtype=torch.float64), image_size=(1200, 1920))
+    # rays through a 97 x 61 grid over the whole image (corners included), 3 to 40 m away
+    u, v = torch.meshgrid(torch.linspace(0, 1919, 97), torch.linspace(0, 1199, 61), indexing="xy")
+    xy = camera.undistort(torch.stack([u, v], -1).reshape(1, -1, 2).double())[0]
+    z = torch.linspace(3.0, 40.0, xy.shape[0], dtype=torch.float64)
+    pts = torch.cat([xy * z[:, None], z[:, None]], 1)
+    expected, _ = cv2.projectPoints(pts.numpy(), np.zeros(3), np.zeros(3), K.numpy(), np.array(D))
+    uv, _, valid = project_points(pts[None], camera)
+    assert valid.all() and np.abs(uv[0].numpy() - expected[:, 0]).max() < 1e-4
+    # In float32 (what frames carry) rounding alone reaches ~1e-4 px at u ~ 1900 px (float32 spacing 1.2e-4 there).
+    uv32, _, _ = project_points(pts[None].float(), camera.to(torch.float32))
+    assert np.abs(uv32[0].double().numpy() - expected[:, 0]).max() < 5e-4
+
+
 @pytest.mark.parametrize("n", [4, 5, 8, 12, 14])
 def test_radtan_projection_matches_opencv(n, gen):
     pts = _lens_points(gen)
