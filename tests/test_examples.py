@@ -79,3 +79,16 @@ def test_offset_sweep_example_finds_the_true_offset():
     done = subprocess.run(args, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "best offset of the summed score: +0.0 cm" in done.stdout
+
+
+@pytest.mark.slow
+def test_cuda_check_runs_on_the_cpu():
+    """benchmarks/cuda_check.py is only run when a GPU is lent; running it here on the CPU keeps it from rotting."""
+    done = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "cuda_check.py"), "--device", "cpu", "--quick"],
+                          capture_output=True, text=True, timeout=600, cwd=ROOT / "benchmarks")  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    table = done.stdout.splitlines()
+    for op in ("lidar_to_pixels lens", "soft_depth_map fwd+bwd", "calibrate()", "train_step paper preset", "simulator"):
+        row = next(line for line in table if line.startswith(op))
+        assert "nan" not in row
+    assert "0.00e+00" in next(line for line in table if line.startswith("depth_map lens"))  # CPU against itself

@@ -1,6 +1,6 @@
 """Training CalibDNN: configuration, presets and the training loop."""
 
 from kcalib.train.config import PRESETS, TrainConfig, apply_overrides, preset
-from kcalib.train.trainer import load_frames, train, validate
+from kcalib.train.trainer import load_frames, train, train_step, validate
 
-__all__ = ["PRESETS", "TrainConfig", "apply_overrides", "load_frames", "preset", "train", "validate"]
+__all__ = ["PRESETS", "TrainConfig", "apply_overrides", "load_frames", "preset", "train", "train_step", "validate"]

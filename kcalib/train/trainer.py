@@ -78,6 +78,37 @@ def validate(model: CalibDNN, loader: DataLoader, device: torch.device) -> dict[
     return {k: v / max(count, 1) for k, v in sums.items()}
 
 
+def train_step(
+    net: torch.nn.Module,
+    batch: dict,
+    criterion: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    amp: bool = False,
+    grad_clip: float = 0.0,
+) -> dict[str, torch.Tensor]:
+    """One optimiser step on a batch of :func:`kcalib.data.collate_calibration` already on the model's device.
+
+    On CUDA the inputs go channels-last (the model should be too) and ``amp`` runs the forward pass in bfloat16
+    autocast; the loss is computed in float32.
+
+    Returns:
+        The loss terms of :class:`~kcalib.losses.CalibLoss`, plus ``"rvec"`` ``(B, 3)``, the predictions.
+    """
+    image, depth = batch["image"], batch["depth_dense"]
+    if image.device.type == "cuda":
+        image = image.contiguous(memory_format=torch.channels_last)
+        depth = depth.contiguous(memory_format=torch.channels_last)
+    with torch.autocast(image.device.type, dtype=torch.bfloat16, enabled=amp):
+        rvec, tvec = net(image, depth)
+    terms = criterion(rvec.float(), tvec.float(), batch)
+    optimizer.zero_grad(set_to_none=True)
+    terms["loss"].backward()
+    if grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
+    optimizer.step()
+    return {**terms, "rvec": rvec.detach()}
+
+
 def _save_atomic(obj: dict, path: Path) -> None:
     tmp = path.with_suffix(".tmp")
     torch.save(obj, tmp)
@@ -197,20 +228,8 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
         step_in_epoch = skip
         for batch in bar:
             batch = _to_device(batch, device)
-            image, depth = batch["image"], batch["depth_dense"]
-            if device.type == "cuda":
-                image, depth = (
-                    image.contiguous(memory_format=torch.channels_last),
-                    depth.contiguous(memory_format=torch.channels_last),
-                )
-            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_amp):
-                rvec, tvec = net(image, depth)
-            terms = criterion(rvec.float(), tvec.float(), batch)
-            optimizer.zero_grad(set_to_none=True)
-            terms["loss"].backward()
-            if config.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(net.parameters(), config.grad_clip)
-            optimizer.step()
+            terms = train_step(net, batch, criterion, optimizer, use_amp, config.grad_clip)
+            rvec = terms["rvec"]
             skipped += int(terms["point_cloud_skipped"].item())
             global_step += 1
             step_in_epoch += 1
