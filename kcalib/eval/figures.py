@@ -134,7 +134,7 @@ def plot_edge_check(
     """Draw image edges and LiDAR depth edges in two colours on a zoomed crop, one panel per pose.
 
     Cyan: Canny edges of the image (:func:`kcalib.render.image_edges`). Red: the near side of the depth
-    discontinuities of the scan projected with each pose (:func:`kcalib.render.depth_edges`). With the right
+    discontinuities of the scan (:func:`kcalib.render.lidar_edge_points`) projected with each pose. With the right
     extrinsic the red outlines of poles, cars and walls lie on cyan ones; an offset shows as a shift between the
     two. The crop is the window with the most depth edges at the last pose, the same window in every panel; a
     full-image inset frames where it lies.
@@ -142,7 +142,7 @@ def plot_edge_check(
     Args:
         image: RGB ``(3, H, W)`` in ``[0, 1]``.
         points: ``(N, 3|4)`` LiDAR points.
-        K: ``(3, 3)`` camera matrix.
+        K: ``(3, 3)`` camera matrix, or a :class:`~kcalib.geometry.Camera` (with distortion).
         poses: name -> ``T_cam_lidar (4, 4)``, e.g. ``{"start": T0, "result": T1, "truth": T2}``.
         path: PNG to write.
         overwrite: replace an existing file.
@@ -150,7 +150,8 @@ def plot_edge_check(
             its width (at least 160 px).
         title: a line over the figure.
     """
-    from kcalib.render import depth_edges, depth_map, image_edges
+    from kcalib.geometry import lidar_to_pixels
+    from kcalib.render import image_edges, lidar_edge_points
 
     path = _refuse_overwrite(path, overwrite)
     if not poses:
@@ -160,8 +161,15 @@ def plot_edge_check(
     if not (0 < crop[0] <= height and 0 < crop[1] <= width):
         raise ValueError(f"crop {crop} must fit the {height}x{width} image")
     cyan = image_edges(image[None].detach().float())[0, 0].cpu().numpy()
-    red = {name: depth_edges(depth_map(points, K, T, (height, width))[None])[0, 0].cpu().numpy()
-           for name, T in poses.items()}  # fmt: skip
+    edge_points = lidar_edge_points(points)
+    red = {}
+    for name, T in poses.items():
+        uv, _, valid = lidar_to_pixels(edge_points[None], K, T[None].to(edge_points.dtype))
+        u, v = (uv[0] + 0.5).floor().long().unbind(-1)
+        keep = valid[0] & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        mask = np.zeros((height, width), dtype=bool)
+        mask[v[keep].numpy(), u[keep].numpy()] = True
+        red[name] = mask
     top, left = _edge_crop(list(red.values())[-1], crop)
     window = (slice(top, top + crop[0]), slice(left, left + crop[1]))
     rgb = image.detach().permute(1, 2, 0).cpu().numpy()

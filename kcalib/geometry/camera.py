@@ -19,6 +19,7 @@ from kornia.geometry.camera import project_points as kornia_project_points
 from kornia.geometry.depth import depth_to_3d_v2
 
 from kcalib._checks import (
+    check_depth_map,
     check_finite,
     check_float_tensor,
     check_image_size,
@@ -172,9 +173,7 @@ def backproject_depth(depth: torch.Tensor, K: torch.Tensor) -> tuple[torch.Tenso
         >>> points, lengths
         (tensor([[[0., 0., 5.]]]), tensor([1]))
     """
-    check_float_tensor(depth, "depth")
-    if depth.dim() != 4 or depth.shape[1] != 1:
-        raise ValueError(f"depth must have shape (B, 1, H, W), got shape {tuple(depth.shape)}")
+    check_depth_map(depth, "depth")
     check_finite(depth, "depth")
     check_intrinsics(K, "K")
     if K.dim() != 3:

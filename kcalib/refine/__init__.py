@@ -2,7 +2,7 @@
 
 from kcalib.refine.evaluate import RefineReport, evaluate_refinement, evaluate_rig, group_by_calibration
 from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, landscape
-from kcalib.refine.objectives import OBJECTIVES, lidar_edge_points, prepare_frame, score
+from kcalib.refine.objectives import OBJECTIVES, prepare_frame, score
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
 from kcalib.refine.rig_objective import RigObjective, reflectance_bins
 from kcalib.refine.search import DEFAULT_STAGES, RigCalibration, SearchStage, calibrate_rig
@@ -26,7 +26,6 @@ __all__ = [
     "evaluate_refinement",
     "evaluate_rig",
     "group_by_calibration",
-    "lidar_edge_points",
     "prepare_frame",
     "refine",
     "score",

@@ -24,58 +24,19 @@ import torch.nn.functional as F
 from kornia.filters import gaussian_blur2d, spatial_gradient
 from kornia.losses import normalized_mutual_information_loss
 from scipy.ndimage import distance_transform_edt
-from skimage import feature
 
 from kcalib.data.frame import Frame
 from kcalib.geometry import lidar_to_pixels
-from kcalib.render import soft_depth_map
+from kcalib.render import image_edges, lidar_edge_points, soft_depth_map
 
 OBJECTIVES = ("edges", "soft_edges", "nmi")
 _MIN_NMI_POINTS = 32
 
 
 def image_edge_distance(image: torch.Tensor, sigma: float = 2.0) -> torch.Tensor:
-    """Distance in pixels to the nearest Canny edge of the grey image, ``(H, W)`` float32."""
-    gray = image.mean(0).cpu().numpy()
-    edges = feature.canny(gray, sigma=sigma)
+    """Distance in pixels to the nearest Canny edge (:func:`kcalib.render.image_edges`) of an image, ``(H, W)``."""
+    edges = image_edges(image[None].float(), sigma=sigma)[0, 0].cpu().numpy()
     return torch.from_numpy(distance_transform_edt(~edges).astype(np.float32))
-
-
-def lidar_edge_points(
-    points: torch.Tensor, min_jump_m: float = 0.5, beams: int = 64, columns: int = 2048
-) -> torch.Tensor:
-    """LiDAR points on the near side of a depth discontinuity, found in the scan's range image.
-
-    The scan is binned by elevation (``beams`` rows between its lowest and highest elevation) and azimuth
-    (``columns``); a point is an edge point when a horizontal neighbour in the range image is at least
-    ``min_jump_m`` farther. This does not depend on the order of the points in the file.
-
-    Args:
-        points: ``(N, 3|4)`` LiDAR points.
-        min_jump_m: smallest range jump, metres.
-        beams, columns: range-image size.
-
-    Returns:
-        ``(M, 3)`` edge points.
-    """
-    xyz = points[:, :3].float()
-    rng = xyz.norm(dim=1)
-    elevation = torch.atan2(xyz[:, 2], xyz[:, :2].norm(dim=1))
-    azimuth = torch.atan2(xyz[:, 1], xyz[:, 0])
-    lo, hi = float(elevation.min()), float(elevation.max())
-    row = ((elevation - lo) / max(hi - lo, 1e-6) * (beams - 1)).round().long()
-    col = ((azimuth + math.pi) / (2 * math.pi) * columns).long().clamp(0, columns - 1)
-    cell = row * columns + col
-    image = torch.full((beams * columns,), math.inf).scatter_reduce(0, cell, rng, "amin")
-    winner = image[cell] == rng
-    grid = image.view(beams, columns)
-    left, right = torch.roll(grid, 1, dims=1), torch.roll(grid, -1, dims=1)
-    # An empty neighbouring cell (no return, or a gap in the binning) is not a discontinuity.
-    jump = (torch.isfinite(left) & ((left - grid) >= min_jump_m)) | (
-        torch.isfinite(right) & ((right - grid) >= min_jump_m)
-    )
-    jump &= torch.isfinite(grid)
-    return xyz[winner & jump.view(-1)[cell]]
 
 
 @dataclass

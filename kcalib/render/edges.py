@@ -1,45 +1,53 @@
-"""Edges to judge an alignment by: occluding contours of a LiDAR depth map and intensity edges of the image.
+"""Edges to judge an alignment by: occluding contours in a LiDAR scan and intensity edges of an image.
 
-A LiDAR-camera extrinsic is right when the depth discontinuities of the projected scan (a pole in front of a wall,
-a car's outline) fall on edges of the image. The depth edges here are the near side of each discontinuity, the
-returns that occlude farther ones, which is where the image has its edge too.
+A LiDAR-camera extrinsic is right when the depth discontinuities of the scan (a pole in front of a wall, a car's
+outline), projected with it, fall on edges of the image. The LiDAR edges here are the near side of each
+discontinuity, found in the scan itself (so they do not depend on the pose), where the image has its edge too.
 """
 
 from __future__ import annotations
 
+import math
+
 import torch
-import torch.nn.functional as F
 from kornia.filters import canny
 
-from kcalib._checks import check_depth_map
 
+def lidar_edge_points(
+    points: torch.Tensor, min_jump_m: float = 0.5, beams: int = 64, columns: int = 2048
+) -> torch.Tensor:
+    """Return the LiDAR points on the near side of a depth discontinuity, found in the scan's range image.
 
-def depth_edges(depth: torch.Tensor, window: int = 7, min_jump_m: float = 1.0, min_ratio: float = 0.2) -> torch.Tensor:
-    """Mark the returns of a sparse depth map that sit in front of a depth discontinuity.
-
-    A pixel with a return is an edge when some return within ``window x window`` pixels is farther by more than
-    ``max(min_jump_m, min_ratio * depth)``.
+    The scan is binned by elevation (``beams`` rows between its lowest and highest elevation) and azimuth
+    (``columns``); a point is an edge point when a horizontal neighbour in the range image is at least
+    ``min_jump_m`` farther. This does not depend on the order of the points in the file.
 
     Args:
-        depth: ``(B, 1, H, W)`` depth in metres, 0 where there is no return (as :func:`kcalib.render.depth_map`).
-        window: odd neighbourhood size in pixels.
-        min_jump_m, min_ratio: the smallest discontinuity, absolute and relative to the depth.
+        points: ``(N, 3|4)`` LiDAR points.
+        min_jump_m: smallest range jump, metres.
+        beams, columns: range-image size.
 
     Returns:
-        ``(B, 1, H, W)`` bool mask.
-
-    Example:
-        >>> depth = torch.zeros(1, 1, 5, 9)
-        >>> depth[..., 2, 2], depth[..., 2, 4], depth[..., 2, 8] = 5.0, 20.0, 5.0
-        >>> depth_edges(depth, window=5)[0, 0, 2].nonzero().flatten().tolist()
-        [2]
+        ``(M, 3)`` edge points.
     """
-    check_depth_map(depth, "depth")
-    if window < 1 or window % 2 == 0:
-        raise ValueError(f"window must be an odd number of pixels, got {window}")
-    farthest = F.max_pool2d(depth, window, stride=1, padding=window // 2)
-    jump = torch.clamp(min_ratio * depth, min=min_jump_m)
-    return (depth > 0) & (farthest - depth > jump)
+    xyz = points[:, :3].float()
+    rng = xyz.norm(dim=1)
+    elevation = torch.atan2(xyz[:, 2], xyz[:, :2].norm(dim=1))
+    azimuth = torch.atan2(xyz[:, 1], xyz[:, 0])
+    lo, hi = float(elevation.min()), float(elevation.max())
+    row = ((elevation - lo) / max(hi - lo, 1e-6) * (beams - 1)).round().long()
+    col = ((azimuth + math.pi) / (2 * math.pi) * columns).long().clamp(0, columns - 1)
+    cell = row * columns + col
+    image = torch.full((beams * columns,), math.inf).scatter_reduce(0, cell, rng, "amin")
+    winner = image[cell] == rng
+    grid = image.view(beams, columns)
+    left, right = torch.roll(grid, 1, dims=1), torch.roll(grid, -1, dims=1)
+    # An empty neighbouring cell (no return, or a gap in the binning) is not a discontinuity.
+    jump = (torch.isfinite(left) & ((left - grid) >= min_jump_m)) | (
+        torch.isfinite(right) & ((right - grid) >= min_jump_m)
+    )
+    jump &= torch.isfinite(grid)
+    return xyz[winner & jump.view(-1)[cell]]
 
 
 def image_edges(image: torch.Tensor, low: float = 0.15, high: float = 0.3, sigma: float = 2.0) -> torch.Tensor:
@@ -67,4 +75,4 @@ def image_edges(image: torch.Tensor, low: float = 0.15, high: float = 0.3, sigma
     return edges > 0
 
 
-__all__ = ["depth_edges", "image_edges"]
+__all__ = ["image_edges", "lidar_edge_points"]

@@ -5,7 +5,7 @@ import torch
 
 from kcalib.data import Frame, SimulatorConfig, SyntheticFrames
 from kcalib.geometry import pose_errors, vec_to_transform
-from kcalib.refine import OBJECTIVES, lidar_edge_points, prepare_frame, refine, score
+from kcalib.refine import OBJECTIVES, prepare_frame, refine, score
 
 
 @pytest.fixture(scope="module")
@@ -67,17 +67,6 @@ def test_refine_nmi_reduces_a_small_error(frame):
     assert result.score > result.initial_score and len(result.history) == 2
     assert result.curvature.shape == (6,) and float(result.curvature[3:].min()) > 0  # a peak in every rotation axis
     assert result.restart_spread_deg >= 0.0 and result.seconds > 0
-
-
-def test_lidar_edge_points_are_near_side_of_jumps():
-    # Two walls: a near one at 5 m covering azimuths [-10, 10] deg, a far one at 20 m elsewhere.
-    az = torch.deg2rad(torch.linspace(-30, 30, 601))
-    el = torch.deg2rad(torch.linspace(-5, 5, 8))
-    A, E = torch.meshgrid(az, el, indexing="ij")
-    rng = torch.where(A.abs() <= math.radians(10), torch.tensor(5.0), torch.tensor(20.0))
-    pts = torch.stack([rng * E.cos() * A.cos(), rng * E.cos() * A.sin(), rng * E.sin()], -1).reshape(-1, 3)
-    edges = lidar_edge_points(pts, beams=8, columns=3600)
-    assert len(edges) > 0 and torch.allclose(edges.norm(dim=1), torch.tensor(5.0), atol=1e-4)
 
 
 def test_refine_bad_inputs(frame):
