@@ -2,7 +2,7 @@
 
 The simulator renders a rig (one fixed extrinsic, no per-scene mount jitter) of the same scenes three ways: without
 a lens, and through a lens (a real 4-coefficient OpenCV lens, a wide one with k3, or a fisheye).
-:func:`kcalib.refine.evaluate_rig` calibrates the same fixed miscalibrations of each: the undistorted scenes, the
+:func:`kcalib.eval.evaluate_rig` calibrates the same fixed miscalibrations of each: the undistorted scenes, the
 distorted ones with their lens (``Frame.camera``), and the distorted ones with the coefficients dropped, as a tool
 without a distortion model would.
 
@@ -15,7 +15,7 @@ import argparse
 from dataclasses import replace
 
 from kcalib.data import Frame, SimulatorConfig, SyntheticFrames
-from kcalib.refine import evaluate_rig
+from kcalib.eval import evaluate_rig
 
 LENSES = {  # coefficients, model, focal as a share of the image width
     "real": ((-0.12, 0.16, 7e-4, 1.4e-3), "radtan", 0.73),  # a 1920x1200 automotive camera (k1 k2 p1 p2)

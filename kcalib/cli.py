@@ -409,7 +409,7 @@ def _cmd_refine(args: argparse.Namespace) -> int:
 def _cmd_eval_refine(args: argparse.Namespace) -> int:
     import json
 
-    from kcalib.refine import evaluate_refinement, evaluate_rig, group_by_calibration
+    from kcalib.eval import evaluate_refinement, evaluate_rig, group_by_calibration
 
     if args.bag:
         if not args.calib:

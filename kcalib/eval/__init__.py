@@ -1,4 +1,4 @@
-"""Evaluation with the paper's metrics and figures."""
+"""Evaluation with the paper's metrics and figures: the network on fixed test sets, refinement and rig calibration."""
 
 from kcalib.eval.evaluate import EvalReport, evaluate, format_table, save_report
 from kcalib.eval.figures import (
@@ -11,15 +11,20 @@ from kcalib.eval.figures import (
     pose_error_title,
 )
 from kcalib.eval.metrics import SUCCESS_THRESHOLDS, concat_errors, summarize_errors
+from kcalib.eval.refinement import RefineReport, evaluate_refinement, evaluate_rig, group_by_calibration
 from kcalib.eval.sensitivity import pose_sensitivity
 
 __all__ = [
     "SUCCESS_THRESHOLDS",
     "EvalReport",
+    "RefineReport",
     "concat_errors",
     "depth_overlay",
     "evaluate",
+    "evaluate_refinement",
+    "evaluate_rig",
     "format_table",
+    "group_by_calibration",
     "plot_edge_check",
     "plot_error_histograms",
     "plot_error_vs_miscalibration",

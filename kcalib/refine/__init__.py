@@ -1,6 +1,5 @@
 """Training-free calibration of a rig from several frames: objectives, search, refinement and the health check."""
 
-from kcalib.refine.evaluate import RefineReport, evaluate_refinement, evaluate_rig, group_by_calibration
 from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, landscape
 from kcalib.refine.objectives import OBJECTIVES, prepare_frame, score
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
@@ -20,12 +19,8 @@ __all__ = [
     "reflectance_bins",
     "OBJECTIVES",
     "PerFrameRefinement",
-    "RefineReport",
     "RefineResult",
     "calibrate_and_refine",
-    "evaluate_refinement",
-    "evaluate_rig",
-    "group_by_calibration",
     "prepare_frame",
     "refine",
     "score",
