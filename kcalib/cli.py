@@ -203,7 +203,7 @@ def _calibrate_frames(args: argparse.Namespace):
     import torch
 
     from kcalib.data import Frame, read_calibration_file, read_camera_and_extrinsic, read_extrinsic
-    from kcalib.data.folder import IMAGE_SUFFIXES, SCAN_SUFFIXES, read_scan
+    from kcalib.data.folder import pair_by_stem, read_scan
     from kcalib.data.kitti import read_image
 
     if args.bag:
@@ -219,12 +219,7 @@ def _calibrate_frames(args: argparse.Namespace):
     if image_path.is_dir() != points_path.is_dir():
         raise ValueError("--image and --points must both be files or both be folders")
     if image_path.is_dir():
-        images = {p.stem: p for p in sorted(image_path.iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES}
-        scans = {p.stem: p for p in sorted(points_path.iterdir()) if p.suffix.lower() in SCAN_SUFFIXES}
-        unpaired = sorted(set(images) ^ set(scans))
-        if unpaired:
-            raise ValueError(f"{len(unpaired)} images/scans have no partner: {unpaired[:10]}")
-        pairs = [(images[k], scans[k]) for k in sorted(images)]
+        pairs = pair_by_stem(image_path, points_path)
     else:
         pairs = [(image_path, points_path)]
     calibs = [_calibration_for(Path(args.calib), image.stem) for image, _ in pairs]

@@ -205,8 +205,24 @@ def read_scan(path: str | Path) -> torch.Tensor:
     raise ValueError(f"{path}: unsupported scan format {suffix!r} (expected one of {SCAN_SUFFIXES})")
 
 
-def _index_by_stem(folder: Path, suffixes: tuple[str, ...]) -> dict[str, Path]:
-    return {p.stem: p for p in sorted(folder.iterdir()) if p.suffix.lower() in suffixes}
+def pair_by_stem(image_dir: str | Path, scan_dir: str | Path) -> list[tuple[Path, Path]]:
+    """Pair the images and scans of two folders by file stem (``000001.png`` with ``000001.bin``), sorted.
+
+    Raises:
+        ValueError: naming the files without a partner (nothing is dropped silently), or when there is no pair.
+    """
+    image_dir, scan_dir = Path(image_dir), Path(scan_dir)
+    for folder in (image_dir, scan_dir):
+        if not folder.is_dir():
+            raise FileNotFoundError(f"folder not found: {folder}")
+    images = {p.stem: p for p in sorted(image_dir.iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES}
+    scans = {p.stem: p for p in sorted(scan_dir.iterdir()) if p.suffix.lower() in SCAN_SUFFIXES}
+    unpaired = sorted(set(images) ^ set(scans))
+    if unpaired:
+        raise ValueError(f"{image_dir}, {scan_dir}: {len(unpaired)} files have no partner image/scan: {unpaired[:10]}")
+    if not images:
+        raise ValueError(f"{image_dir}, {scan_dir}: no image/scan pairs found")
+    return [(images[stem], scans[stem]) for stem in sorted(images)]
 
 
 class FolderFrames(Sequence[Frame]):
@@ -234,13 +250,9 @@ class FolderFrames(Sequence[Frame]):
         self.K = self.camera.K
         image_dir = self.root / "images" if (self.root / "images").is_dir() else self.root
         points_dir = self.root / "points" if (self.root / "points").is_dir() else self.root
-        self.images = _index_by_stem(image_dir, IMAGE_SUFFIXES)
-        self.scans = _index_by_stem(points_dir, SCAN_SUFFIXES)
-        unpaired = sorted(set(self.images) ^ set(self.scans))
-        if unpaired:
-            raise ValueError(f"{self.root}: {len(unpaired)} files have no partner image/scan: {unpaired[:10]}")
-        if not self.images:
-            raise ValueError(f"{self.root}: no image/scan pairs found")
+        pairs = pair_by_stem(image_dir, points_dir)
+        self.images = {image.stem: image for image, _ in pairs}
+        self.scans = {image.stem: scan for image, scan in pairs}
         self.ids = sorted(self.images)
 
     def __len__(self) -> int:
