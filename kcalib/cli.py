@@ -681,7 +681,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except FileExistsError as err:
-        print(f"kcalib {args.command}: error: {err} (pass --force to overwrite)", file=sys.stderr)
+        hint = " (pass --force to overwrite)" if hasattr(args, "force") else ""
+        if args.command == "train":
+            hint = " (pass --resume to continue that run, or another --out)"
+        print(f"kcalib {args.command}: error: {err}{hint}", file=sys.stderr)
         return 2
     except (FileNotFoundError, ValueError) as err:
         print(f"kcalib {args.command}: error: {err}", file=sys.stderr)

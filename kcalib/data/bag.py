@@ -327,8 +327,8 @@ class BagFrames(Sequence[Frame]):
             self.report.intrinsics_from = "the given K"
             return K if isinstance(K, Camera) else Camera(torch.as_tensor(K, dtype=torch.float32))
         if topic is None:
-            raise BagError(f"{self.path}: no K given and no CameraInfo topic beside the image topic; give a "
-                           "camera_info_topic (--camera-info-topic) or a calibration with K (--calib)")  # fmt: skip
+            raise BagError(f"{self.path}: no K given and no CameraInfo topic beside the image topic; name the "
+                           "camera info topic or give a calibration file with K")  # fmt: skip
         if camera_info is None:
             raise BagError(f"{self.path}: camera info topic {topic} has no messages")
         distortion = torch.from_numpy(np.asarray(_field(camera_info, "d", "D"), dtype=np.float32))
@@ -418,7 +418,7 @@ def open_bag(
     elif calibration is not None and calibration.T_cam_lidar is not None:
         T = calibration.T_cam_lidar
     else:
-        raise BagError(f"{path}: no extrinsic to start from; give init (--init) or a calibration with T (--calib)")
+        raise BagError(f"{path}: no extrinsic to start from; give an initial extrinsic or a calibration file with one")
     K = None
     if camera_info_topic is None and calibration is not None and calibration.K is not None:
         try:

@@ -1,4 +1,4 @@
-"""The one reader of calibration files: every entry point (``--calib``, ``--init``, the loaders) reads through it.
+"""The one reader of calibration files: every entry point (the command line, the loaders) reads through it.
 
 Formats, told apart by content:
 

@@ -59,8 +59,9 @@ def reflectance_bins(intensity: torch.Tensor, bins: int, name: str = "points") -
         tensor([0, 0, 1, 1])
     """
     if intensity.numel() == 0 or float(intensity.max() - intensity.min()) == 0.0:
-        raise ValueError(f"{name}: the intensity channel is constant, so NMI has nothing to match; "
-                         "give points with intensity or reflectance")  # fmt: skip
+        raise ValueError(f"{name}: the intensity channel is constant, so NMI has nothing to match, and no "
+                         "substitute works (NMI of grey level against range left all six axes unobservable on 5 "
+                         "KITTI frames); give points with intensity or reflectance")  # fmt: skip
     sorted_values, _ = torch.sort(intensity)
     # Equal intensities share the bin of their first rank, so ties (KITTI's many zeros) are not split at random.
     first = torch.searchsorted(sorted_values, intensity.contiguous())
@@ -126,7 +127,8 @@ class RigObjective:
         for frame in self.frames:
             name = f"points of frame {frame.name!r}" if frame.name else "points"
             if frame.points.shape[1] < 4:
-                raise ValueError(f"{name} have no intensity column (shape {tuple(frame.points.shape)}); NMI needs it")
+                raise ValueError(f"{name} have no intensity column (shape {tuple(frame.points.shape)}); NMI needs "
+                                 "it and no substitute works without it (see reflectance_bins)")  # fmt: skip
             keep = self._within_view(frame, T_ref.float(), margin_deg)
             pts = frame.points[keep].float()
             if max_points is not None and len(pts) > max_points:

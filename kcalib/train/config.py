@@ -91,7 +91,7 @@ _CPU_COMMON = dict(
 )
 
 # Small enough to train on simulated data on 2 CPU cores in <= 30 minutes. Each choice below was measured; see
-# kcalib/checkpoints/MODEL_CARD.md ("Why these choices") for the numbers and the --set commands.
+# docs/experiments.md ("Why the shipped models are built as they are") for the numbers and the commands.
 _CPU_SMALL_PRESET = TrainConfig(
     **_CPU_COMMON,
     # Fusion after ResNet stage 1: with the paper's late fusion no translation was learned at this size. No
@@ -168,7 +168,7 @@ def apply_overrides(config: TrainConfig, assignments: Iterable[str]) -> TrainCon
         key, sep, text = assignment.partition("=")
         key = key.strip()
         if not sep or not key:
-            raise ValueError(f"--set expects KEY=VALUE, got {assignment!r}")
+            raise ValueError(f"an override must read KEY=VALUE, got {assignment!r}")
         try:
             value = json.loads(text)
         except json.JSONDecodeError:

@@ -144,7 +144,7 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
     last = out_dir / "last.pt"
     if rank == 0:
         if not resume and last.exists():
-            raise FileExistsError(f"{out_dir} already holds a run (last.pt); pass --resume or choose another --out")
+            raise FileExistsError(f"{out_dir} already holds a run (last.pt); resume it or choose another output folder")
         out_dir.mkdir(parents=True, exist_ok=True)
     if resume and not last.exists():
         raise FileNotFoundError(f"nothing to resume: {last} does not exist")

@@ -37,8 +37,14 @@ def test_reflectance_bins_do_not_depend_on_the_intensity_scale():
     for scale in (255.0, 65535.0):
         assert torch.equal(reflectance_bins(intensity * scale, 16), bins)
     assert bins.min() == 0 and bins.max() == 15 and len(set(bins[:200].tolist())) == 1
-    with pytest.raises(ValueError, match="constant"):
+    with pytest.raises(ValueError, match="points of frame 'a': the intensity channel is constant.*no substitute"):
         reflectance_bins(torch.full((10,), 3.0), 16, "points of frame 'a'")
+
+
+def test_points_without_intensity_are_a_clear_error(frame):
+    bare = Frame(frame.image, frame.points[:, :3], frame.K, frame.T_cam_lidar, "bare")
+    with pytest.raises(ValueError, match="points of frame 'bare' have no intensity column"):
+        RigObjective([bare], frame.T_cam_lidar)
 
 
 def test_scores_shapes_range_and_peak_at_the_truth(frame):
