@@ -1,6 +1,9 @@
+import shutil
+
 import numpy as np
 import pytest
 import torch
+from skimage import io
 
 from kcalib.data import (
     CalibrationDataset,
@@ -114,8 +117,25 @@ def test_image_calibration_mismatch(tmp_path, kitti):
         (root / sub).mkdir(parents=True)
     shutil.copy(kitti.root / "calib" / "000001.txt", root / "calib" / "000001.txt")
     shutil.copy(kitti.root / "velodyne" / "000001.bin", root / "velodyne" / "000001.bin")
-    from skimage import io
 
     io.imsave(root / "image_2" / "000001.png", np.zeros((100, 300, 3), np.uint8), check_contrast=False)
     with pytest.raises(ValueError, match="principal point .* outside the 300x100 image"):
         KittiObjectFrames(root)[0]
+
+
+def test_raw_layout_loader(tmp_path):
+    shared = require_shared_data()
+    date = tmp_path / "2011_09_26"
+    drive = date / "2011_09_26_drive_0001_sync"
+    (drive / "velodyne_points" / "data").mkdir(parents=True)
+    (drive / "image_02" / "data").mkdir(parents=True)
+    for name in ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt"):
+        shutil.copy(shared / "kitti_raw_calib" / "2011_09_26" / name, date / name)
+    obj = shared / "kitti_object" / "training"
+    shutil.copy(obj / "velodyne" / "000001.bin", drive / "velodyne_points" / "data" / "0000000000.bin")
+    shutil.copy(obj / "image_2" / "000001.png", drive / "image_02" / "data" / "0000000000.png")
+    frames = KittiRawFrames(date, drive.name)
+    assert len(frames) == 1 and frames[0].image.shape == (3, 375, 1242)
+    shutil.copy(obj / "image_2" / "000000.png", drive / "image_02" / "data" / "0000000000.png")
+    with pytest.raises(ValueError, match=r"image is \(370, 1224\) but S_rect_02 says \(375, 1242\)"):
+        frames[0]

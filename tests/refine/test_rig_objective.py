@@ -1,33 +1,10 @@
-import math
-
 import pytest
 import torch
 
-from kcalib.data import Frame, SimulatorConfig, SyntheticFrames
-from kcalib.geometry import pose_errors, vec_to_transform
-from kcalib.refine import RigObjective, SearchStage, calibrate_rig, landscape, reflectance_bins
-from tests.conftest import require_shared_data
-
-
-@pytest.fixture(scope="module")
-def frame():
-    config = SimulatorConfig(image_size=(120, 400), focal=232.0, beams=48, azimuth_step_deg=0.25)
-    return SyntheticFrames(1, seed=42, config=config)[0]
-
-
-@pytest.fixture(scope="module")
-def kitti():
-    from kcalib.data import KittiObjectFrames
-
-    split = require_shared_data() / "kitti_object" / "training"
-    source = KittiObjectFrames(split, ids=["000001", "000002", "000003"])
-    return [source[i] for i in range(len(source))]
-
-
-def rotated(T, axis, degrees):
-    r = torch.zeros(3)
-    r[axis] = math.radians(degrees)
-    return vec_to_transform(r, torch.zeros(3)) @ T
+from kcalib.data import Frame
+from kcalib.geometry import vec_to_transform
+from kcalib.refine import RigObjective, reflectance_bins
+from tests.refine.conftest import rotated
 
 
 def test_reflectance_bins_do_not_depend_on_the_intensity_scale():
@@ -96,55 +73,3 @@ def test_rig_objective_argument_errors(frame):
         RigObjective([no_intensity], frame.T_cam_lidar)
     with pytest.raises(ValueError, match="T_cam_lidar must have shape"):
         RigObjective([frame], frame.T_cam_lidar).scores(torch.eye(4)[None, :3])
-
-
-def test_landscape_judges_each_axis_on_real_frames(kitti):
-    T = kitti[0].T_cam_lidar
-    check = landscape(RigObjective(kitti, T), T, pair_steps=5)
-    assert set(check.axes) == {"tx", "ty", "tz", "rx", "ry", "rz"} and len(check.pairs) == 3
-    for axis in ("rx", "ry", "rz"):
-        assert check.axes[axis].verdict == "ok", check.summary()
-    assert abs(check.axes["tx"].peak) < 3.0 and abs(check.axes["ty"].peak) < 3.0
-    moved = rotated(T, 1, 1.0)  # 1 deg about the camera's vertical axis (yaw)
-    check = landscape(RigObjective(kitti, moved), moved, pair_steps=0)
-    assert check.worst_axis == "ry" and -1.3 < check.axes["ry"].peak < -0.7, check.summary()
-    record = check.to_dict()
-    assert record["worst_axis"] == "ry" and len(record["axes"]["tz"]["per_frame"]) == 3
-    with pytest.raises(ValueError, match="trans_step_m"):
-        landscape(RigObjective(kitti, T), T, trans_step_m=0.0)
-
-
-def test_calibrate_rig_reduces_a_small_error_and_never_returns_a_worse_score(frame):
-    T = frame.T_cam_lidar
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
-    result = calibrate_rig([frame], start, check=False)
-    before, after = pose_errors(start[None], T[None]), pose_errors(result.T_cam_lidar[None], T[None])
-    assert float(after.angle) < 0.5 * float(before.angle)
-    # One frame does not determine translation (5.5 -> 8.0 cm when it was searched): what it cannot see stays put.
-    for axis in result.kept_axes:
-        index = ("tx", "ty", "tz").index(axis)
-        assert float(result.T_cam_lidar[index, 3]) == pytest.approx(float(start[index, 3]), abs=1e-6)
-    assert float(after.translation) < 0.15
-    assert result.accepted and result.winner.startswith("start -> search") and result.score > result.start_score
-
-
-class _Wrong:
-    """A 'network' whose estimate is always 8 degrees off."""
-
-    def calibrate(self, image, points, K, T_init):
-        return rotated(T_init, 0, 8.0)
-
-
-def test_calibrate_rig_ranks_the_network_and_keeps_a_start_nothing_beats(kitti):
-    T = kitti[0].T_cam_lidar
-    quick = (SearchStage(2.0, 0.02, 0.002, generations=2, population=8, coarse=False),)
-    result = calibrate_rig(kitti, T, model=_Wrong(), stages=quick, check=True)
-    assert list(result.candidates)[0] == "start" and len(result.candidates) == 4
-    assert result.score >= result.start_score
-    if not result.accepted:
-        assert torch.equal(result.T_cam_lidar, T) and result.winner == "start"
-    assert set(result.uncertainty) == {"tx", "ty", "tz", "rx", "ry", "rz"}
-    with pytest.raises(TypeError, match="calibrate"):
-        calibrate_rig(kitti, T, model=object())
-    with pytest.raises(ValueError, match="stages"):
-        calibrate_rig(kitti, T, stages=())

@@ -1,0 +1,21 @@
+import pytest
+import torch
+
+from kcalib.data import (
+    pad_frame,
+    resize_frame,
+)
+from kcalib.geometry import lidar_to_pixels
+from tests.data.helpers import synthetic_frames
+
+
+def test_resize_keeps_projection_consistent():
+    frame = synthetic_frames(1, size=(60, 200))[0]
+    small = resize_frame(frame, (30, 100))
+    uv, _, valid = lidar_to_pixels(frame.points[None], frame.K[None], frame.T_cam_lidar[None])
+    uv2, _, _ = lidar_to_pixels(small.points[None], small.K[None], small.T_cam_lidar[None])
+    assert torch.allclose(uv2[valid], (uv[valid] + 0.5) * 0.5 - 0.5, atol=1e-3)
+    padded = pad_frame(frame, (64, 210))
+    assert padded.image.shape == (3, 64, 210) and torch.equal(padded.K, frame.K)
+    with pytest.raises(ValueError, match="smaller than the image"):
+        pad_frame(frame, (50, 210))

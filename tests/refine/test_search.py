@@ -1,0 +1,35 @@
+import pytest
+import torch
+
+from kcalib.geometry import pose_errors, vec_to_transform
+from kcalib.refine import SearchStage, calibrate_rig
+from tests.refine.conftest import WrongNetwork
+
+
+def test_calibrate_rig_reduces_a_small_error_and_never_returns_a_worse_score(frame):
+    T = frame.T_cam_lidar
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    result = calibrate_rig([frame], start, check=False)
+    before, after = pose_errors(start[None], T[None]), pose_errors(result.T_cam_lidar[None], T[None])
+    assert float(after.angle) < 0.5 * float(before.angle)
+    # One frame does not determine translation (5.5 -> 8.0 cm when it was searched): what it cannot see stays put.
+    for axis in result.kept_axes:
+        index = ("tx", "ty", "tz").index(axis)
+        assert float(result.T_cam_lidar[index, 3]) == pytest.approx(float(start[index, 3]), abs=1e-6)
+    assert float(after.translation) < 0.15
+    assert result.accepted and result.winner.startswith("start -> search") and result.score > result.start_score
+
+
+def test_calibrate_rig_ranks_the_network_and_keeps_a_start_nothing_beats(kitti):
+    T = kitti[0].T_cam_lidar
+    quick = (SearchStage(2.0, 0.02, 0.002, generations=2, population=8, coarse=False),)
+    result = calibrate_rig(kitti, T, model=WrongNetwork(), stages=quick, check=True)
+    assert list(result.candidates)[0] == "start" and len(result.candidates) == 4
+    assert result.score >= result.start_score
+    if not result.accepted:
+        assert torch.equal(result.T_cam_lidar, T) and result.winner == "start"
+    assert set(result.uncertainty) == {"tx", "ty", "tz", "rx", "ry", "rz"}
+    with pytest.raises(TypeError, match="calibrate"):
+        calibrate_rig(kitti, T, model=object())
+    with pytest.raises(ValueError, match="stages"):
+        calibrate_rig(kitti, T, stages=())
