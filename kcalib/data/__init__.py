@@ -23,7 +23,7 @@ from kcalib.data.kitti import (
     write_kitti_object,
 )
 from kcalib.data.nuscenes import NuScenesKeyframe, read_nuscenes_bin
-from kcalib.data.resize import pad_frame, resize_frame
+from kcalib.data.resize import NetworkInputs, pad_frame, prepare_network_inputs, resize_frame
 from kcalib.data.synthetic import SimulatorConfig, SyntheticFrames, split_seed
 
 __all__ = [
@@ -36,6 +36,7 @@ __all__ = [
     "Frame",
     "KittiObjectFrames",
     "KittiRawFrames",
+    "NetworkInputs",
     "NuScenesKeyframe",
     "SimulatorConfig",
     "SyntheticFrames",
@@ -46,6 +47,7 @@ __all__ = [
     "open_bag",
     "open_frames",
     "pad_frame",
+    "prepare_network_inputs",
     "read_calib_file",
     "read_calibration_file",
     "read_camera_and_extrinsic",

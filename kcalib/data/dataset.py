@@ -11,9 +11,8 @@ import torch
 from torch.utils.data import Dataset
 
 from kcalib.data.frame import Frame
-from kcalib.data.resize import pad_frame, resize_frame
+from kcalib.data.resize import FITS, prepare_network_inputs
 from kcalib.geometry import invert_transform, random_miscalibration, transform_to_vec, vec_to_transform
-from kcalib.render import densify_depth, depth_map
 
 PERTURBATION_COLUMNS = ("sample", "frame", "rx_rad", "ry_rad", "rz_rad", "tx_m", "ty_m", "tz_m")
 
@@ -109,8 +108,8 @@ class CalibrationDataset(Dataset):
     ) -> None:
         if len(frames) == 0:
             raise ValueError("frames is empty")
-        if fit not in ("resize", "pad"):
-            raise ValueError(f'fit must be "resize" or "pad", got {fit!r}')
+        if fit not in FITS:
+            raise ValueError(f"fit must be one of {FITS}, got {fit!r}")
         self.frames, self.image_size, self.fit = frames, image_size, fit
         self.max_rot_deg, self.max_trans_m = max_rot_deg, max_trans_m
         self.densify_kernel, self.densify_mode, self.seed, self.epoch = densify_kernel, densify_mode, seed, 0
@@ -152,20 +151,17 @@ class CalibrationDataset(Dataset):
             raise IndexError(f"index {index} out of range for {self.length} samples")
         frame_index, T_rand = self._draw(index)
         frame = self.frames[frame_index]
-        if self.image_size is not None and frame.image_size != tuple(self.image_size):
-            frame = (resize_frame if self.fit == "resize" else pad_frame)(frame, self.image_size)
         T_rand = T_rand.to(frame.T_cam_lidar.dtype)
         T_init = T_rand @ frame.T_cam_lidar
-        depth = depth_map(frame.points, frame.camera, T_init, frame.image_size)
-        dense = depth
-        if self.densify_kernel > 1:
-            dense = densify_depth(depth[None], self.densify_kernel, self.densify_mode)[0]
+        inputs = prepare_network_inputs(frame.image[None], frame.points[None], frame.camera, T_init[None],
+                                        self.image_size or frame.image_size, self.densify_kernel, self.densify_mode,
+                                        fit=self.fit)  # fmt: skip
         return {
-            "image": frame.image,
-            "depth": depth,
-            "depth_dense": dense,
+            "image": inputs.image[0],
+            "depth": inputs.depth[0],
+            "depth_dense": inputs.depth_dense[0],
             "points": frame.points,
-            "K": frame.K,
+            "K": inputs.K.K.reshape(3, 3),
             "T_init": T_init,
             "T_cam_lidar": frame.T_cam_lidar,
             "T_target": invert_transform(T_rand),

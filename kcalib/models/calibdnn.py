@@ -10,11 +10,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from kcalib._checks import check_float_tensor, check_intrinsics, check_transform
-from kcalib.geometry import Camera, scale_intrinsics, vec_to_transform
+from kcalib.data.resize import prepare_network_inputs
+from kcalib.geometry import Camera, vec_to_transform
 from kcalib.inputs import as_image
 from kcalib.models.correlation import edge_alignment, local_correlation
 from kcalib.models.resnet import BasicBlock, ResNet18Trunk, read_torchvision_weights, resnet18_stage, stage_channels
-from kcalib.render import densify_depth, depth_map
 
 CHECKPOINT_FORMAT = "kcalib.CalibDNN"
 TRAIN_STATE_FORMAT = "kcalib.TrainState"  # written by kcalib.train; its "model" entry is a CalibDNN checkpoint
@@ -54,6 +54,9 @@ class CalibDNNConfig:
         near_depth: metres mapped to 1 by the inverse encoding.
         densify_kernel: max-pool window that makes the semi-sparse depth map (1 disables).
         densify_mode: ``"max"`` (paper) or ``"min"``, see :func:`kcalib.render.densify_depth`.
+        fit: how an image of another size reaches ``image_size``: ``"resize"`` or ``"pad"`` (the paper's treatment
+            of KITTI 2011_09_30), the same in training and in :meth:`CalibDNN.calibrate`
+            (:func:`kcalib.data.prepare_network_inputs`).
     """
 
     image_size: tuple[int, int] = (375, 1242)
@@ -70,6 +73,7 @@ class CalibDNNConfig:
     near_depth: float = 2.0
     densify_kernel: int = 5
     densify_mode: str = "max"
+    fit: str = "resize"
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -84,6 +88,8 @@ class CalibDNNConfig:
                 raise ValueError(f"{name} must be an int >= 0, got {getattr(self, name)!r}")
         if self.depth_encoding not in ("linear", "inverse") or self.near_depth <= 0:
             raise ValueError(f'depth_encoding must be "linear" or "inverse" (near_depth > 0), got {self}')
+        if self.fit not in ("resize", "pad"):
+            raise ValueError(f'fit must be "resize" or "pad", got {self.fit!r}')
 
 
 class _Head(nn.Module):
@@ -234,15 +240,9 @@ class CalibDNN(nn.Module):
         Returns:
             ``(image (B, 3, h, w), depth (B, 1, h, w))`` at the network size ``(h, w)``.
         """
-        size = self.config.image_size
-        if tuple(image.shape[2:]) != size:
-            given = tuple(image.shape[2:])
-            K = K.resized(size, given) if isinstance(K, Camera) else scale_intrinsics(K, given, size)
-            image = F.interpolate(image, size=size, mode="bilinear", antialias=True, align_corners=False).clamp(0, 1)
-        sparse = depth_map(pts, K, T_init, size, lengths=lengths)
-        if self.config.densify_kernel > 1:
-            sparse = densify_depth(sparse, self.config.densify_kernel, self.config.densify_mode)
-        return image, sparse
+        inputs = prepare_network_inputs(image, pts, K, T_init, self.config.image_size, self.config.densify_kernel,
+                                        self.config.densify_mode, lengths, self.config.fit)  # fmt: skip
+        return inputs.image, inputs.depth_dense
 
     def calibrate(
         self,

@@ -19,3 +19,19 @@ def test_resize_keeps_projection_consistent():
     assert padded.image.shape == (3, 64, 210) and torch.equal(padded.K, frame.K)
     with pytest.raises(ValueError, match="smaller than the image"):
         pad_frame(frame, (50, 210))
+
+
+@pytest.mark.parametrize("fit", ["resize", "pad"])
+def test_training_samples_and_calibrate_see_the_same_inputs(fit):
+    from kcalib import CalibDNN, CalibDNNConfig
+    from kcalib.data import CalibrationDataset
+
+    frame = synthetic_frames(1, size=(60, 200))[0]
+    config = CalibDNNConfig(image_size=(64, 208) if fit == "pad" else (32, 96), width=4, densify_kernel=3, fit=fit)
+    identity = (torch.tensor([0]), torch.eye(4, dtype=torch.float64)[None])
+    dataset = CalibrationDataset([frame], config.image_size, densify_kernel=3, fit=fit, perturbations=identity)
+    sample = dataset[0]
+    image, depth = CalibDNN(config).prepare_inputs(frame.image[None], frame.points[None], frame.K[None],
+                                                   frame.T_cam_lidar[None])  # fmt: skip
+    assert torch.equal(image[0], sample["image"]) and torch.equal(depth[0], sample["depth_dense"])
+    assert (depth > 0).sum() > 50
