@@ -92,3 +92,16 @@ def test_cuda_check_runs_on_the_cpu():
         row = next(line for line in table if line.startswith(op))
         assert "nan" not in row
     assert "0.00e+00" in next(line for line in table if line.startswith("depth_map lens"))  # CPU against itself
+
+
+def test_z_bias_example_prints_a_peak_per_frame_and_selection():
+    from tests.conftest import SHARED_DATA
+
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip(f"real KITTI sample data not found under {SHARED_DATA}")
+    done = subprocess.run([sys.executable, str(ROOT / "examples" / "z_bias.py"), "--data", str(split), "--ids",
+                           "000001"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = [line.split() for line in done.stdout.splitlines()[2:]]
+    assert len(rows) == 7 and rows[0][:2] == ["all", "13"]  # 000001's NMI puts Z 13 cm off its calibration
