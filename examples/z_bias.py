@@ -6,6 +6,11 @@ For each frame alone, the multi-frame NMI of :class:`kcalib.refine.RigObjective`
 removed the cause of the bias would bring every frame's peak near 0; a peak at +-30 cm is the sweep's end (no peak).
 
     python examples/z_bias.py --data ../shared/data/kitti_object/training --ids 000001 000002 000003 000004 000005
+
+With ``--motion`` it also tries a model of the scan being taken while the car drives: each point moved along the
+LiDAR's forward axis by ``skew * azimuth`` (a Velodyne turning at ``omega`` rad/s on a car at ``v`` m/s gives
+``skew = +-v / omega``; 10 m/s at 10 Hz is 0.16 m/rad), and prints, per frame, the skew NMI likes best and the Z
+peak there.
 """
 
 from __future__ import annotations
@@ -36,11 +41,32 @@ def z_peak(frame: Frame, blur_px: float, offsets: torch.Tensor) -> float:
     return float(offsets[int(scores.argmax())])
 
 
+def with_motion_skew(frame: Frame, skew: float) -> Frame:
+    """The frame with each point moved by ``skew * azimuth`` metres along the LiDAR's forward (x) axis."""
+    points = frame.points.clone()
+    points[:, 0] += skew * torch.atan2(points[:, 1], points[:, 0])
+    return Frame(frame.image, points, frame.K, frame.T_cam_lidar, frame.name)
+
+
+def best_skew(frame: Frame, blur_px: float, offsets: torch.Tensor, skews: torch.Tensor) -> tuple[float, float]:
+    """The skew whose best Z pose scores highest, and that Z."""
+    xi = torch.zeros(len(offsets), 6)
+    xi[:, 2] = offsets
+    best = (-1.0, 0.0, 0.0)
+    for skew in skews.tolist():
+        moved = with_motion_skew(frame, skew)
+        scores = RigObjective([moved], frame.T_cam_lidar).scores(perturb(frame.T_cam_lidar, xi), blur_px)[:, 0]
+        if float(scores.max()) > best[0]:
+            best = (float(scores.max()), skew, float(offsets[int(scores.argmax())]))
+    return best[1], best[2]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
     parser.add_argument("--ids", nargs="+", required=True)
     parser.add_argument("--blur", type=float, default=1.0)
+    parser.add_argument("--motion", action="store_true", help="also fit a motion skew per frame (-0.5..0.5 m/rad)")
     args = parser.parse_args()
     source = open_frames(args.data, ids=args.ids)
     frames = [source[i] for i in range(len(source))]
@@ -54,6 +80,12 @@ def main() -> None:
             keep = select(f.points, cam)
             peaks.append(100 * z_peak(Frame(f.image, f.points[keep], f.K, f.T_cam_lidar, f.name), args.blur, offsets))
         print(f"{name:>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {sum(map(abs, peaks)) / len(peaks):11.1f}")
+    if args.motion:
+        fits = [best_skew(f, args.blur, offsets, torch.linspace(-0.5, 0.5, 21)) for f in frames]
+        print(f"{'best skew':>12} " + " ".join(f"{s:8.2f}" for s, _ in fits) + "  m/rad")
+        peaks = [100 * z for _, z in fits]
+        mean = sum(map(abs, peaks)) / len(peaks)
+        print(f"{'Z there':>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {mean:11.1f}")
 
 
 if __name__ == "__main__":
