@@ -113,9 +113,14 @@ def pose_error_title(T: torch.Tensor, T_gt: torch.Tensor, name: str = "result") 
             f"X {100 * float(e.x):.1f} Y {100 * float(e.y):.1f} Z {100 * float(e.z):.1f} cm")  # fmt: skip
 
 
-def _edge_crop(edges: np.ndarray, crop: tuple[int, int]) -> tuple[int, int]:
-    """Top-left corner of the ``crop`` window holding the most depth edges (where an offset is easiest to see)."""
-    window = torch.from_numpy(edges.astype(np.float32))[None, None]
+def _edge_crop(lidar: np.ndarray, image: np.ndarray, crop: tuple[int, int]) -> tuple[int, int]:
+    """Top-left corner of the ``crop`` window where most LiDAR edges lie within 3 px of an image edge.
+
+    Structure with both kinds of edge (poles, cars, walls) is where an offset shows; foliage has many LiDAR edges
+    and few strong image edges, a textured road the reverse.
+    """
+    near = torch.nn.functional.max_pool2d(torch.from_numpy(image.astype(np.float32))[None, None], 7, 1, 3)[0, 0]
+    window = (torch.from_numpy(lidar.astype(np.float32)) * near)[None, None]
     counts = torch.nn.functional.avg_pool2d(window, crop, stride=8)[0, 0]
     row, col = divmod(int(counts.argmax()), counts.shape[1])
     return 8 * row, 8 * col
@@ -136,8 +141,8 @@ def plot_edge_check(
     Cyan: Canny edges of the image (:func:`kcalib.render.image_edges`). Red: the near side of the depth
     discontinuities of the scan (:func:`kcalib.render.lidar_edge_points`) projected with each pose. With the right
     extrinsic the red outlines of poles, cars and walls lie on cyan ones; an offset shows as a shift between the
-    two. The crop is the window with the most depth edges at the last pose, the same window in every panel; a
-    full-image inset frames where it lies.
+    two. The crop is the window where most LiDAR edges of the last pose lie near image edges, the same window in every
+    panel; a full-image inset frames where it lies.
 
     Args:
         image: RGB ``(3, H, W)`` in ``[0, 1]``.
@@ -170,7 +175,7 @@ def plot_edge_check(
         mask = np.zeros((height, width), dtype=bool)
         mask[v[keep].numpy(), u[keep].numpy()] = True
         red[name] = mask
-    top, left = _edge_crop(list(red.values())[-1], crop)
+    top, left = _edge_crop(list(red.values())[-1], cyan, crop)
     window = (slice(top, top + crop[0]), slice(left, left + crop[1]))
     rgb = image.detach().permute(1, 2, 0).cpu().numpy()
     fig_width, dpi = 5.0 * len(poses), 110
