@@ -190,3 +190,22 @@ def test_camera_info_distortion_becomes_the_frames_lens(tmp_path, model, D):
     read = bag[0]
     assert read.camera.model == model and torch.allclose(read.distortion, frames[0].distortion)
     assert "distortion" in bag.report.intrinsics_from
+
+
+def test_check_and_eval_refine_read_bags_and_bad_topics_are_one_line(tmp_path, capsys):
+    frames = _kitti_frames(RIG[:2])
+    path = write_bag(tmp_path / "run.bag", frames, version="ros1", lidar_frame="velodyne")
+    calib = str(require_shared_data() / "kitti_object" / "training" / "calib" / "000001.txt")
+    topics = ["--bag", str(path), "--image-topic", "/camera/image_raw", "--points-topic", "/lidar/points"]
+    assert main(["check", *topics, "--calib", calib, "--out", str(tmp_path / "check")]) == 0
+    report = json.loads((tmp_path / "check" / "check.json").read_text())
+    assert set(report["axes"]) == {"tx", "ty", "tz", "rx", "ry", "rz"}
+    assert (tmp_path / "check" / "1.003000000_edges.png").stat().st_size > 5000
+    assert main(["eval-refine", *topics, "--calib", calib, "--samples", "1", "--max-rot-deg", "0.5",
+                 "--max-trans-m", "0.02", "--no-single", "--out", str(tmp_path / "er")]) == 0  # fmt: skip
+    assert json.loads((tmp_path / "er" / "refine_metrics.json").read_text())["frames"] == 2
+    capsys.readouterr()
+    bad = ["--bag", str(path), "--image-topic", "/camera/image_raw", "--points-topic", "/velodyne_points"]
+    assert main(["check", *bad, "--calib", calib, "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "points topic /velodyne_points is not in the bag" in err[0]
