@@ -405,7 +405,7 @@ def _cmd_refine(args: argparse.Namespace) -> int:
 def _cmd_eval_refine(args: argparse.Namespace) -> int:
     import json
 
-    from kcalib.eval import evaluate_refinement, evaluate_rig, group_by_calibration
+    from kcalib.eval import evaluate_refinement, evaluate_rig, format_refine_table, group_by_calibration
 
     if args.bag:
         if not args.calib:
@@ -435,22 +435,10 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
                                      single_frame=not args.no_single, initializer=initializer,
                                      objective=args.objective, restarts=args.restarts,
                                      steps_per_scale=args.steps)  # fmt: skip
-    header = f"{'':>13} {'roll':>6} {'pitch':>6} {'yaw':>6} {'X cm':>6} {'Y cm':>6} {'Z cm':>6} {'rot':>6} {'trans':>6}"
     method = "calibrate_rig (candidates, search)" if args.method == "rig" else f"gradient ascent of {args.objective}"
     print(f"{len(group)} frames of one calibration ({', '.join(f.name for f in group)}), {args.samples} "
           f"perturbations within +-{args.max_rot_deg} deg / +-{args.max_trans_m} m, {method}")  # fmt: skip
-    print(header + "  success never-worse  (mean abs per axis; rot/trans: means of the per-axis means, deg / cm;")
-    print(" " * 13 + " success: <= 1 deg and <= 5 cm)")
-    for label, s in report.summary.items():
-        if label == "winners":
-            continue
-        never = f"{s['never_worse']:7.0%}" if "never_worse" in s else ""
-        print(f"{label:>13} {s['roll_deg']:6.2f} {s['pitch_deg']:6.2f} {s['yaw_deg']:6.2f} {100 * s['x_m']:6.2f} "
-              f"{100 * s['y_m']:6.2f} {100 * s['z_m']:6.2f} {s['mean_rotation_deg']:6.2f} "
-              f"{100 * s['mean_translation_m']:6.2f}  {s['success_1deg_5cm']:6.0%} {never:>11}")  # fmt: skip
-    if "winners" in report.summary:
-        print("winners: " + ", ".join(f"{k} {v}" for k, v in report.summary["winners"].items()))
-    print(f"{report.seconds_per_refinement:.1f} s per multi-frame calibration")
+    print(format_refine_table(report))
     out.mkdir(parents=True, exist_ok=True)
     payload = {"frames": len(group), "samples": args.samples, "max_rot_deg": args.max_rot_deg,
                "max_trans_m": args.max_trans_m, "objective": args.objective,

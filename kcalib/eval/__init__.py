@@ -11,7 +11,13 @@ from kcalib.eval.figures import (
     pose_error_title,
 )
 from kcalib.eval.metrics import SUCCESS_THRESHOLDS, concat_errors, summarize_errors
-from kcalib.eval.refinement import RefineReport, evaluate_refinement, evaluate_rig, group_by_calibration
+from kcalib.eval.refinement import (
+    RefineReport,
+    evaluate_refinement,
+    evaluate_rig,
+    format_refine_table,
+    group_by_calibration,
+)
 from kcalib.eval.sensitivity import pose_sensitivity
 
 __all__ = [
@@ -23,6 +29,7 @@ __all__ = [
     "evaluate",
     "evaluate_refinement",
     "evaluate_rig",
+    "format_refine_table",
     "format_table",
     "group_by_calibration",
     "plot_edge_check",

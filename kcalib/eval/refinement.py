@@ -150,3 +150,29 @@ def evaluate_rig(
             summary[key]["never_worse"] = float(torch.cat(flags).double().mean())
     summary["winners"] = winners
     return RefineReport(summary, seconds / max(samples, 1), samples)
+
+
+def format_refine_table(report: RefineReport) -> str:
+    """Format a refinement report as text: per-axis errors, success and never-worse rates, winners and time.
+
+    Rows are the summaries of :func:`evaluate_rig` / :func:`evaluate_refinement` (``initial``, ``multi_frame``,
+    ``single_frame``); rotation in degrees, translation in centimetres, means of absolute per-axis errors.
+    """
+    columns = ("roll", "pitch", "yaw", "X cm", "Y cm", "Z cm", "rot", "trans")
+    lines = [
+        f"{'':>13} " + " ".join(f"{c:>6}" for c in columns) + "  success never-worse  (mean abs per axis; "
+        "rot/trans: means of the per-axis means, deg / cm;",
+        " " * 13 + " success: <= 1 deg and <= 5 cm)",
+    ]
+    for label, s in report.summary.items():
+        if label == "winners":
+            continue
+        never = f"{s['never_worse']:7.0%}" if "never_worse" in s else ""
+        values = (s["roll_deg"], s["pitch_deg"], s["yaw_deg"], 100 * s["x_m"], 100 * s["y_m"], 100 * s["z_m"],
+                  s["mean_rotation_deg"], 100 * s["mean_translation_m"])  # fmt: skip
+        lines.append(f"{label:>13} " + " ".join(f"{v:6.2f}" for v in values)
+                     + f"  {s['success_1deg_5cm']:6.0%} {never:>11}")  # fmt: skip
+    if "winners" in report.summary:
+        lines.append("winners: " + ", ".join(f"{k} {v}" for k, v in report.summary["winners"].items()))
+    lines.append(f"{report.seconds_per_refinement:.1f} s per multi-frame calibration")
+    return "\n".join(lines)

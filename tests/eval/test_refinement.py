@@ -26,3 +26,15 @@ def test_evaluate_rig_reports_errors_success_and_winners():
     assert 0.0 < start["mean_rotation_deg"] <= 1.0
     assert {"success_1deg_5cm", "never_worse", "z_m"} <= set(result) and 0.0 <= result["never_worse"] <= 1.0
     assert sum(report.summary["winners"].values()) == 1 and report.seconds_per_refinement > 0
+
+
+def test_refine_table_lists_every_row_with_success_and_winners():
+    from kcalib.eval import RefineReport, format_refine_table
+
+    row = {"roll_deg": 0.1, "pitch_deg": 0.2, "yaw_deg": 0.3, "x_m": 0.01, "y_m": 0.02, "z_m": 0.04,
+           "mean_rotation_deg": 0.2, "mean_translation_m": 0.0233, "success_1deg_5cm": 0.5}  # fmt: skip
+    summary = {"initial": row, "multi_frame": {**row, "never_worse": 0.75}, "winners": {"start": 3, "search": 1}}
+    lines = format_refine_table(RefineReport(summary, 4.25, 4)).splitlines()
+    multi = next(line for line in lines if line.strip().startswith("multi_frame"))
+    assert multi.split()[1:7] == ["0.10", "0.20", "0.30", "1.00", "2.00", "4.00"] and "75%" in multi
+    assert "winners: start 3, search 1" in lines and lines[-1] == "4.2 s per multi-frame calibration"
