@@ -20,13 +20,11 @@ TRAIN_EXAMPLES = """examples:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    import torch
 
-    from kcalib.train import TrainConfig, apply_overrides, preset, train
+    from kcalib.train import TrainConfig, TrainState, apply_overrides, preset, train
 
     if args.resume:
-        state = torch.load(Path(args.out) / "last.pt", map_location="cpu", weights_only=False)
-        config = TrainConfig.from_dict(state["config"])
+        config = TrainConfig.from_dict(TrainState.load(Path(args.out) / "last.pt").config)
     else:
         overrides = {
             key: value

@@ -17,7 +17,6 @@ from kcalib.models.correlation import edge_alignment, local_correlation
 from kcalib.models.resnet import BasicBlock, ResNet18Trunk, read_torchvision_weights, resnet18_stage, stage_channels
 
 CHECKPOINT_FORMAT = "kcalib.CalibDNN"
-TRAIN_STATE_FORMAT = "kcalib.TrainState"  # written by kcalib.train; its "model" entry is a CalibDNN checkpoint
 _IMAGENET_MEAN = (0.485, 0.456, 0.406)
 _IMAGENET_STD = (0.229, 0.224, 0.225)
 
@@ -340,8 +339,9 @@ class CalibDNN(nn.Module):
         if not path.is_file():
             raise FileNotFoundError(f"checkpoint not found: {path}")
         checkpoint = torch.load(path, map_location=map_location, weights_only=False)
-        if isinstance(checkpoint, dict) and checkpoint.get("format") == TRAIN_STATE_FORMAT:
-            checkpoint = checkpoint["model"]  # a training checkpoint (last.pt) holds the model under "model"
+        nested = checkpoint.get("model") if isinstance(checkpoint, dict) else None
+        if isinstance(nested, dict) and nested.get("format") == CHECKPOINT_FORMAT:
+            checkpoint = nested  # a container of a model checkpoint, e.g. a training state (last.pt)
         return cls.from_checkpoint(checkpoint)
 
     @property
@@ -350,4 +350,4 @@ class CalibDNN(nn.Module):
         return sum(p.numel() for p in self.parameters() if p.requires_grad)
 
 
-__all__ = ["CHECKPOINT_FORMAT", "TRAIN_STATE_FORMAT", "CalibDNN", "CalibDNNConfig"]
+__all__ = ["CHECKPOINT_FORMAT", "CalibDNN", "CalibDNNConfig"]

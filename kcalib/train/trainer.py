@@ -23,8 +23,8 @@ from kcalib.data import CalibrationDataset, Frame, SimulatorConfig, SyntheticFra
 from kcalib.data.dataset import collate_calibration
 from kcalib.geometry import pose_errors, vec_to_transform
 from kcalib.models import CalibDNN
-from kcalib.models.calibdnn import TRAIN_STATE_FORMAT
 from kcalib.train.config import TrainConfig
+from kcalib.train.state import TrainState, save_atomic
 
 METRIC_COLUMNS = (
     "epoch", "step", "lr", "loss", "transformation", "depth", "point_cloud", "point_cloud_skipped", "samples_per_s",
@@ -109,12 +109,6 @@ def train_step(
     return {**terms, "rvec": rvec.detach()}
 
 
-def _save_atomic(obj: dict, path: Path) -> None:
-    tmp = path.with_suffix(".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
 def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_steps: int | None = None) -> Path:
     """Train a CalibDNN; returns the path of the final model checkpoint (``<out_dir>/model.pt``).
 
@@ -146,8 +140,6 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
         if not resume and last.exists():
             raise FileExistsError(f"{out_dir} already holds a run (last.pt); resume it or choose another output folder")
         out_dir.mkdir(parents=True, exist_ok=True)
-    if resume and not last.exists():
-        raise FileNotFoundError(f"nothing to resume: {last} does not exist")
 
     torch.manual_seed(config.seed)
     model = CalibDNN(config.model).to(device)
@@ -163,14 +155,12 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
     criterion = config.make_loss()
     start_epoch, start_step, global_step = 0, 0, 0
     if resume:
-        state = torch.load(last, map_location=device, weights_only=False)
-        if state.get("format") != TRAIN_STATE_FORMAT:
-            raise ValueError(f"{last} is not a kcalib training checkpoint")
-        model.load_state_dict(state["model"]["state_dict"])
-        optimizer.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
-        start_epoch, start_step, global_step = state["epoch"], state["step_in_epoch"], state["global_step"]
-        torch.set_rng_state(state["rng"])
+        state = TrainState.load(last, map_location=device)
+        model.load_state_dict(state.model["state_dict"])
+        optimizer.load_state_dict(state.optimizer)
+        scheduler.load_state_dict(state.scheduler)
+        start_epoch, start_step, global_step = state.epoch, state.step_in_epoch, state.global_step
+        torch.set_rng_state(state.rng.cpu())
 
     train_set = CalibrationDataset(load_frames(config, False), config.model.image_size, config.max_rot_deg,
                                    config.max_trans_m, config.samples_per_epoch, config.model.densify_kernel,
@@ -189,18 +179,8 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
 
     def save_state(epoch: int, step_in_epoch: int) -> None:
         if rank == 0:
-            state = {
-                "format": TRAIN_STATE_FORMAT,
-                "model": model.checkpoint(),
-                "optimizer": optimizer.state_dict(),
-                "scheduler": scheduler.state_dict(),
-                "epoch": epoch,
-                "step_in_epoch": step_in_epoch,
-                "global_step": global_step,
-                "rng": torch.get_rng_state(),
-                "config": config.to_dict(),
-            }
-            _save_atomic(state, last)
+            TrainState(model.checkpoint(), optimizer.state_dict(), scheduler.state_dict(), epoch, step_in_epoch,
+                       global_step, torch.get_rng_state(), config.to_dict()).save(last)  # fmt: skip
 
     metrics_path = out_dir / "metrics.csv"
     use_amp = config.amp and device.type == "cuda"
@@ -265,7 +245,7 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
             )
     final = out_dir / "model.pt"
     if rank == 0:
-        _save_atomic(model.checkpoint(), final)
+        save_atomic(model.checkpoint(), final)
     if distributed:
         dist.barrier()
     return final
