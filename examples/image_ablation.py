@@ -46,7 +46,7 @@ def main() -> None:
     frames = [scenes[i] for i in range(args.scenes)]
     fixed = CalibrationDataset(frames, max_rot_deg=args.max_rot_deg).fixed_perturbations(args.samples, seed=0)
     dataset = CalibrationDataset(frames, size, densify_kernel=model.config.densify_kernel,
-                                 densify_mode=model.config.densify_mode, perturbations=fixed)  # fmt: skip
+                                 perturbations=fixed)  # fmt: skip
     errors: dict[str, list[torch.Tensor]] = {name: [] for name in VARIANTS}
     with torch.no_grad():
         for batch in DataLoader(dataset, batch_size=min(20, args.scenes), collate_fn=collate_calibration):

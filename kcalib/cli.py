@@ -77,8 +77,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     size = _image_size(model)
     frames = _test_frames(args.data, args.scenes, args.seed, size)
     first = model.stages[0] if hasattr(model, "stages") else model
-    common = dict(image_size=size, densify_kernel=first.config.densify_kernel, densify_mode=first.config.densify_mode,
-                  fit=first.config.fit)  # fmt: skip
+    common = dict(image_size=size, densify_kernel=first.config.densify_kernel, fit=first.config.fit)
     if args.perturbations:
         dataset = CalibrationDataset(frames, perturbations=args.perturbations, **common)
     else:

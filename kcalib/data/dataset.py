@@ -86,7 +86,6 @@ class CalibrationDataset(Dataset):
         seed: base seed of the training draws.
         perturbations: fixed test perturbations (see above).
         fit: ``"resize"`` or ``"pad"``.
-        densify_mode: ``"max"`` (paper) or ``"min"``, see :func:`kcalib.render.densify_depth`.
 
     Each item is a dict: ``image (3, H, W)``, ``depth (1, H, W)`` (sparse, metres), ``depth_dense (1, H, W)``,
     ``points (N, 4)``, ``K (3, 3)``, ``T_init``, ``T_cam_lidar``, ``T_target``, ``T_rand`` (each ``(4, 4)``),
@@ -104,7 +103,6 @@ class CalibrationDataset(Dataset):
         seed: int = 0,
         perturbations: str | Path | tuple[torch.Tensor, torch.Tensor] | None = None,
         fit: str = "resize",
-        densify_mode: str = "max",
     ) -> None:
         if len(frames) == 0:
             raise ValueError("frames is empty")
@@ -112,7 +110,7 @@ class CalibrationDataset(Dataset):
             raise ValueError(f"fit must be one of {FITS}, got {fit!r}")
         self.frames, self.image_size, self.fit = frames, image_size, fit
         self.max_rot_deg, self.max_trans_m = max_rot_deg, max_trans_m
-        self.densify_kernel, self.densify_mode, self.seed, self.epoch = densify_kernel, densify_mode, seed, 0
+        self.densify_kernel, self.seed, self.epoch = densify_kernel, seed, 0
         if perturbations is not None:
             frame_index, T_rand = (
                 load_perturbations(perturbations) if isinstance(perturbations, (str, Path)) else perturbations
@@ -154,7 +152,7 @@ class CalibrationDataset(Dataset):
         T_rand = T_rand.to(frame.T_cam_lidar.dtype)
         T_init = T_rand @ frame.T_cam_lidar
         inputs = prepare_network_inputs(frame.image[None], frame.points[None], frame.camera, T_init[None],
-                                        self.image_size or frame.image_size, self.densify_kernel, self.densify_mode,
+                                        self.image_size or frame.image_size, self.densify_kernel,
                                         fit=self.fit)  # fmt: skip
         return {
             "image": inputs.image[0],

@@ -56,7 +56,6 @@ def prepare_network_inputs(
     T_cam_lidar: torch.Tensor,
     image_size: tuple[int, int],
     densify_kernel: int = 5,
-    densify_mode: str = "max",
     lengths: torch.Tensor | None = None,
     fit: str = "resize",
 ) -> NetworkInputs:
@@ -73,7 +72,7 @@ def prepare_network_inputs(
         K: ``(B, 3, 3)`` camera matrices of the given image, or a :class:`~kcalib.geometry.Camera`.
         T_cam_lidar: ``(B, 4, 4)`` extrinsics to render with (LiDAR -> camera).
         image_size: network input ``(h, w)``.
-        densify_kernel, densify_mode: as :func:`kcalib.render.densify_depth` (kernel 1: no densification).
+        densify_kernel: the max-pool of :func:`kcalib.render.densify_depth` (the paper's; 1: no densification).
         lengths: valid points per padded cloud ``(B,)``.
         fit: ``"resize"`` or ``"pad"``.
 
@@ -88,7 +87,7 @@ def prepare_network_inputs(
     size = check_image_size(image_size)
     image, K = _fit_image(image, K, size, fit)
     depth = depth_map(points, K, T_cam_lidar, size, lengths=lengths)
-    dense = densify_depth(depth, densify_kernel, densify_mode) if densify_kernel > 1 else depth
+    dense = densify_depth(depth, densify_kernel) if densify_kernel > 1 else depth
     return NetworkInputs(image, depth, dense, K)
 
 

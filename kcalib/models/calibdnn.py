@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
@@ -19,6 +19,10 @@ from kcalib.models.resnet import BasicBlock, ResNet18Trunk, read_torchvision_wei
 CHECKPOINT_FORMAT = "kcalib.CalibDNN"
 _IMAGENET_MEAN = (0.485, 0.456, 0.406)
 _IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+# Options of dropped experiments that older checkpoints still name, with the only value they may hold.
+_REMOVED_OPTIONS = {"depth_encoding": "linear", "near_depth": 2.0, "densify_mode": "max", "extra": {}}
 
 
 @dataclass
@@ -47,12 +51,8 @@ class CalibDNNConfig:
         head_grid: spatial grid the heads pool to before their fully connected layer. The paper flattens a
             fixed-size map; an adaptive pool to a fixed grid keeps that while allowing any input size.
         dropout: dropout before the fully connected layers (paper: 0.5).
-        max_depth: depth normalisation for ``depth_encoding="linear"``: the network sees ``depth / max_depth``.
-        depth_encoding: ``"linear"`` (``depth / max_depth``) or ``"inverse"`` (``min(1, near_depth / depth)``, 0 where
-            empty), which weights near structure, where translation errors move points the most.
-        near_depth: metres mapped to 1 by the inverse encoding.
-        densify_kernel: max-pool window that makes the semi-sparse depth map (1 disables).
-        densify_mode: ``"max"`` (paper) or ``"min"``, see :func:`kcalib.render.densify_depth`.
+        max_depth: depth normalisation: the network sees ``depth / max_depth``.
+        densify_kernel: max-pool window that makes the semi-sparse depth map, as the paper does (1 disables).
         fit: how an image of another size reaches ``image_size``: ``"resize"`` or ``"pad"`` (the paper's treatment
             of KITTI 2011_09_30), the same in training and in :meth:`CalibDNN.calibrate`
             (:func:`kcalib.data.prepare_network_inputs`).
@@ -68,12 +68,8 @@ class CalibDNNConfig:
     head_grid: tuple[int, int] = (2, 6)
     dropout: float = 0.5
     max_depth: float = 80.0
-    depth_encoding: str = "linear"
-    near_depth: float = 2.0
     densify_kernel: int = 5
-    densify_mode: str = "max"
     fit: str = "resize"
-    extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.image_size = tuple(int(v) for v in self.image_size)  # type: ignore[assignment]
@@ -85,10 +81,22 @@ class CalibDNNConfig:
         for name in ("correlation_radius", "edge_alignment_radius"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
                 raise ValueError(f"{name} must be an int >= 0, got {getattr(self, name)!r}")
-        if self.depth_encoding not in ("linear", "inverse") or self.near_depth <= 0:
-            raise ValueError(f'depth_encoding must be "linear" or "inverse" (near_depth > 0), got {self}')
         if self.fit not in ("resize", "pad"):
             raise ValueError(f'fit must be "resize" or "pad", got {self.fit!r}')
+
+    @classmethod
+    def from_dict(cls, data: dict) -> CalibDNNConfig:
+        """Rebuild a configuration saved with a checkpoint, older ones included.
+
+        Raises:
+            ValueError: when it relies on an option of a dropped experiment with a value other than the default.
+        """
+        data = dict(data)
+        for name, default in _REMOVED_OPTIONS.items():
+            if name in data and data.pop(name) != default:
+                raise ValueError(f"this configuration uses the removed option {name}; kcalib supports only "
+                                 f"{name}={default!r}")  # fmt: skip
+        return cls(**data)
 
 
 class _Head(nn.Module):
@@ -213,11 +221,8 @@ class CalibDNN(nn.Module):
         return self.rotation_head(features), self.translation_head(features)
 
     def encode_depth(self, depth: torch.Tensor) -> torch.Tensor:
-        """Encode ``depth (B, 1, H, W)`` in metres as the depth branch sees it (see :class:`CalibDNNConfig`)."""
-        if self.config.depth_encoding == "linear":
-            return depth / self.config.max_depth
-        inverse = self.config.near_depth / depth.clamp_min(1e-3)
-        return torch.where(depth > 0, inverse.clamp_max(1.0), torch.zeros_like(depth))
+        """Encode ``depth (B, 1, H, W)`` in metres as the depth branch sees it: ``depth / max_depth``."""
+        return depth / self.config.max_depth
 
     def prepare_inputs(
         self,
@@ -240,7 +245,7 @@ class CalibDNN(nn.Module):
             ``(image (B, 3, h, w), depth (B, 1, h, w))`` at the network size ``(h, w)``.
         """
         inputs = prepare_network_inputs(image, pts, K, T_init, self.config.image_size, self.config.densify_kernel,
-                                        self.config.densify_mode, lengths, self.config.fit)  # fmt: skip
+                                        lengths, self.config.fit)  # fmt: skip
         return inputs.image, inputs.depth_dense
 
     def calibrate(
@@ -328,7 +333,7 @@ class CalibDNN(nn.Module):
         """Rebuild a model from :meth:`checkpoint`'s dict."""
         if checkpoint.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"not a CalibDNN checkpoint (format {checkpoint.get('format')!r})")
-        model = cls(CalibDNNConfig(**checkpoint["config"]))
+        model = cls(CalibDNNConfig.from_dict(checkpoint["config"]))
         model.load_state_dict(checkpoint["state_dict"])
         return model
 

@@ -81,7 +81,7 @@ class TrainConfig:
     def from_dict(cls, data: dict) -> TrainConfig:
         """Inverse of :meth:`to_dict`."""
         data = dict(data)
-        data["model"] = CalibDNNConfig(**data["model"])
+        data["model"] = CalibDNNConfig.from_dict(data["model"])
         return cls(**data)
 
 
@@ -163,7 +163,7 @@ def apply_overrides(config: TrainConfig, assignments: Iterable[str]) -> TrainCon
         4
     """
     top = {f.name for f in fields(TrainConfig)} - {"model"}
-    nested = {f.name for f in fields(CalibDNNConfig)} - {"extra"}
+    nested = {f.name for f in fields(CalibDNNConfig)}
     for assignment in assignments:
         key, sep, text = assignment.partition("=")
         key = key.strip()

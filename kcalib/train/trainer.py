@@ -164,13 +164,12 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
 
     train_set = CalibrationDataset(load_frames(config, False), config.model.image_size, config.max_rot_deg,
                                    config.max_trans_m, config.samples_per_epoch, config.model.densify_kernel,
-                                   seed=config.seed, densify_mode=config.model.densify_mode,
-                                   fit=config.model.fit)  # fmt: skip
+                                   seed=config.seed, fit=config.model.fit)  # fmt: skip
     val_frames = load_frames(config, True) if config.data == "synthetic" else train_set.frames
     probe = CalibrationDataset(val_frames, config.model.image_size, config.max_rot_deg, config.max_trans_m)
     val_set = CalibrationDataset(val_frames, config.model.image_size, densify_kernel=config.model.densify_kernel,
                                  perturbations=probe.fixed_perturbations(config.val_samples, seed=config.seed + 1),
-                                 densify_mode=config.model.densify_mode, fit=config.model.fit)  # fmt: skip
+                                 fit=config.model.fit)  # fmt: skip
     # DataLoaders get their own generators: creating an iterator must not draw from the global RNG (dropout's),
     # or a resumed run would diverge from an uninterrupted one.
     val_loader = DataLoader(val_set, batch_size=config.batch_size, collate_fn=collate_calibration,

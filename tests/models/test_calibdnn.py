@@ -221,3 +221,13 @@ def test_edge_alignment_volume_joins_the_fused_features():
     assert CalibDNN.from_checkpoint(model.checkpoint()).config.edge_alignment_radius == 3
     with pytest.raises(ValueError, match="edge_alignment_radius"):
         CalibDNNConfig(edge_alignment_radius=-2)
+
+
+def test_old_configurations_load_and_removed_options_are_named():
+    from kcalib.models import load_default_model
+
+    old = {**SMALL.__dict__, "depth_encoding": "linear", "near_depth": 2.0, "densify_mode": "max", "extra": {}}
+    assert CalibDNNConfig.from_dict(old) == SMALL  # what checkpoints before 0.1.0 hold
+    with pytest.raises(ValueError, match="removed option densify_mode"):
+        CalibDNNConfig.from_dict({**SMALL.__dict__, "densify_mode": "min"})
+    assert load_default_model().config.fit == "resize"  # the shipped checkpoints name the removed options
