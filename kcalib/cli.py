@@ -198,11 +198,8 @@ def _open_bag(args: argparse.Namespace, calib: str | None, init: str | None):
 
 def _calibrate_frames(args: argparse.Namespace):
     """Return the frames of ``kcalib calibrate``, the start, the output's frame names and the bag report."""
-    import torch
-
-    from kcalib.data import Frame, read_calibration_file, read_camera_and_extrinsic, read_extrinsic
-    from kcalib.data.folder import pair_by_stem, read_scan
-    from kcalib.data.kitti import read_image
+    from kcalib.data import read_calibration_file
+    from kcalib.data.folder import open_image_scan_pairs
 
     if args.bag:
         if args.image or args.points:
@@ -213,24 +210,9 @@ def _calibrate_frames(args: argparse.Namespace):
         return frames, frames[0].T_cam_lidar, names, report
     if not (args.image and args.points and args.calib):
         raise ValueError("give --image, --points and --calib (or --bag with its topics)")
-    image_path, points_path = Path(args.image), Path(args.points)
-    if image_path.is_dir() != points_path.is_dir():
-        raise ValueError("--image and --points must both be files or both be folders")
-    if image_path.is_dir():
-        pairs = pair_by_stem(image_path, points_path)
-    else:
-        pairs = [(image_path, points_path)]
-    calibs = [_calibration_for(Path(args.calib), image.stem) for image, _ in pairs]
-    cameras = [read_camera_and_extrinsic(c) for c in calibs]
-    T_file = cameras[0][1]
-    for c, (_, T) in zip(calibs, cameras, strict=True):
-        if not torch.allclose(T, T_file, atol=1e-4):
-            raise ValueError(f"{c} and {calibs[0]} hold different extrinsics: these frames are not one rig "
-                             "(calibrate them apart, or give --init)")  # fmt: skip
-    names = {"parent": read_calibration_file(calibs[0]).camera_frame, "child": "lidar", "K": cameras[0][0].K}
-    T_init = read_extrinsic(args.init) if args.init else T_file
-    frames = [Frame(read_image(i), read_scan(p), camera.K, T_init, i.stem, camera.distortion, camera.model)
-              for (i, p), (camera, _) in zip(pairs, cameras, strict=True)]  # fmt: skip
+    frames, camera_frame = open_image_scan_pairs(args.image, args.points, args.calib, args.init)
+    names = {"parent": camera_frame, "child": "lidar", "K": frames[0].K}
+    T_init = frames[0].T_cam_lidar
     return frames, T_init, names, None
 
 
@@ -277,16 +259,6 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
                              f"rig result ({result.winner}): {verdict}")  # fmt: skip
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
-
-
-def _calibration_for(calib: Path, stem: str) -> Path:
-    """Return the calibration of frame ``stem``: ``calib`` itself, or the file of that name in a ``calib/`` folder."""
-    if not calib.is_dir():
-        return calib
-    for suffix in (".txt", ".json", ".yaml", ".yml"):
-        if (calib / f"{stem}{suffix}").is_file():
-            return calib / f"{stem}{suffix}"
-    raise FileNotFoundError(f"{calib}: no calibration named {stem}.txt, .json or .yaml for frame {stem}")
 
 
 def _file_stem(name: str) -> str:

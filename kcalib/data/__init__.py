@@ -10,7 +10,7 @@ from kcalib.data.calibration_io import (
 )
 from kcalib.data.dataset import CalibrationDataset, collate_calibration, load_perturbations, save_perturbations
 from kcalib.data.export import calibration_record, write_calibration
-from kcalib.data.folder import FolderFrames, open_frames, read_pcd, read_scan
+from kcalib.data.folder import FolderFrames, open_frames, open_image_scan_pairs, pair_by_stem, read_pcd, read_scan
 from kcalib.data.frame import Frame, kitti_cam2_extrinsic
 from kcalib.data.kitti import (
     KittiObjectFrames,
@@ -46,7 +46,9 @@ __all__ = [
     "load_perturbations",
     "open_bag",
     "open_frames",
+    "open_image_scan_pairs",
     "pad_frame",
+    "pair_by_stem",
     "prepare_network_inputs",
     "read_calib_file",
     "read_calibration_file",

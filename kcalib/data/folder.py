@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kcalib.data.calibration_io import read_camera_and_extrinsic
+from kcalib.data.calibration_io import read_calibration_file, read_camera_and_extrinsic, read_extrinsic
 from kcalib.data.frame import Frame
 from kcalib.data.kitti import KittiObjectFrames, check_principal_point, read_image, read_velodyne_bin
 
@@ -292,3 +292,49 @@ def open_frames(root: str | Path, ids: Sequence[str] | None = None) -> Sequence[
             "(no velodyne/) nor a nuScenes keyframe (no calibration.json)"
         )
     return FolderFrames(root)
+
+
+def calibration_for(calib: str | Path, stem: str) -> Path:
+    """Return the calibration of frame ``stem``: ``calib`` itself, or the file of that name in a ``calib/`` folder."""
+    calib = Path(calib)
+    if not calib.is_dir():
+        return calib
+    for suffix in (".txt", ".json", ".yaml", ".yml"):
+        if (calib / f"{stem}{suffix}").is_file():
+            return calib / f"{stem}{suffix}"
+    raise FileNotFoundError(f"{calib}: no calibration named {stem}.txt, .json or .yaml for frame {stem}")
+
+
+def open_image_scan_pairs(
+    image: str | Path, points: str | Path, calib: str | Path, init: str | Path | None = None
+) -> tuple[list[Frame], str]:
+    """Open an image and a scan, or two folders of them paired by name, as frames of one rig.
+
+    Args:
+        image, points: files, or folders paired with :func:`pair_by_stem`.
+        calib: one calibration file for all frames, or a ``calib/`` folder with one per frame (matched by name).
+        init: a file whose extrinsic every frame carries instead of the calibration's.
+
+    Returns:
+        ``(frames, camera_frame)``: the frames, each with its camera (lens included) and the start extrinsic, and
+        the name of the camera frame the extrinsic maps into.
+
+    Raises:
+        ValueError: when the frames' calibration files hold different extrinsics (not one rig), or ``image`` and
+            ``points`` are not both files or both folders.
+    """
+    image, points = Path(image), Path(points)
+    if image.is_dir() != points.is_dir():
+        raise ValueError(f"{image} and {points} must both be files or both be folders")
+    pairs = pair_by_stem(image, points) if image.is_dir() else [(image, points)]
+    calibs = [calibration_for(calib, image_file.stem) for image_file, _ in pairs]
+    cameras = [read_camera_and_extrinsic(c) for c in calibs]
+    T_file = cameras[0][1]
+    for c, (_, T) in zip(calibs, cameras, strict=True):
+        if not torch.allclose(T, T_file, atol=1e-4):
+            raise ValueError(f"{c} and {calibs[0]} hold different extrinsics: these frames are not one rig "
+                             "(calibrate them apart, or give one initial extrinsic)")  # fmt: skip
+    T_start = read_extrinsic(init) if init is not None else T_file
+    frames = [Frame(read_image(i), read_scan(p), camera.K, T_start, i.stem, camera.distortion, camera.model)
+              for (i, p), (camera, _) in zip(pairs, cameras, strict=True)]  # fmt: skip
+    return frames, read_calibration_file(calibs[0]).camera_frame

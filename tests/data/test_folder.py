@@ -130,3 +130,27 @@ def test_ply_scans_by_property_name(tmp_path, fmt):
     (tmp_path / "bad.ply").write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n")
     with pytest.raises(ValueError, match="bad.ply: PLY vertices need x, y, z"):
         read_scan(tmp_path / "bad.ply")
+
+
+def test_open_image_scan_pairs_is_one_rig_with_one_start(tmp_path):
+    from kcalib.data import open_image_scan_pairs
+
+    root = require_shared_data() / "kitti_object" / "training"
+    (tmp_path / "images").mkdir()
+    (tmp_path / "scans").mkdir()
+    (tmp_path / "calib").mkdir()
+    for name in ("000001", "000002"):
+        (tmp_path / "images" / f"{name}.png").symlink_to(root / "image_2" / f"{name}.png")
+        (tmp_path / "scans" / f"{name}.bin").symlink_to(root / "velodyne" / f"{name}.bin")
+        (tmp_path / "calib" / f"{name}.txt").symlink_to(root / "calib" / f"{name}.txt")
+    frames, camera_frame = open_image_scan_pairs(tmp_path / "images", tmp_path / "scans", tmp_path / "calib")
+    assert [f.name for f in frames] == ["000001", "000002"] and camera_frame == "camera_2_rectified"
+    (tmp_path / "init.yaml").write_text("T: [1, 0, 0, 0.5, 0, 1, 0, 0, 0, 0, 1, 0]\n")
+    frames, _ = open_image_scan_pairs(
+        tmp_path / "images", tmp_path / "scans", tmp_path / "calib", tmp_path / "init.yaml"
+    )
+    assert all(float(f.T_cam_lidar[0, 3]) == 0.5 for f in frames)
+    (tmp_path / "calib" / "000002.txt").unlink()
+    (tmp_path / "calib" / "000002.txt").symlink_to(root / "calib" / "000000.txt")  # another day's rig
+    with pytest.raises(ValueError, match="hold different extrinsics: these frames are not one rig"):
+        open_image_scan_pairs(tmp_path / "images", tmp_path / "scans", tmp_path / "calib")
