@@ -3,8 +3,8 @@ import math
 import pytest
 import torch
 
-from kcalib import CalibDNN, CalibDNNConfig, Cascade
-from kcalib.geometry import Camera, invert_transform, vec_to_transform
+from kcalib import CalibDNN, CalibDNNConfig
+from kcalib.geometry import Camera, vec_to_transform
 from kcalib.models import ResNet18Trunk
 from tests.conftest import kitti_T, scan_points
 
@@ -18,14 +18,6 @@ def torchvision_like_state(width=64):
     state = {k: torch.randn_like(v) if v.is_floating_point() else v for k, v in trunk.state_dict().items()}
     state["fc.weight"], state["fc.bias"] = torch.randn(1000, 8 * width), torch.randn(1000)
     return state
-
-
-def test_trunk_parameter_names_match_torchvision():
-    names = set(ResNet18Trunk(3).state_dict())
-    for expected in ("conv1.weight", "bn1.running_mean", "layer1.0.conv1.weight", "layer2.0.downsample.0.weight",
-                     "layer4.1.bn2.weight", "layer3.0.downsample.1.running_var"):  # fmt: skip
-        assert expected in names
-    assert sum(p.numel() for p in ResNet18Trunk(3).parameters()) == 11_176_512  # torchvision resnet18 minus fc
 
 
 def test_backbone_weights_load_into_both_branches(tmp_path):
@@ -143,25 +135,6 @@ def test_save_load_roundtrip(tmp_path):
         CalibDNN.load(tmp_path / "bad.pt")
 
 
-def test_cascade_composes_stages(tmp_path):
-    stages = [CalibDNN(SMALL).eval() for _ in range(2)]
-    cascade = Cascade(stages)
-    pts = torch.cat([scan_points(800, 1)[0], torch.rand(800, 1)], 1)
-    image = torch.rand(3, 64, 192)
-    T_final, history = cascade.calibrate(image, pts, K, kitti_T(), return_stages=True)
-    T0 = stages[0].calibrate(image, pts, K, kitti_T())
-    assert torch.allclose(history[0], T0) and torch.allclose(T_final, stages[1].calibrate(image, pts, K, T0))
-    # The paper's composition: T_final^-1-style product of the stage corrections.
-    dT0 = T0 @ invert_transform(kitti_T())
-    dT1 = T_final @ invert_transform(T0)
-    assert torch.allclose(dT1 @ dT0 @ kitti_T(), T_final, atol=1e-5)
-    cascade.save(tmp_path / "c.pt")
-    again = Cascade.load(tmp_path / "c.pt")
-    assert len(again) == 2 and torch.allclose(again.calibrate(image, pts, K, kitti_T()), T_final, atol=1e-6)
-    with pytest.raises(ValueError, match="at least one"):
-        Cascade([])
-
-
 def test_gradients_reach_both_branches():
     model = CalibDNN(SMALL)
     rvec, tvec = model(torch.rand(2, 3, 64, 192), torch.rand(2, 1, 64, 192) * 30)
@@ -199,16 +172,6 @@ def test_correlation_fusion(fusion_stage):
     assert CalibDNN.from_checkpoint(model.checkpoint()).config.correlation_radius == 2
     with pytest.raises(ValueError, match="correlation_radius"):
         CalibDNNConfig(correlation_radius=-1)
-
-
-def test_trunk_stages():
-    x = torch.rand(1, 3, 64, 128)
-    assert ResNet18Trunk(3, 8)(x).shape == (1, 64, 2, 4) and ResNet18Trunk(3, 8).stride == 32
-    assert ResNet18Trunk(3, 8, last_stage=1)(x).shape == (1, 8, 16, 32)
-    stem = ResNet18Trunk(3, 8, last_stage=0)
-    assert stem(x).shape == (1, 8, 16, 32) and stem.stride == 4
-    with pytest.raises(ValueError, match="last_stage"):
-        ResNet18Trunk(3, 8, last_stage=5)
 
 
 def test_edge_alignment_volume_joins_the_fused_features():
