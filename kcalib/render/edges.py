@@ -29,6 +29,13 @@ def lidar_edge_points(
 
     Returns:
         ``(M, 3)`` edge points.
+
+    Example:
+        >>> azimuth = torch.deg2rad(torch.arange(-20.0, 20.0, 0.5))
+        >>> rng = torch.where(azimuth.abs() < 0.1, 5.0, 20.0)  # a pole 5 m away before a wall at 20 m
+        >>> ring = torch.stack([rng * azimuth.cos(), rng * azimuth.sin(), torch.zeros_like(rng)], 1)
+        >>> lidar_edge_points(ring, beams=1, columns=360).norm(dim=1).unique()  # the pole's sides, not the wall
+        tensor([5.])
     """
     xyz = points[:, :3].float()
     rng = xyz.norm(dim=1)
