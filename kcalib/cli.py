@@ -348,8 +348,15 @@ def _cmd_refine(args: argparse.Namespace) -> int:
     from kcalib.data import open_frames, read_extrinsic, write_calibration
     from kcalib.refine import calibrate_and_refine, refine
 
-    source = open_frames(args.data, ids=args.ids)
-    frames = [source[i] for i in range(len(source))]
+    if args.bag:
+        frames, report = _open_bag(args, args.calib, args.init)
+        camera_frame, lidar_frame = report.camera_frame or "camera", report.lidar_frame or "lidar"
+    else:
+        if not args.data:
+            raise ValueError("give --data (a folder of frames) or --bag with its topics")
+        source = open_frames(args.data, ids=args.ids)
+        frames = [source[i] for i in range(len(source))]
+        camera_frame, lidar_frame = getattr(source, "camera_frame", "camera"), "lidar"
     T_init = read_extrinsic(args.init) if args.init else frames[0].T_cam_lidar
     kwargs = {"objective": args.objective, "restarts": args.restarts, "steps_per_scale": args.steps}
     if args.model:
@@ -364,7 +371,7 @@ def _cmd_refine(args: argparse.Namespace) -> int:
                               "initial_score": result.initial_score, "curvature": result.curvature.tolist(),
                               "restart_spread_deg": result.restart_spread_deg,
                               "restart_spread_m": result.restart_spread_m}}  # fmt: skip
-    names = {"parent": getattr(source, "camera_frame", "camera"), "child": "lidar", "K": frames[0].K}
+    names = {"parent": camera_frame, "child": lidar_frame, "K": frames[0].K}
     written = [write_calibration(out / name, result.T_cam_lidar, overwrite=args.force, extra=quality, **names)
                for name in ("T_cam_lidar.json", "T_cam_lidar.txt")]  # fmt: skip
     print("wrote " + ", ".join(str(p) for p in written))
@@ -568,15 +575,17 @@ per frame.
   kcalib refine --data ../shared/data/kitti_object/training --ids 000001 000002 000003 --init T.json --out r
   kcalib refine --data my_rig_folder --model runs/cpu-small/model.pt --out r   # CalibDNN first, then refine
 """)  # fmt: skip
-    p.add_argument("--data", required=True, help="a KITTI object split or a folder (see kcalib.data.FolderFrames)")
+    p.add_argument("--data", help="a KITTI object split or a folder (see kcalib.data.FolderFrames)")
     p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all)")
     p.add_argument("--init", help="initial T_cam_lidar (JSON/YAML/KITTI txt); default: the data's calibration")
+    p.add_argument("--calib", help="with --bag: a calibration file with K and/or the starting extrinsic")
     p.add_argument("--model", help="run this CalibDNN on every frame first and refine from its best estimate")
     p.add_argument("--objective", default="nmi", choices=REFINE_OBJECTIVES)
     p.add_argument("--restarts", type=int, default=2, help="extra perturbed starts (their spread is reported)")
     p.add_argument("--steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
     p.add_argument("--out", default="kcalib-refinement")
     p.add_argument("--force", action="store_true")
+    _add_bag_options(p)
     p.set_defaults(func=_cmd_refine)
 
     p = sub.add_parser("eval-refine", help="measure refinement on fixed miscalibrations of one calibration",

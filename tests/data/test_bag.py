@@ -204,6 +204,12 @@ def test_check_and_eval_refine_read_bags_and_bad_topics_are_one_line(tmp_path, c
     assert main(["eval-refine", *topics, "--calib", calib, "--samples", "1", "--max-rot-deg", "0.5",
                  "--max-trans-m", "0.02", "--no-single", "--out", str(tmp_path / "er")]) == 0  # fmt: skip
     assert json.loads((tmp_path / "er" / "refine_metrics.json").read_text())["frames"] == 2
+    assert (
+        main(["refine", *topics, "--calib", calib, "--restarts", "0", "--steps", "2", "--out", str(tmp_path / "r")])
+        == 0
+    )
+    record = json.loads((tmp_path / "r" / "T_cam_lidar.json").read_text())
+    assert record["T_cam_lidar"]["child_frame"] == "velodyne" and record["refinement"]["frames"] == 2
     capsys.readouterr()
     bad = ["--bag", str(path), "--image-topic", "/camera/image_raw", "--points-topic", "/velodyne_points"]
     assert main(["check", *bad, "--calib", calib, "--out", str(tmp_path / "bad")]) == 2
