@@ -13,8 +13,8 @@
    range.
 3. **Never worse**: with one or two frames, a translation axis they cannot see (the check's ``not observable``)
    keeps the start's value, and the rotation is searched again around it. The result then replaces the start only
-   when its score at the finest level beats the start's by more than twice the standard error of the paired gains
-   over frames, or, with one or two frames, four times that over disjoint point subsets of them (8 in all).
+   when its score at the finest level beats the start's by more than one standard error of the paired gains over
+   frames, or, with one or two frames, four over disjoint point subsets of them (8 in all).
 """
 
 from __future__ import annotations
@@ -301,9 +301,11 @@ def calibrate_rig(
     final = wide
     final.set_reference(T)
     folds = 1 if len(frames) >= 3 else 8 // len(frames)  # with 1-2 frames, disjoint point subsets are the samples
-    # Point folds of one image share its structure, so their spread understates the noise: a stricter bar (4 standard
-    # errors, against 2 for independent frames; on single development frames it halved the moves away from the truth).
-    errors = 2.0 if folds == 1 else 4.0
+    # Independent frames: a gain above 1 standard error. On the 5 development frames from the paper's range, 2 standard
+    # errors kept a 10-degree start in 2 of 8 runs (1.36 deg / 5.03 cm); 1 kept none (0.13 deg / 2.58 cm), and changed
+    # nothing from +-2 deg / +-10 cm or at the truth. Point folds of one image share its structure, so their spread
+    # understates the noise: a stricter bar (4; on single development frames it halved the moves away from the truth).
+    errors = 1.0 if folds == 1 else 4.0
     with torch.no_grad():
         new_scores = final.scores(T, last_blur)
         old_scores = final.scores(T_start, last_blur)
