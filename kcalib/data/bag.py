@@ -181,6 +181,14 @@ def decode_points(message: object, topic: str = "points") -> tuple[torch.Tensor,
     return torch.from_numpy(np.ascontiguousarray(points[finite])), int((~finite).sum())
 
 
+def _closest_gap_ns(image_stamps: np.ndarray, scan_stamps: np.ndarray) -> int:
+    """Smallest ``|scan - image|`` stamp difference, by binary search (no ``N x M`` table for long bags)."""
+    images = np.sort(image_stamps)
+    right = np.clip(np.searchsorted(images, scan_stamps), 0, len(images) - 1)
+    left = np.clip(right - 1, 0, len(images) - 1)
+    return int(np.minimum(np.abs(images[right] - scan_stamps), np.abs(images[left] - scan_stamps)).min())
+
+
 def _pair(image_stamps: np.ndarray, scan_stamps: np.ndarray, tolerance_ns: int) -> list[tuple[int, int]]:
     """Pair each scan with its nearest image within the tolerance, each image used once (closest pairs first)."""
     if len(image_stamps) == 0 or len(scan_stamps) == 0:
@@ -274,10 +282,11 @@ class BagFrames(Sequence[Frame]):
             bag_times: dict[str, list[int]] = {image_topic: [], points_topic: []}
             camera_info = None
             for connection, bag_time, raw in self._messages(reader, connections, progress, "reading stamps"):
-                message = reader.deserialize(raw, connection.msgtype)
                 if connection.topic == camera_info_topic:
-                    camera_info = camera_info or message
+                    if camera_info is None:  # the first is enough: a camera's intrinsics do not change in a bag
+                        camera_info = reader.deserialize(raw, connection.msgtype)
                     continue
+                message = reader.deserialize(raw, connection.msgtype)
                 stamps[connection.topic].append(_stamp_ns(message))
                 bag_times[connection.topic].append(bag_time)
                 if connection.topic == image_topic:
@@ -298,7 +307,7 @@ class BagFrames(Sequence[Frame]):
             self.report.unmatched_images = self.report.images - len(pairs)
             self.report.unmatched_scans = self.report.scans - len(pairs)
             if not pairs:
-                gap = np.abs(scan_stamps[:, None] - image_stamps[None, :]).min() / 1e6
+                gap = _closest_gap_ns(image_stamps, scan_stamps) / 1e6
                 raise BagError(f"{self.path}: no scan on {points_topic} has an image on {image_topic} within "
                                f"{1000 * tolerance_s:g} ms (closest: {gap:.1f} ms); raise the tolerance")  # fmt: skip
             self.report.median_offset_ms = float(np.median([scan_stamps[s] - image_stamps[i] for i, s in pairs])) / 1e6

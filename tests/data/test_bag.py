@@ -7,7 +7,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from kcalib.cli import main
 from kcalib.data import BagError, BagFrames, open_bag, open_frames, read_extrinsic, write_bag
-from kcalib.data.bag import _pair, decode_image, decode_points
+from kcalib.data.bag import _closest_gap_ns, _pair, decode_image, decode_points
 from tests.conftest import require_shared_data
 
 RIG = ["000001", "000002", "000003", "000004", "000005", "000114"]  # one calibration day (2011_09_26)
@@ -82,6 +82,10 @@ def test_pairing_uses_each_message_once_and_counts_the_rest():
     scans = np.array([5, 8, 150, 305, 900]) * 1_000_000
     pairs = _pair(images, scans, tolerance_ns=20_000_000)
     assert pairs == [(0, 0), (3, 3)]  # scan 1 loses image 0 to the closer scan 0; scans 2 and 4 have none in 20 ms
+    rng = np.random.default_rng(0)
+    for _ in range(50):  # the closest gap of the "no pair" message, by binary search, against the full table
+        a, b = rng.integers(0, 10**9, rng.integers(1, 20)), rng.integers(0, 10**9, rng.integers(1, 20))
+        assert _closest_gap_ns(a, b) == np.abs(b[:, None] - a[None, :]).min()
 
 
 def _cloud(fields, point_step, rows, width, height=1, row_step=None, bigendian=False):
