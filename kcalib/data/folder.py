@@ -210,6 +210,14 @@ def pair_by_stem(image_dir: str | Path, scan_dir: str | Path) -> list[tuple[Path
 
     Raises:
         ValueError: naming the files without a partner (nothing is dropped silently), or when there is no pair.
+
+    Example:
+        >>> import tempfile
+        >>> root = Path(tempfile.mkdtemp())
+        >>> for name in ("b.png", "a.png", "a.bin", "b.pcd"):
+        ...     _ = (root / name).write_bytes(b"")
+        >>> [(i.name, s.name) for i, s in pair_by_stem(root, root)]
+        [('a.png', 'a.bin'), ('b.png', 'b.pcd')]
     """
     image_dir, scan_dir = Path(image_dir), Path(scan_dir)
     for folder in (image_dir, scan_dir):
