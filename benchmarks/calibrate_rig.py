@@ -50,8 +50,10 @@ def main() -> None:
             e = pose_errors(T[None], T_gt[None])
             errors[name].append((float(e.angle), 100 * float(e.translation)))
     base = statistics.median(rows["calibrate_and_refine (baseline)"])
-    print(f"{len(frames)} KITTI frames, {args.repeats} starts within +-10 deg / +-0.25 m, torch threads "
-          f"{torch.get_num_threads()}")  # fmt: skip
+    print(
+        f"{len(frames)} KITTI frames, {args.repeats} starts within +-10 deg / +-0.25 m, torch threads "
+        f"{torch.get_num_threads()}"
+    )
     print(f"{'method':<34} {'median s':>9} {'ratio':>6} {'mean angle deg':>15} {'mean trans cm':>14}")
     report = {}
     for name, seconds in rows.items():

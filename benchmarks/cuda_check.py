@@ -127,11 +127,18 @@ def main() -> None:
     quick = args.quick
     rows = compare_ops(device, points=20_000 if quick else 120_000, repeats=3 if quick else 20)
     size = (96, 320) if quick else (375, 1242)
-    rows.append({"op": f"calibrate() {size[1]}x{size[0]} paper config", "value_diff": None, "grad_diff": None,
-                 "ms": calibrate_latency(device, size, 2 if quick else 10)})  # fmt: skip
+    rows.append(
+        {
+            "op": f"calibrate() {size[1]}x{size[0]} paper config",
+            "value_diff": None,
+            "grad_diff": None,
+            "ms": calibrate_latency(device, size, 2 if quick else 10),
+        }
+    )
     rate = training_throughput(device, 1 if quick else 20, 2, (96, 320) if quick else (375, 1242))
-    rows.append({"op": "train_step paper preset", "value_diff": None, "grad_diff": None, "ms": None,
-                 "samples_per_s": rate})  # fmt: skip
+    rows.append(
+        {"op": "train_step paper preset", "value_diff": None, "grad_diff": None, "ms": None, "samples_per_s": rate}
+    )
     seconds, image_diff = simulator_check(device, (60, 200) if quick else (375, 1242))
     rows.append({"op": "simulator frame", "value_diff": image_diff, "grad_diff": None, "ms": 1000 * seconds})
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
@@ -139,8 +146,10 @@ def main() -> None:
     print(f"{'op':<36} {'value diff':>11} {'grad diff':>11} {'ms':>9} {'samples/s':>10}")
     fmt = lambda v, f: format(v, f) if v is not None else "-".rjust(int(f.split(".")[0]))  # noqa: E731
     for r in rows:
-        print(f"{r['op']:<36} {fmt(r['value_diff'], '11.2e')} {fmt(r['grad_diff'], '11.2e')} {fmt(r['ms'], '9.2f')} "
-              f"{fmt(r.get('samples_per_s'), '10.1f')}")  # fmt: skip
+        print(
+            f"{r['op']:<36} {fmt(r['value_diff'], '11.2e')} {fmt(r['grad_diff'], '11.2e')} {fmt(r['ms'], '9.2f')} "
+            f"{fmt(r.get('samples_per_s'), '10.1f')}"
+        )
     if args.json:
         path = Path(args.json)
         if path.exists():

@@ -136,13 +136,24 @@ def bench_batch(batch: int, device: torch.device, repeats: int, record) -> None:
         note,
     )
     pinhole = Camera(K)
-    record("depth_map Camera, no lens", batch, timed_ms(lambda: depth_map(pts, pinhole, T, (H, W)), device, repeats),
-           "depth_map with K", ours, note)  # fmt: skip
+    record(
+        "depth_map Camera, no lens",
+        batch,
+        timed_ms(lambda: depth_map(pts, pinhole, T, (H, W)), device, repeats),
+        "depth_map with K",
+        ours,
+        note,
+    )
     if device.type == "cpu":
         lens = Camera(K, LENS.expand(batch, 5).to(device))
-        record("depth_map radtan lens", batch, timed_ms(lambda: depth_map(pts, lens, T, (H, W)), device, repeats),
-               "cv2.projectPoints+numpy", timed_ms(lambda: opencv_lens_zbuffer(pts, K, T), device, repeats),
-               note)  # fmt: skip
+        record(
+            "depth_map radtan lens",
+            batch,
+            timed_ms(lambda: depth_map(pts, lens, T, (H, W)), device, repeats),
+            "cv2.projectPoints+numpy",
+            timed_ms(lambda: opencv_lens_zbuffer(pts, K, T), device, repeats),
+            note,
+        )
     record(
         "transform_points",
         batch,

@@ -51,12 +51,21 @@ def main() -> None:
         net_image, net_depth = model.prepare_inputs(image[None], pts[None], K[None], T[None])
         with torch.no_grad():
             bare = seconds(lambda m=model, x=net_image, d=net_depth: m(x, d), device, args.repeats)
-        rows.append({"config": name, "op": "calibrate() 1242x375 B=1", "seconds": latency, "baseline": "bare forward",
-                     "baseline_seconds": bare, "ratio": latency / bare})  # fmt: skip
+        rows.append(
+            {
+                "config": name,
+                "op": "calibrate() 1242x375 B=1",
+                "seconds": latency,
+                "baseline": "bare forward",
+                "baseline_seconds": bare,
+                "ratio": latency / bare,
+            }
+        )
 
         frames = [kitti_like_frame()]
-        dataset = CalibrationDataset(frames, config.model.image_size, samples_per_epoch=64,
-                                     densify_kernel=config.model.densify_kernel)  # fmt: skip
+        dataset = CalibrationDataset(
+            frames, config.model.image_size, samples_per_epoch=64, densify_kernel=config.model.densify_kernel
+        )
         batch_size = config.batch_size if name != "paper" else 2
         batch = collate_calibration([dataset[i] for i in range(batch_size)])
         batch = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
@@ -76,14 +85,24 @@ def main() -> None:
 
         step_s = seconds(step, device, max(2, args.repeats // 2))
         load_s = seconds(load, torch.device("cpu"), max(2, args.repeats // 2))
-        rows.append({"config": name, "op": f"train step B={batch_size}", "seconds": step_s, "baseline": "data loading",
-                     "baseline_seconds": load_s, "ratio": step_s / load_s,
-                     "samples_per_s": batch_size / step_s})  # fmt: skip
+        rows.append(
+            {
+                "config": name,
+                "op": f"train step B={batch_size}",
+                "seconds": step_s,
+                "baseline": "data loading",
+                "baseline_seconds": load_s,
+                "ratio": step_s / load_s,
+                "samples_per_s": batch_size / step_s,
+            }
+        )
     print(f"device {device}, torch {torch.__version__}, threads {torch.get_num_threads()}; medians in seconds")
     for r in rows:
         extra = f"  ({r['samples_per_s']:.1f} samples/s)" if "samples_per_s" in r else ""
-        print(f"{r['config']:<14} {r['op']:<26} {r['seconds']:8.3f}  {r['baseline']:<13} {r['baseline_seconds']:8.3f}"
-              f"  ratio {r['ratio']:6.2f}{extra}")  # fmt: skip
+        print(
+            f"{r['config']:<14} {r['op']:<26} {r['seconds']:8.3f}  {r['baseline']:<13} {r['baseline_seconds']:8.3f}"
+            f"  ratio {r['ratio']:6.2f}{extra}"
+        )
     if args.json:
         with open(args.json, "x") as f:
             json.dump({"device": str(device), "rows": rows}, f, indent=2)

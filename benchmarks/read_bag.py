@@ -60,14 +60,20 @@ def main() -> None:
         tmp = Path(tmp)
         _write_folder(tmp / "folder", frames)
         readers = {"folder (PNG + .bin)": lambda: FolderFrames(tmp / "folder")}
-        bags = (("ros1", False, tmp / "run.bag"), ("ros2", False, tmp / "run_sqlite"),
-                ("mcap", False, tmp / "run_mcap"), ("mcap", True, tmp / "run_png"))  # fmt: skip
+        bags = (
+            ("ros1", False, tmp / "run.bag"),
+            ("ros2", False, tmp / "run_sqlite"),
+            ("mcap", False, tmp / "run_mcap"),
+            ("mcap", True, tmp / "run_png"),
+        )
         for version, compressed, path in bags:
             write_bag(path, frames, version=version, compressed=compressed)
             name = f"bag {version}{' png' if compressed else ''}"
             readers[name] = lambda path=path: BagFrames(path, "/camera/image_raw", "/lidar/points", T, progress=False)
-        times = {name: statistics.median(_read_all(open_source) for _ in range(args.repeats))
-                 for name, open_source in readers.items()}  # fmt: skip
+        times = {
+            name: statistics.median(_read_all(open_source) for _ in range(args.repeats))
+            for name, open_source in readers.items()
+        }
     baseline = times["folder (PNG + .bin)"]
     print(f"reading {args.pairs} image/scan pairs (1242x375 RGB, ~120k points), median of {args.repeats}")
     print(f"{'reader':>22} {'s':>7} {'ms/pair':>8} {'vs folder':>10}")

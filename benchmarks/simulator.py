@@ -31,10 +31,17 @@ def main() -> None:
         frame = frames[i]
         times.append((time.perf_counter() - start) * 1e3)
         points.append(frame.points.shape[0])
-    result = {"device": "cpu", "median_ms": statistics.median(times), "points": statistics.median(points),
-              "goal_ms": 150.0, "threads": torch.get_num_threads()}  # fmt: skip
-    print(f"simulator, 1242x375 image + 64-beam scan: median {result['median_ms']:.0f} ms/frame "
-          f"({result['points']:.0f} points), goal {result['goal_ms']:.0f} ms")  # fmt: skip
+    result = {
+        "device": "cpu",
+        "median_ms": statistics.median(times),
+        "points": statistics.median(points),
+        "goal_ms": 150.0,
+        "threads": torch.get_num_threads(),
+    }
+    print(
+        f"simulator, 1242x375 image + 64-beam scan: median {result['median_ms']:.0f} ms/frame "
+        f"({result['points']:.0f} points), goal {result['goal_ms']:.0f} ms"
+    )
     if args.json:
         with open(args.json, "x") as f:
             json.dump(result, f, indent=2)

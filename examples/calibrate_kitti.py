@@ -37,8 +37,10 @@ def main() -> None:
     T_pred = model.calibrate(frame.image, frame.points, frame.K, T_init)
     for label, T in (("before", T_init), ("after", T_pred)):
         e = pose_errors(T[None], frame.T_cam_lidar[None])
-        print(f"{label:>6}: rotation {float(e.angle):5.2f} deg (roll {float(e.roll):.2f}, pitch {float(e.pitch):.2f}, "
-              f"yaw {float(e.yaw):.2f}), translation {100 * float(e.translation):5.1f} cm")  # fmt: skip
+        print(
+            f"{label:>6}: rotation {float(e.angle):5.2f} deg (roll {float(e.roll):.2f}, pitch {float(e.pitch):.2f}, "
+            f"yaw {float(e.yaw):.2f}), translation {100 * float(e.translation):5.1f} cm"
+        )
 
 
 if __name__ == "__main__":

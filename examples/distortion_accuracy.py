@@ -35,16 +35,25 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     coefficients, model, focal_share = LENSES[args.lens]
-    config = SimulatorConfig(image_size=tuple(args.size), focal=focal_share * args.size[1], distortion=coefficients,
-                             camera_model=model, mount_rot_deg=0.0, lever_arm_m=0.0, focal_jitter=0.0,
-                             elevation_deg=(10.0, -25.0))  # fmt: skip
+    config = SimulatorConfig(
+        image_size=tuple(args.size),
+        focal=focal_share * args.size[1],
+        distortion=coefficients,
+        camera_model=model,
+        mount_rot_deg=0.0,
+        lever_arm_m=0.0,
+        focal_jitter=0.0,
+        elevation_deg=(10.0, -25.0),
+    )
     runs = {}
     for name, cfg in (("no lens", replace(config, distortion=None)), ("lens known", config)):
         source = SyntheticFrames(args.frames, seed=1000 + args.seed, config=cfg)
         runs[name] = [source[i] for i in range(len(source))]
     runs["lens ignored"] = [Frame(f.image, f.points, f.K, f.T_cam_lidar, f.name) for f in runs["lens known"]]
-    print(f"{args.frames} simulated {args.size[1]}x{args.size[0]} frames, {model} lens {coefficients}, "
-          f"{args.samples} starts within +-{args.max_rot_deg} deg / +-{args.max_trans_m} m")  # fmt: skip
+    print(
+        f"{args.frames} simulated {args.size[1]}x{args.size[0]} frames, {model} lens {coefficients}, "
+        f"{args.samples} starts within +-{args.max_rot_deg} deg / +-{args.max_trans_m} m"
+    )
     columns = ("roll", "pitch", "yaw", "X cm", "Y cm", "Z cm")
     print(f"{'camera':>18} " + " ".join(f"{c:>6}" for c in columns) + f" {'success':>8} {'s':>5}")
     for name, frames in runs.items():
@@ -52,9 +61,11 @@ def main() -> None:
         for label in ("initial", "multi_frame"):
             s = report.summary[label]
             title = f"{name} start" if label == "initial" else name
-            print(f"{title:>18} {s['roll_deg']:6.2f} {s['pitch_deg']:6.2f} {s['yaw_deg']:6.2f} {100 * s['x_m']:6.2f} "
-                  f"{100 * s['y_m']:6.2f} {100 * s['z_m']:6.2f} {s['success_1deg_5cm']:8.0%} "
-                  f"{report.seconds_per_refinement if label != 'initial' else 0.0:5.1f}")  # fmt: skip
+            print(
+                f"{title:>18} {s['roll_deg']:6.2f} {s['pitch_deg']:6.2f} {s['yaw_deg']:6.2f} {100 * s['x_m']:6.2f} "
+                f"{100 * s['y_m']:6.2f} {100 * s['z_m']:6.2f} {s['success_1deg_5cm']:8.0%} "
+                f"{report.seconds_per_refinement if label != 'initial' else 0.0:5.1f}"
+            )
 
 
 if __name__ == "__main__":

@@ -45,8 +45,7 @@ def main() -> None:
     )
     frames = [scenes[i] for i in range(args.scenes)]
     fixed = CalibrationDataset(frames, max_rot_deg=args.max_rot_deg).fixed_perturbations(args.samples, seed=0)
-    dataset = CalibrationDataset(frames, size, densify_kernel=model.config.densify_kernel,
-                                 perturbations=fixed)  # fmt: skip
+    dataset = CalibrationDataset(frames, size, densify_kernel=model.config.densify_kernel, perturbations=fixed)
     errors: dict[str, list[torch.Tensor]] = {name: [] for name in VARIANTS}
     with torch.no_grad():
         for batch in DataLoader(dataset, batch_size=min(20, args.scenes), collate_fn=collate_calibration):

@@ -57,12 +57,16 @@ def main() -> None:
         total += np.asarray(scores)
         best.append(offsets[int(np.argmax(scores))])
     step_cm = 100 * (offsets[1] - offsets[0])
-    print(f"{args.axis.upper()} offsets -{100 * args.max_offset:.0f}..{100 * args.max_offset:.0f} cm in steps of "
-          f"{step_cm:.1f} cm at {size[0]}x{size[1]}, edge objective")  # fmt: skip
+    print(
+        f"{args.axis.upper()} offsets -{100 * args.max_offset:.0f}..{100 * args.max_offset:.0f} cm in steps of "
+        f"{step_cm:.1f} cm at {size[0]}x{size[1]}, edge objective"
+    )
     print("best offset per frame (cm): " + " ".join(f"{100 * b:+.1f}" for b in best))
     near = sum(abs(b) <= step_cm / 100 + 1e-9 for b in best)
-    print(f"best offset of the summed score: {100 * offsets[int(np.argmax(total))]:+.1f} cm; "
-          f"frames within one step of 0: {near}/{args.frames}")  # fmt: skip
+    print(
+        f"best offset of the summed score: {100 * offsets[int(np.argmax(total))]:+.1f} cm; "
+        f"frames within one step of 0: {near}/{args.frames}"
+    )
 
 
 if __name__ == "__main__":

@@ -28,15 +28,17 @@ def main() -> None:
     config = preset("cpu-small")
     if args.fast:
         tiny = replace(config.model, image_size=(48, 160), width=4, head_grid=(1, 2))
-        config = replace(config, model=tiny, num_scenes=3, val_scenes=1, samples_per_epoch=8, val_samples=4, epochs=2,
-                         batch_size=2)  # fmt: skip
+        config = replace(
+            config, model=tiny, num_scenes=3, val_scenes=1, samples_per_epoch=8, val_samples=4, epochs=2, batch_size=2
+        )
     model = CalibDNN.load(train(config, args.out / "train"))
 
     # A fixed test set on held-out simulated scenes (the validation scenes of the run).
     frames = load_frames(config, validation=True)
     fixed = CalibrationDataset(frames).fixed_perturbations(8 if args.fast else 200, seed=123)
-    test = CalibrationDataset(frames, config.model.image_size, densify_kernel=config.model.densify_kernel,
-                              perturbations=fixed)  # fmt: skip
+    test = CalibrationDataset(
+        frames, config.model.image_size, densify_kernel=config.model.densify_kernel, perturbations=fixed
+    )
     report = evaluate(model, test)
     print(format_table(report))
     save_report(report, args.out / "eval")

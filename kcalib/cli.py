@@ -29,14 +29,23 @@ def _cmd_train(args: argparse.Namespace) -> int:
         overrides = {
             key: value
             for key, value in {
-                "data": args.data, "epochs": args.epochs, "samples_per_epoch": args.samples_per_epoch,
-                "batch_size": args.batch_size, "lr": args.lr, "weight_decay": args.weight_decay,
-                "max_rot_deg": args.max_rot_deg, "max_trans_m": args.max_trans_m, "seed": args.seed,
-                "device": args.device, "num_workers": args.workers, "checkpoint_every": args.checkpoint_every,
-                "init_from": args.init_from, "num_scenes": args.num_scenes,
+                "data": args.data,
+                "epochs": args.epochs,
+                "samples_per_epoch": args.samples_per_epoch,
+                "batch_size": args.batch_size,
+                "lr": args.lr,
+                "weight_decay": args.weight_decay,
+                "max_rot_deg": args.max_rot_deg,
+                "max_trans_m": args.max_trans_m,
+                "seed": args.seed,
+                "device": args.device,
+                "num_workers": args.workers,
+                "checkpoint_every": args.checkpoint_every,
+                "init_from": args.init_from,
+                "num_scenes": args.num_scenes,
             }.items()
             if value is not None
-        }  # fmt: skip
+        }
         config = preset(args.preset, **overrides)
         if args.image_size is not None:
             config = replace(config, model=replace(config.model, image_size=tuple(args.image_size)))
@@ -50,11 +59,6 @@ def _load_model(path: str | None):
     from kcalib.models.checkpoint import DEFAULT_MODEL, load_model
 
     return load_model(path), Path(path) if path else DEFAULT_MODEL
-
-
-def _image_size(model) -> tuple[int, int]:
-    first = model.stages[0] if hasattr(model, "stages") else model
-    return first.config.image_size
 
 
 def _test_frames(data: str, count: int, seed: int, image_size: tuple[int, int]):
@@ -74,10 +78,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from kcalib.eval import evaluate, format_table, plot_error_histograms, plot_error_vs_miscalibration, save_report
 
     model, checkpoint = _load_model(args.model)
-    size = _image_size(model)
+    size = model.config.image_size
     frames = _test_frames(args.data, args.scenes, args.seed, size)
-    first = model.stages[0] if hasattr(model, "stages") else model
-    common = dict(image_size=size, densify_kernel=first.config.densify_kernel, fit=first.config.fit)
+    common = dict(image_size=size, densify_kernel=model.config.densify_kernel, fit=model.config.fit)
     if args.perturbations:
         dataset = CalibrationDataset(frames, perturbations=args.perturbations, **common)
     else:
@@ -92,8 +95,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         from kcalib.refine import PerFrameRefinement
 
         network = None if args.no_network else model
-        calibrator = PerFrameRefinement(network, objective=args.refine, scales=tuple(args.refine_scales),
-                                        steps_per_scale=args.refine_steps)  # fmt: skip
+        calibrator = PerFrameRefinement(
+            network, objective=args.refine, scales=tuple(args.refine_scales), steps_per_scale=args.refine_steps
+        )
     report = evaluate(calibrator, dataset, batch_size=args.batch_size)
     written = save_report(report, out, overwrite=args.force)
     if not args.perturbations:
@@ -108,8 +112,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         frame = dataset.frames[int(dataset.fixed[0][i])]
         T_gt = frame.T_cam_lidar
         T_init = report.T_rand[i].to(T_gt.dtype) @ T_gt
-        written += _pictures(frame, T_init, report.T_pred[i].to(T_gt.dtype), T_gt, out / f"sample_{label}",
-                             args.force)  # fmt: skip
+        written += _pictures(frame, T_init, report.T_pred[i].to(T_gt.dtype), T_gt, out / f"sample_{label}", args.force)
     estimator = f"no network (input size of {checkpoint})" if args.no_network else f"model {checkpoint}"
     refined = f", then per-frame {args.refine} refinement at scales {args.refine_scales}" if args.refine else ""
     print(f"{estimator}{refined}, data {args.data}")
@@ -128,8 +131,9 @@ def _pictures(frame, T_init, T_pred, T_gt, stem: Path, force: bool, title: str |
         title = pose_error_title(T_init, T_gt, "start") + "; " + pose_error_title(T_pred, T_gt)
     depths = {name: depth_map(frame.points, frame.camera, T, frame.image_size) for name, T in poses.items()}
     overlay = plot_overlays(frame.image, depths, f"{stem}_overlay.png", overwrite=force, title=title)
-    edges = plot_edge_check(frame.image, frame.points, frame.camera, poses, f"{stem}_edges.png", overwrite=force,
-                            title=title)  # fmt: skip
+    edges = plot_edge_check(
+        frame.image, frame.points, frame.camera, poses, f"{stem}_edges.png", overwrite=force, title=title
+    )
     return [overlay, edges]
 
 
@@ -143,9 +147,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from kcalib.geometry import pose_errors, random_miscalibration
 
     model, checkpoint = _load_model(args.model)
-    size = _image_size(model)
-    frame = SyntheticFrames(1, seed=split_seed("test", 10_000 + args.seed),
-                            config=SimulatorConfig.kitti_like(size))[0]  # fmt: skip
+    size = model.config.image_size
+    frame = SyntheticFrames(1, seed=split_seed("test", 10_000 + args.seed), config=SimulatorConfig.kitti_like(size))[0]
     T_rand = random_miscalibration(1, 10.0, 0.25, generator=torch.Generator().manual_seed(args.seed))[0]
     T_init = T_rand @ frame.T_cam_lidar
     start = time.perf_counter()
@@ -155,8 +158,15 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         pose_errors(T_init[None], frame.T_cam_lidar[None]),
         pose_errors(T_pred[None], frame.T_cam_lidar[None]),
     )
-    report = EvalReport(after, before, {"initial": summarize_errors(before), "predicted": summarize_errors(after)},
-                        seconds, [frame.name], T_pred[None], T_rand[None])  # fmt: skip
+    report = EvalReport(
+        after,
+        before,
+        {"initial": summarize_errors(before), "predicted": summarize_errors(after)},
+        seconds,
+        [frame.name],
+        T_pred[None],
+        T_rand[None],
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     figures = _pictures(frame, T_init, T_pred, frame.T_cam_lidar, out / "demo", args.force)
@@ -164,9 +174,24 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"kcalib demo: simulated scene {frame.name}, a random +-10 deg / +-0.25 m miscalibration (seed {args.seed}),")
     print(f"calibrated with {checkpoint}")
     print(format_table(report))
-    print(f"wrote {figures[0]} (RGB; depth with T_init, predicted, ground truth), {figures[1]} (image and LiDAR "
-          f"depth edges on a crop) and {result}")  # fmt: skip
+    print(
+        f"wrote {figures[0]} (RGB; depth with T_init, predicted, ground truth), {figures[1]} (image and LiDAR "
+        f"depth edges on a crop) and {result}"
+    )
     return 0
+
+
+def _add_output_options(p: argparse.ArgumentParser, default: str | None = None, what: str = "output folder") -> None:
+    if default is None:
+        p.add_argument("--out", required=True, help=what)
+    else:
+        p.add_argument("--out", default=default, help=f"{what} (default: {default})")
+    p.add_argument("--force", action="store_true", help="replace existing outputs (never done without it)")
+
+
+def _add_frame_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", help="a KITTI object split or a folder (see kcalib.data.FolderFrames)")
+    p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all)")
 
 
 def _add_bag_options(p: argparse.ArgumentParser) -> None:
@@ -174,8 +199,10 @@ def _add_bag_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--bag", help="read the frames from this bag instead of files")
     g.add_argument("--image-topic", help="sensor_msgs/Image or CompressedImage topic")
     g.add_argument("--points-topic", help="sensor_msgs/PointCloud2 topic")
-    g.add_argument("--camera-info-topic", help="sensor_msgs/CameraInfo topic for K (default: --calib's K, else the "
-                   "CameraInfo beside the image topic)")  # fmt: skip
+    g.add_argument(
+        "--camera-info-topic",
+        help="sensor_msgs/CameraInfo topic for K (default: --calib's K, else the CameraInfo beside the image topic)",
+    )
     g.add_argument("--tolerance-ms", type=float, default=20.0, help="largest image/scan stamp difference of a pair")
     g.add_argument("--max-frames", type=int, help="keep at most this many pairs, spread over the bag")
 
@@ -186,9 +213,17 @@ def _open_bag(args: argparse.Namespace, calib: str | None, init: str | None):
     missing = [f"--{n}" for n in ("image-topic", "points-topic") if not getattr(args, n.replace("-", "_"))]
     if missing:
         raise ValueError(f"--bag needs {' and '.join(missing)}")
-    bag = open_bag(args.bag, args.image_topic, args.points_topic, calib=calib, init=init,
-                   camera_info_topic=args.camera_info_topic, tolerance_s=args.tolerance_ms / 1000.0,
-                   max_frames=args.max_frames, progress=sys.stderr.isatty())  # fmt: skip
+    bag = open_bag(
+        args.bag,
+        args.image_topic,
+        args.points_topic,
+        calib=calib,
+        init=init,
+        camera_info_topic=args.camera_info_topic,
+        tolerance_s=args.tolerance_ms / 1000.0,
+        max_frames=args.max_frames,
+        progress=sys.stderr.isatty(),
+    )
     frames = [bag[i] for i in range(len(bag))]
     print(bag.report.summary())
     if bag.report.dropped_points:
@@ -219,23 +254,19 @@ def _calibrate_frames(args: argparse.Namespace):
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from kcalib.data import write_calibration
-    from kcalib.data.export import ros_snippets
+    from kcalib.data import write_calibration_files
 
     if args.per_frame and args.no_network:
         raise ValueError("--per-frame gives the network's estimate per frame; it cannot be combined with --no-network")
     model, checkpoint = _load_model(args.model)
     frames, T_init, names, bag_report = _calibrate_frames(args)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     if args.per_frame:
         for frame in frames:
             T_pred = model.calibrate(frame.image, frame.points, frame.camera, T_init)
             stem = _file_stem(frame.name)
-            written = [write_calibration(out / f"{stem}_T_cam_lidar{ext}", T_pred, overwrite=args.force, **names)
-                       for ext in (".json", ".yaml", ".txt")]  # fmt: skip
-            written += _pictures(frame, T_init, T_pred, None, out / _file_stem(frame.name), args.force,
-                                 "network estimate")  # fmt: skip
+            written = write_calibration_files(out, T_pred, stem=f"{stem}_T_cam_lidar", overwrite=args.force, **names)
+            written += _pictures(frame, T_init, T_pred, None, out / stem, args.force, "network estimate")
             print(f"{frame.name}: wrote " + ", ".join(str(p) for p in written))
         print(f"model {checkpoint}")
         return 0
@@ -244,19 +275,16 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
     result = calibrate_rig(frames, T_init, model=None if args.no_network else model, seed=args.seed)
     _print_rig(result, len(frames), None if args.no_network else checkpoint)
-    record = {"rig_calibration": _rig_record(result)}
+    record = {"rig_calibration": result.to_dict()}
     if bag_report is not None:
         record["bag"] = asdict(bag_report)
-    written = [write_calibration(out / f"T_cam_lidar{ext}", result.T_cam_lidar, overwrite=args.force, extra=record,
-                                 **names) for ext in (".json", ".yaml", ".txt")]  # fmt: skip
-    written.append(_write_text(out / "T_cam_lidar_ros.txt", ros_snippets(result.T_cam_lidar, names["parent"],
-                                                                          names["child"]), args.force))  # fmt: skip
+    written = write_calibration_files(out, result.T_cam_lidar, extra=record, overwrite=args.force, **names)
     written.append(_write_json(out / "check.json", result.check.to_dict(), args.force))
     written.append(plot_landscape(result.check, out / "check.png", overwrite=args.force))
-    verdict = result.check.summary().splitlines()[0] if result.check is not None else None
+    verdict = result.check.summary().splitlines()[0]
+    title = f"rig result ({result.winner}): {verdict}"
     for frame in frames:
-        written += _pictures(frame, T_init, result.T_cam_lidar, None, out / _file_stem(frame.name), args.force,
-                             f"rig result ({result.winner}): {verdict}")  # fmt: skip
+        written += _pictures(frame, T_init, result.T_cam_lidar, None, out / _file_stem(frame.name), args.force, title)
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
@@ -279,14 +307,6 @@ def _write_json(path: Path, payload: dict, force: bool) -> Path:
     return _write_text(path, json.dumps(payload, indent=2), force)
 
 
-def _rig_record(result) -> dict:
-    return {"frames": result.check.frames if result.check else None, "winner": result.winner,
-            "accepted": result.accepted, "score": result.score, "start_score": result.start_score,
-            "candidates": result.candidates, "seconds": result.seconds, "reliable": result.reliable,
-            "uncertainty_cm_deg": result.uncertainty, "kept_at_start_not_observable": result.kept_axes,
-            "verdicts": {k: a.verdict for k, a in result.check.axes.items()} if result.check else None}  # fmt: skip
-
-
 def _print_rig(result, count: int, checkpoint) -> None:
     source = f"start and network {checkpoint} on every frame" if checkpoint else "start only (no network)"
     print(f"one extrinsic from {count} frame(s), candidates: {source}")
@@ -294,8 +314,10 @@ def _print_rig(result, count: int, checkpoint) -> None:
     if result.check is not None:
         print(result.check.summary())
         if not result.reliable:
-            print("warning: not every axis is observable from these frames; the result is unreliable along them "
-                  "(add frames with near structure on both sides of the image)")  # fmt: skip
+            print(
+                "warning: not every axis is observable from these frames; the result is unreliable along them "
+                "(add frames with near structure on both sides of the image)"
+            )
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -314,16 +336,28 @@ def _cmd_check(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     check = landscape(RigObjective(frames, T), T, blur_px=args.blur)
-    print(f"kcalib check: {len(frames)} frame(s) of {args.bag or args.data} around "
-          f"{'--calib ' + args.calib if args.calib else 'the data calibration'}")  # fmt: skip
+    print(
+        f"kcalib check: {len(frames)} frame(s) of {args.bag or args.data} around "
+        f"{'--calib ' + args.calib if args.calib else 'the data calibration'}"
+    )
     print(check.summary())
-    written = [_write_json(out / "check.json", check.to_dict(), args.force),
-               plot_landscape(check, out / "check.png", overwrite=args.force)]  # fmt: skip
+    written = [
+        _write_json(out / "check.json", check.to_dict(), args.force),
+        plot_landscape(check, out / "check.png", overwrite=args.force),
+    ]
     verdict = check.summary().splitlines()[0]
     for frame in frames:
-        written.append(plot_edge_check(frame.image, frame.points, frame.camera, {"checked extrinsic": T},
-                                       out / f"{_file_stem(frame.name)}_edges.png", overwrite=args.force,
-                                       title=verdict))  # fmt: skip
+        written.append(
+            plot_edge_check(
+                frame.image,
+                frame.points,
+                frame.camera,
+                {"checked extrinsic": T},
+                out / f"{_file_stem(frame.name)}_edges.png",
+                overwrite=args.force,
+                title=verdict,
+            )
+        )
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
@@ -339,13 +373,15 @@ def _frames_of(data: str | None, ids) -> list:
 
 def _print_refinement(result) -> None:
     curvature = ", ".join(f"{v:.3g}" for v in result.curvature.tolist())
-    print(f"refinement: score {result.initial_score:.4f} -> {result.score:.4f} in {result.seconds:.1f} s; "
-          f"curvature (tx, ty, tz, rx, ry, rz) [{curvature}]; restart spread {result.restart_spread_deg:.2f} deg / "
-          f"{100 * result.restart_spread_m:.1f} cm")  # fmt: skip
+    print(
+        f"refinement: score {result.initial_score:.4f} -> {result.score:.4f} in {result.seconds:.1f} s; "
+        f"curvature (tx, ty, tz, rx, ry, rz) [{curvature}]; restart spread {result.restart_spread_deg:.2f} deg / "
+        f"{100 * result.restart_spread_m:.1f} cm"
+    )
 
 
 def _cmd_refine(args: argparse.Namespace) -> int:
-    from kcalib.data import open_frames, read_extrinsic, write_calibration
+    from kcalib.data import open_frames, read_extrinsic, write_calibration_files
     from kcalib.refine import calibrate_and_refine, refine
 
     if args.bag:
@@ -367,13 +403,9 @@ def _cmd_refine(args: argparse.Namespace) -> int:
     _print_refinement(result)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    quality = {"refinement": {"objective": args.objective, "frames": len(frames), "score": result.score,
-                              "initial_score": result.initial_score, "curvature": result.curvature.tolist(),
-                              "restart_spread_deg": result.restart_spread_deg,
-                              "restart_spread_m": result.restart_spread_m}}  # fmt: skip
+    quality = {"refinement": {"objective": args.objective, "frames": len(frames), **result.to_dict()}}
     names = {"parent": camera_frame, "child": lidar_frame, "K": frames[0].K}
-    written = [write_calibration(out / name, result.T_cam_lidar, overwrite=args.force, extra=quality, **names)
-               for name in ("T_cam_lidar.json", "T_cam_lidar.txt")]  # fmt: skip
+    written = write_calibration_files(out, result.T_cam_lidar, extra=quality, overwrite=args.force, **names)
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
@@ -398,8 +430,15 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
     if path.exists() and not args.force:
         raise FileExistsError(f"{path} exists; not overwritten")
     if args.method == "rig":
-        report = evaluate_rig(group, args.samples, args.max_rot_deg, args.max_trans_m, args.seed,
-                              single_frame=not args.no_single, model=model)  # fmt: skip
+        report = evaluate_rig(
+            group,
+            args.samples,
+            args.max_rot_deg,
+            args.max_trans_m,
+            args.seed,
+            single_frame=not args.no_single,
+            model=model,
+        )
     else:
         initializer = None
         if model is not None:
@@ -407,18 +446,34 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
             def initializer(frame, T):
                 return model.calibrate(frame.image, frame.points, frame.camera, T)
 
-        report = evaluate_refinement(group, args.samples, args.max_rot_deg, args.max_trans_m, args.seed,
-                                     single_frame=not args.no_single, initializer=initializer,
-                                     objective=args.objective, restarts=args.restarts,
-                                     steps_per_scale=args.steps)  # fmt: skip
+        report = evaluate_refinement(
+            group,
+            args.samples,
+            args.max_rot_deg,
+            args.max_trans_m,
+            args.seed,
+            single_frame=not args.no_single,
+            initializer=initializer,
+            objective=args.objective,
+            restarts=args.restarts,
+            steps_per_scale=args.steps,
+        )
     method = "calibrate_rig (candidates, search)" if args.method == "rig" else f"gradient ascent of {args.objective}"
-    print(f"{len(group)} frames of one calibration ({', '.join(f.name for f in group)}), {args.samples} "
-          f"perturbations within +-{args.max_rot_deg} deg / +-{args.max_trans_m} m, {method}")  # fmt: skip
+    print(
+        f"{len(group)} frames of one calibration ({', '.join(f.name for f in group)}), {args.samples} "
+        f"perturbations within +-{args.max_rot_deg} deg / +-{args.max_trans_m} m, {method}"
+    )
     print(format_refine_table(report))
     out.mkdir(parents=True, exist_ok=True)
-    payload = {"frames": len(group), "samples": args.samples, "max_rot_deg": args.max_rot_deg,
-               "max_trans_m": args.max_trans_m, "objective": args.objective,
-               "seconds_per_refinement": report.seconds_per_refinement, **report.summary}  # fmt: skip
+    payload = {
+        "frames": len(group),
+        "samples": args.samples,
+        "max_rot_deg": args.max_rot_deg,
+        "max_trans_m": args.max_trans_m,
+        "objective": args.objective,
+        "seconds_per_refinement": report.seconds_per_refinement,
+        **report.summary,
+    }
     path.write_text(json.dumps(payload, indent=2))
     print(f"wrote {path}")
     return 0
@@ -428,8 +483,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     from kcalib.data import SimulatorConfig, SyntheticFrames, write_kitti_object
 
     size = tuple(args.image_size)
-    frames = SyntheticFrames(args.frames, seed=args.seed,
-                             config=SimulatorConfig.kitti_like(size))  # fmt: skip
+    frames = SyntheticFrames(args.frames, seed=args.seed, config=SimulatorConfig.kitti_like(size))
     ids = write_kitti_object([frames[i] for i in range(len(frames))], args.out, overwrite=args.force)
     print(f"wrote {len(ids)} simulated frames to {args.out} (KITTI object layout: image_2/, velodyne/, calib/)")
     return 0
@@ -457,8 +511,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="kcalib", description="CalibDNN LiDAR-camera extrinsic calibration.")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("train", help="train a CalibDNN model", epilog=TRAIN_EXAMPLES,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = sub.add_parser(
+        "train",
+        help="train a CalibDNN model",
+        epilog=TRAIN_EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument(
         "--preset",
         default="cpu-small",
@@ -482,19 +540,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="DataLoader workers")
     p.add_argument("--checkpoint-every", type=int, help="also checkpoint every N steps")
     p.add_argument("--max-steps", type=int, help="stop after this many optimizer steps in total")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="override any setting of kcalib.train.TrainConfig, or model.<setting> of CalibDNNConfig "
-                        "(value as JSON); repeatable")  # fmt: skip
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override any setting of kcalib.train.TrainConfig, or model.<setting> of CalibDNNConfig "
+        "(value as JSON); repeatable",
+    )
     p.set_defaults(func=_cmd_train)
 
-    p = sub.add_parser("eval", help="evaluate a model on a fixed test set (paper metrics, JSON/CSV, figures)",
-                       formatter_class=argparse.RawDescriptionHelpFormatter, epilog="""examples:
+    p = sub.add_parser(
+        "eval",
+        help="evaluate a model on a fixed test set (paper metrics, JSON/CSV, figures)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="""examples:
   kcalib eval --out runs/eval-sim                                  # shipped checkpoint, 200 simulated samples
   kcalib eval --data ../shared/data/kitti_object/training --samples 70 --out runs/eval-kitti
   kcalib eval --model runs/cpu-small/model.pt --perturbations runs/eval-sim/perturbations.csv --out runs/eval2
   kcalib eval --model kcalib/checkpoints/cpu-small.pt --refine --out runs/eval-sim-refined   # network, then NMI
   kcalib eval --model kcalib/checkpoints/cpu-small.pt --refine --no-network --out runs/eval-sim-nmi   # NMI alone
-""")  # fmt: skip
+""",
+    )
     p.add_argument("--model", help="CalibDNN or Cascade checkpoint (default: the shipped cpu-small model)")
     p.add_argument("--data", default="synthetic", help='"synthetic" (held-out scenes), a KITTI split or a folder')
     p.add_argument("--scenes", type=int, default=40, help="simulated test scenes")
@@ -505,24 +571,38 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch-size", type=int, default=4)
     _add_refine_options(p, "after the network, refine each sample on its own frame (no training)")
-    p.add_argument("--refine-scales", type=float, nargs="+", default=[4.0, 2.0, 1.0],
-                   help="coarse-to-fine smoothing, pixels (fine: the network estimate is close)")  # fmt: skip
-    p.add_argument("--no-network", action="store_true",
-                   help="with --refine: refine from the perturbed start (--model sets the input size)")  # fmt: skip
-    p.add_argument("--out", required=True)
-    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    p.add_argument(
+        "--refine-scales",
+        type=float,
+        nargs="+",
+        default=[4.0, 2.0, 1.0],
+        help="coarse-to-fine smoothing, pixels (fine: the network estimate is close)",
+    )
+    p.add_argument(
+        "--no-network",
+        action="store_true",
+        help="with --refine: refine from the perturbed start (--model sets the input size)",
+    )
+    _add_output_options(p)
     p.set_defaults(func=_cmd_eval)
 
     raw = argparse.RawDescriptionHelpFormatter
-    p = sub.add_parser("demo", help="calibrate a simulated, randomly miscalibrated frame with the shipped model",
-                       epilog="example:\n  kcalib demo --seed 3 --out demo", formatter_class=raw)  # fmt: skip
+    p = sub.add_parser(
+        "demo",
+        help="calibrate a simulated, randomly miscalibrated frame with the shipped model",
+        epilog="example:\n  kcalib demo --seed 3 --out demo",
+        formatter_class=raw,
+    )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="kcalib-demo")
-    p.add_argument("--model")
-    p.add_argument("--force", action="store_true")
+    p.add_argument("--model", help="CalibDNN or cascade checkpoint (default: the shipped model)")
+    _add_output_options(p, "kcalib-demo")
     p.set_defaults(func=_cmd_demo)
 
-    p = sub.add_parser("calibrate", help="calibrate your own frame(s)", formatter_class=raw, epilog="""examples:
+    p = sub.add_parser(
+        "calibrate",
+        help="calibrate your own frame(s)",
+        formatter_class=raw,
+        epilog="""examples:
   kcalib calibrate --image 000001.png --points 000001.bin --calib calib/000001.txt --out result
   kcalib calibrate --image images/ --points scans/ --calib calib.yaml --init T_init.json --out results
   kcalib calibrate --image images/ --points scans/ --calib calib.yaml --per-frame --out per-frame
@@ -532,7 +612,8 @@ def build_parser() -> argparse.ArgumentParser:
 A folder of frames (or a bag) gives one extrinsic for the rig (T_cam_lidar.json/.yaml/.txt), the ROS commands and
 URDF joint that publish it (T_cam_lidar_ros.txt), the health check of it (check.json, check.png) and an overlay
 per frame.
-""")  # fmt: skip
+""",
+    )
     p.add_argument("--image", help="image file, or a folder of images")
     p.add_argument("--points", help="scan (.bin/.npy/.pcd/.ply), or a folder of scans (matched by name)")
     p.add_argument(
@@ -549,47 +630,53 @@ per frame.
     )
     p.add_argument("--no-network", action="store_true", help="search from --init alone (no network candidates)")
     p.add_argument("--seed", type=int, default=0, help="seed of the search")
-    p.add_argument("--out", default="kcalib-calibration")
-    p.add_argument("--force", action="store_true")
+    _add_output_options(p, "kcalib-calibration")
     _add_bag_options(p)
     p.set_defaults(func=_cmd_calibrate)
 
-    p = sub.add_parser("check", help="is this extrinsic right? the score around it along each axis, with a verdict",
-                       formatter_class=raw, epilog="""examples:
+    p = sub.add_parser(
+        "check",
+        help="is this extrinsic right? the score around it along each axis, with a verdict",
+        formatter_class=raw,
+        epilog="""examples:
   kcalib check --data ../shared/data/kitti_object/training --ids 000001 000002 000003 --out check
   kcalib check --data my_rig_folder --calib result/T_cam_lidar.json --out check
   kcalib check --bag run_ros2/ --image-topic /cam/image --points-topic /points --calib result/T_cam_lidar.yaml \\
       --max-frames 10 --out check
-""")  # fmt: skip
-    p.add_argument("--data", help="a KITTI object split or a folder (see kcalib.data.FolderFrames)")
-    p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all)")
+""",
+    )
+    _add_frame_options(p)
     p.add_argument("--calib", help="T_cam_lidar to check (JSON/YAML/KITTI txt); default: the data's calibration")
     p.add_argument("--blur", type=float, default=1.0, help="image blur of the check, pixels")
-    p.add_argument("--out", default="kcalib-check")
-    p.add_argument("--force", action="store_true")
+    _add_output_options(p, "kcalib-check")
     _add_bag_options(p)
     p.set_defaults(func=_cmd_check)
 
-    p = sub.add_parser("refine", help="refine an extrinsic over frames that share it (no training)",
-                       formatter_class=raw, epilog="""examples:
+    p = sub.add_parser(
+        "refine",
+        help="refine an extrinsic over frames that share it (no training)",
+        formatter_class=raw,
+        epilog="""examples:
   kcalib refine --data ../shared/data/kitti_object/training --ids 000001 000002 000003 --init T.json --out r
   kcalib refine --data my_rig_folder --model runs/cpu-small/model.pt --out r   # CalibDNN first, then refine
-""")  # fmt: skip
-    p.add_argument("--data", help="a KITTI object split or a folder (see kcalib.data.FolderFrames)")
-    p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all)")
+""",
+    )
+    _add_frame_options(p)
     p.add_argument("--init", help="initial T_cam_lidar (JSON/YAML/KITTI txt); default: the data's calibration")
     p.add_argument("--calib", help="with --bag: a calibration file with K and/or the starting extrinsic")
     p.add_argument("--model", help="run this CalibDNN on every frame first and refine from its best estimate")
     p.add_argument("--objective", default="nmi", choices=REFINE_OBJECTIVES)
     p.add_argument("--restarts", type=int, default=2, help="extra perturbed starts (their spread is reported)")
     p.add_argument("--steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
-    p.add_argument("--out", default="kcalib-refinement")
-    p.add_argument("--force", action="store_true")
+    _add_output_options(p, "kcalib-refinement")
     _add_bag_options(p)
     p.set_defaults(func=_cmd_refine)
 
-    p = sub.add_parser("eval-refine", help="measure refinement on fixed miscalibrations of one calibration",
-                       formatter_class=raw, epilog="""examples:
+    p = sub.add_parser(
+        "eval-refine",
+        help="measure refinement on fixed miscalibrations of one calibration",
+        formatter_class=raw,
+        epilog="""examples:
   kcalib eval-refine --data ../shared/data/kitti_object/training --ids 000001 000002 000003 000004 000005 \\
       --samples 8 --max-rot-deg 2 --max-trans-m 0.1 --out runs/dev-small          # the fixed protocol, small start
   kcalib eval-refine --data ../shared/data/kitti_object/training --out runs/refine-small
@@ -597,7 +684,8 @@ per frame.
       --model runs/cpu-small/model.pt --out runs/refine-paper
   kcalib eval-refine --bag run.bag --image-topic /cam/image --points-topic /points --calib truth.yaml \\
       --max-frames 6 --out runs/refine-bag                     # --calib: the extrinsic taken as the truth
-""")  # fmt: skip
+""",
+    )
     p.add_argument("--data", help="a KITTI object split or a folder")
     p.add_argument("--calib", help="with --bag: the calibration (K and/or the true extrinsic)")
     p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all; the largest calibration group is used)")
@@ -616,28 +704,33 @@ per frame.
     p.add_argument("--model", help="start from this CalibDNN's per-frame estimates")
     p.add_argument("--no-single", action="store_true", help="skip the single-frame refinements")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True)
-    p.add_argument("--force", action="store_true")
+    _add_output_options(p)
     _add_bag_options(p)
     p.set_defaults(func=_cmd_eval_refine)
 
-    p = sub.add_parser("cascade", help="join trained models into one cascade checkpoint (applied in the given order)",
-                       formatter_class=raw, epilog="""example:
+    p = sub.add_parser(
+        "cascade",
+        help="join trained models into one cascade checkpoint (applied in the given order)",
+        formatter_class=raw,
+        epilog="""example:
   kcalib cascade runs/stage0/model.pt runs/stage1/model.pt --out runs/cascade.pt
   kcalib eval --model runs/cascade.pt --out runs/eval-cascade
-""")  # fmt: skip
+""",
+    )
     p.add_argument("stages", nargs="+", help="CalibDNN checkpoints (model.pt or last.pt), largest range first")
-    p.add_argument("--out", required=True, help="cascade checkpoint to write")
-    p.add_argument("--force", action="store_true", help="overwrite --out")
+    _add_output_options(p, what="cascade checkpoint to write")
     p.set_defaults(func=_cmd_cascade)
 
-    p = sub.add_parser("synth", help="write simulated frames in the KITTI object layout", formatter_class=raw,
-                       epilog="example:\n  kcalib synth --frames 10 --out sim/training")  # fmt: skip
+    p = sub.add_parser(
+        "synth",
+        help="write simulated frames in the KITTI object layout",
+        formatter_class=raw,
+        epilog="example:\n  kcalib synth --frames 10 --out sim/training",
+    )
     p.add_argument("--frames", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--image-size", type=int, nargs=2, default=(375, 1242), metavar=("H", "W"))
-    p.add_argument("--out", required=True)
-    p.add_argument("--force", action="store_true")
+    _add_output_options(p)
     p.set_defaults(func=_cmd_synth)
     return parser
 

@@ -52,8 +52,17 @@ def test_eval_writes_report_and_reuses_perturbations(tmp_path, model_path, capsy
         "error_histograms.png",
     ):
         assert (tmp_path / "a" / name).exists()
-    again = ["eval", "--model", str(model_path), "--scenes", "2", "--out", str(tmp_path / "b"),
-             "--perturbations", str(tmp_path / "a" / "perturbations.csv")]  # fmt: skip
+    again = [
+        "eval",
+        "--model",
+        str(model_path),
+        "--scenes",
+        "2",
+        "--out",
+        str(tmp_path / "b"),
+        "--perturbations",
+        str(tmp_path / "a" / "perturbations.csv"),
+    ]
     assert main(again) == 0
     a = json.loads((tmp_path / "a" / "metrics.json").read_text())
     b = json.loads((tmp_path / "b" / "metrics.json").read_text())
@@ -106,9 +115,22 @@ def test_synth_then_calibrate_a_folder_per_frame(tmp_path, model_path, capsys):
     init = write_calibration(
         tmp_path / "init.json", torch.eye(4)[[1, 2, 0, 3]] * torch.tensor([-1.0, -1.0, 1.0, 1.0])[:, None]
     )
-    args = ["calibrate", "--image", str(split / "image_2"), "--points", str(split / "velodyne"),
-            "--calib", str(split / "calib" / "000000.txt"), "--init", str(init), "--model", str(model_path),
-            "--per-frame", "--out", str(tmp_path / "result")]  # fmt: skip
+    args = [
+        "calibrate",
+        "--image",
+        str(split / "image_2"),
+        "--points",
+        str(split / "velodyne"),
+        "--calib",
+        str(split / "calib" / "000000.txt"),
+        "--init",
+        str(init),
+        "--model",
+        str(model_path),
+        "--per-frame",
+        "--out",
+        str(tmp_path / "result"),
+    ]
     assert main(args) == 0
     for stem in ("000000", "000001"):
         for ext in ("json", "yaml", "txt"):
@@ -162,8 +184,20 @@ def test_calibrate_takes_a_kitti_calib_folder_and_init_from_a_kitti_file(tmp_pat
         pytest.skip(f"real KITTI sample data not found at {split}")
     from kcalib.data import KittiObjectFrames
 
-    args = ["calibrate", "--image", str(split / "image_2"), "--points", str(split / "velodyne"), "--calib",
-            str(split / "calib"), "--model", str(model_path), "--per-frame", "--out", str(tmp_path / "a")]  # fmt: skip
+    args = [
+        "calibrate",
+        "--image",
+        str(split / "image_2"),
+        "--points",
+        str(split / "velodyne"),
+        "--calib",
+        str(split / "calib"),
+        "--model",
+        str(model_path),
+        "--per-frame",
+        "--out",
+        str(tmp_path / "a"),
+    ]
     assert main(args) == 2  # 000000 is another day: not one rig
     assert "hold different extrinsics" in capsys.readouterr().err
     folder = tmp_path / "frames"
@@ -171,9 +205,22 @@ def test_calibrate_takes_a_kitti_calib_folder_and_init_from_a_kitti_file(tmp_pat
         (folder / sub).mkdir(parents=True)
         (folder / sub / f"000003{suffix}").symlink_to(split / sub / f"000003{suffix}")
     init = split / "calib" / "000003.txt"  # --init with a KITTI object file means what --calib means
-    args = ["calibrate", "--image", str(folder / "image_2"), "--points", str(folder / "velodyne"), "--calib",
-            str(folder / "calib"), "--init", str(init), "--model", str(model_path), "--no-network", "--out",
-            str(tmp_path / "b")]  # fmt: skip
+    args = [
+        "calibrate",
+        "--image",
+        str(folder / "image_2"),
+        "--points",
+        str(folder / "velodyne"),
+        "--calib",
+        str(folder / "calib"),
+        "--init",
+        str(init),
+        "--model",
+        str(model_path),
+        "--no-network",
+        "--out",
+        str(tmp_path / "b"),
+    ]
     assert main(args) == 0
     record = json.loads((tmp_path / "b" / "T_cam_lidar.json").read_text())
     assert record["T_cam_lidar"]["parent_frame"] == "camera_2_rectified"
@@ -205,8 +252,22 @@ def test_check_names_the_axis_of_a_one_degree_error(tmp_path, capsys):
 
 
 def test_user_errors_are_one_line(tmp_path, model_path, capsys):
-    assert main(["calibrate", "--image", "missing.png", "--points", "x.bin", "--calib", str(tmp_path / "c.txt"),
-                 "--model", str(model_path)]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "calibrate",
+                "--image",
+                "missing.png",
+                "--points",
+                "x.bin",
+                "--calib",
+                str(tmp_path / "c.txt"),
+                "--model",
+                str(model_path),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not found" in err and "Traceback" not in err
     assert main(["demo", "--model", str(tmp_path / "none.pt")]) == 2
@@ -217,20 +278,60 @@ def test_refine_and_eval_refine_on_real_frames(tmp_path, model_path, capsys):
     split = SHARED_DATA / "kitti_object" / "training"
     if not split.is_dir():
         pytest.skip(f"real KITTI sample data not found at {split}")
-    args = ["refine", "--data", str(split), "--ids", "000001", "000002", "--steps", "2", "--restarts", "1",
-            "--out", str(tmp_path / "r")]  # fmt: skip
+    args = [
+        "refine",
+        "--data",
+        str(split),
+        "--ids",
+        "000001",
+        "000002",
+        "--steps",
+        "2",
+        "--restarts",
+        "1",
+        "--out",
+        str(tmp_path / "r"),
+    ]
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "curvature" in out and "restart spread" in out
     record = json.loads((tmp_path / "r" / "T_cam_lidar.json").read_text())
     assert record["refinement"]["frames"] == 2 and len(record["refinement"]["curvature"]) == 6
-    args = ["eval-refine", "--data", str(split), "--samples", "1", "--steps", "2", "--no-single", "--model",
-            str(model_path), "--method", "ascent", "--out", str(tmp_path / "e")]  # fmt: skip
+    args = [
+        "eval-refine",
+        "--data",
+        str(split),
+        "--samples",
+        "1",
+        "--steps",
+        "2",
+        "--no-single",
+        "--model",
+        str(model_path),
+        "--method",
+        "ascent",
+        "--out",
+        str(tmp_path / "e"),
+    ]
     assert main(args) == 0
     metrics = json.loads((tmp_path / "e" / "refine_metrics.json").read_text())
     assert metrics["frames"] == 6 and set(metrics) >= {"initial", "network", "multi_frame"}
-    args = ["eval-refine", "--data", str(split), "--ids", "000001", "000002", "--samples", "1",
-            "--max-rot-deg", "1", "--max-trans-m", "0.05", "--out", str(tmp_path / "rig")]  # fmt: skip
+    args = [
+        "eval-refine",
+        "--data",
+        str(split),
+        "--ids",
+        "000001",
+        "000002",
+        "--samples",
+        "1",
+        "--max-rot-deg",
+        "1",
+        "--max-trans-m",
+        "0.05",
+        "--out",
+        str(tmp_path / "rig"),
+    ]
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "calibrate_rig" in out and "never-worse" in out and "winners:" in out
@@ -273,12 +374,32 @@ def test_calibrate_a_distorted_rig_started_at_the_truth_stays_there(tmp_path):
         io.imsave(tmp_path / "images" / f"{i:04d}.png", pixels, check_contrast=False)
         np.save(tmp_path / "scans" / f"{i:04d}.npy", frame.points.numpy())
     T = frames[0].T_cam_lidar
-    calib = {"K": frames[0].K.flatten().tolist(), "D": list(config.distortion), "model": "plumb_bob",
-             "T_cam_lidar": T.flatten().tolist()}  # fmt: skip
+    calib = {
+        "K": frames[0].K.flatten().tolist(),
+        "D": list(config.distortion),
+        "model": "plumb_bob",
+        "T_cam_lidar": T.flatten().tolist(),
+    }
     (tmp_path / "calib.yaml").write_text(yaml.safe_dump(calib))
-    assert main(["calibrate", "--image", str(tmp_path / "images"), "--points", str(tmp_path / "scans"), "--calib",
-                 str(tmp_path / "calib.yaml"), "--no-network", "--out", str(tmp_path / "out")]) == 0  # fmt: skip
-    result = torch.tensor(json.loads((tmp_path / "out" / "T_cam_lidar.json").read_text())["T_cam_lidar"]
-                          ["matrix_row_major"])  # fmt: skip
+    assert (
+        main(
+            [
+                "calibrate",
+                "--image",
+                str(tmp_path / "images"),
+                "--points",
+                str(tmp_path / "scans"),
+                "--calib",
+                str(tmp_path / "calib.yaml"),
+                "--no-network",
+                "--out",
+                str(tmp_path / "out"),
+            ]
+        )
+        == 0
+    )
+    result = torch.tensor(
+        json.loads((tmp_path / "out" / "T_cam_lidar.json").read_text())["T_cam_lidar"]["matrix_row_major"]
+    )
     e = pose_errors(result.double(), T.double())
     assert float(e.angle) <= 0.1 and float(e.translation) <= 0.01

@@ -28,8 +28,9 @@ def test_render_depth_example_runs(frame, tmp_path):
 
 def test_train_and_evaluate_example_fast(tmp_path):
     script = ROOT / "examples" / "train_and_evaluate.py"
-    done = subprocess.run([sys.executable, str(script), "--out", str(tmp_path), "--fast"], capture_output=True,
-                          text=True, timeout=300)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, str(script), "--out", str(tmp_path), "--fast"], capture_output=True, text=True, timeout=300
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     assert "predicted" in done.stdout and (tmp_path / "eval" / "error_histograms.png").exists()
 
@@ -44,8 +45,12 @@ def test_calibrate_kitti_example(tmp_path):
 
     model = tmp_path / "tiny.pt"
     CalibDNN(CalibDNNConfig(image_size=(48, 160), width=4, aggregation_pool=1, head_grid=(1, 2))).save(model)
-    done = subprocess.run([sys.executable, str(ROOT / "examples" / "calibrate_kitti.py"), "--split", str(split),
-                           "--model", str(model)], capture_output=True, text=True, timeout=120)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "calibrate_kitti.py"), "--split", str(split), "--model", str(model)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     assert "before" in done.stdout and "after" in done.stdout
 
@@ -65,8 +70,18 @@ def test_image_ablation_example_runs(tmp_path):
 
     model = tmp_path / "tiny.pt"
     CalibDNN(CalibDNNConfig(image_size=(48, 160), width=4, aggregation_pool=1, head_grid=(1, 2))).save(model)
-    args = [sys.executable, str(ROOT / "examples" / "image_ablation.py"), "--model", str(model), "--scenes", "2",
-            "--samples", "4", "--max-rot-deg", "2"]  # fmt: skip
+    args = [
+        sys.executable,
+        str(ROOT / "examples" / "image_ablation.py"),
+        "--model",
+        str(model),
+        "--scenes",
+        "2",
+        "--samples",
+        "4",
+        "--max-rot-deg",
+        "2",
+    ]
     done = subprocess.run(args, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     rows = [line for line in done.stdout.splitlines() if line.startswith(("matched", "another", "grey"))]
@@ -84,8 +99,13 @@ def test_offset_sweep_example_finds_the_true_offset():
 @pytest.mark.slow
 def test_cuda_check_runs_on_the_cpu():
     """benchmarks/cuda_check.py is only run when a GPU is lent; running it here on the CPU keeps it from rotting."""
-    done = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "cuda_check.py"), "--device", "cpu", "--quick"],
-                          capture_output=True, text=True, timeout=600, cwd=ROOT / "benchmarks")  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "cuda_check.py"), "--device", "cpu", "--quick"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT / "benchmarks",
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     table = done.stdout.splitlines()
     for op in ("lidar_to_pixels lens", "soft_depth_map fwd+bwd", "calibrate()", "train_step paper preset", "simulator"):
@@ -100,8 +120,12 @@ def test_z_bias_example_prints_a_peak_per_frame_and_selection():
     split = SHARED_DATA / "kitti_object" / "training"
     if not split.is_dir():
         pytest.skip(f"real KITTI sample data not found under {SHARED_DATA}")
-    done = subprocess.run([sys.executable, str(ROOT / "examples" / "z_bias.py"), "--data", str(split), "--ids",
-                           "000001"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "z_bias.py"), "--data", str(split), "--ids", "000001"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     rows = [line.split() for line in done.stdout.splitlines()[2:]]
     assert len(rows) == 7 and rows[0][:2] == ["all", "13"]  # 000001's NMI puts Z 13 cm off its calibration

@@ -9,7 +9,7 @@ from kcalib.data.calibration_io import (
     read_intrinsics_and_extrinsic,
 )
 from kcalib.data.dataset import CalibrationDataset, collate_calibration, load_perturbations, save_perturbations
-from kcalib.data.export import calibration_record, write_calibration
+from kcalib.data.export import calibration_record, write_calibration, write_calibration_files
 from kcalib.data.folder import FolderFrames, open_frames, open_image_scan_pairs, pair_by_stem, read_pcd, read_scan
 from kcalib.data.frame import Frame, kitti_cam2_extrinsic
 from kcalib.data.kitti import (
@@ -67,5 +67,6 @@ __all__ = [
     "split_seed",
     "write_bag",
     "write_calibration",
+    "write_calibration_files",
     "write_kitti_object",
 ]

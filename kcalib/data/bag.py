@@ -33,11 +33,19 @@ CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 _POINT_FIELD_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
 # encodings of sensor_msgs/Image: (channels, dtype, channel order to take for RGB)
 _ENCODINGS = {
-    "rgb8": (3, "u1", [0, 1, 2]), "rgba8": (4, "u1", [0, 1, 2]), "bgr8": (3, "u1", [2, 1, 0]),
-    "bgra8": (4, "u1", [2, 1, 0]), "8uc3": (3, "u1", [2, 1, 0]), "8uc4": (4, "u1", [2, 1, 0]),
-    "rgb16": (3, "u2", [0, 1, 2]), "bgr16": (3, "u2", [2, 1, 0]), "mono8": (1, "u1", [0, 0, 0]),
-    "8uc1": (1, "u1", [0, 0, 0]), "mono16": (1, "u2", [0, 0, 0]), "16uc1": (1, "u2", [0, 0, 0]),
-}  # fmt: skip
+    "rgb8": (3, "u1", [0, 1, 2]),
+    "rgba8": (4, "u1", [0, 1, 2]),
+    "bgr8": (3, "u1", [2, 1, 0]),
+    "bgra8": (4, "u1", [2, 1, 0]),
+    "8uc3": (3, "u1", [2, 1, 0]),
+    "8uc4": (4, "u1", [2, 1, 0]),
+    "rgb16": (3, "u2", [0, 1, 2]),
+    "bgr16": (3, "u2", [2, 1, 0]),
+    "mono8": (1, "u1", [0, 0, 0]),
+    "8uc1": (1, "u1", [0, 0, 0]),
+    "mono16": (1, "u2", [0, 0, 0]),
+    "16uc1": (1, "u2", [0, 0, 0]),
+}
 
 
 class BagError(ValueError):
@@ -77,11 +85,13 @@ class BagReport:
 
     def summary(self) -> str:
         """One line for the log."""
-        return (f"{self.path}: {self.images} images on {self.image_topic}, {self.scans} scans on {self.points_topic}; "
-                f"{self.pairs} pairs within {1000 * self.tolerance_s:g} ms ({self.stamps} stamps, median offset "
-                f"{self.median_offset_ms:+.1f} ms), unmatched: {self.unmatched_images} images, "
-                f"{self.unmatched_scans} scans; {self.selected} frames kept; K from "
-                f"{self.intrinsics_from}")  # fmt: skip
+        return (
+            f"{self.path}: {self.images} images on {self.image_topic}, {self.scans} scans on {self.points_topic}; "
+            f"{self.pairs} pairs within {1000 * self.tolerance_s:g} ms ({self.stamps} stamps, median offset "
+            f"{self.median_offset_ms:+.1f} ms), unmatched: {self.unmatched_images} images, "
+            f"{self.unmatched_scans} scans; {self.selected} frames kept; K from "
+            f"{self.intrinsics_from}"
+        )
 
 
 def _typestore():
@@ -124,15 +134,19 @@ def decode_image(message: object, topic: str = "image") -> torch.Tensor:
     else:
         encoding = message.encoding.lower()  # type: ignore[attr-defined]
         if encoding not in _ENCODINGS:
-            raise BagError(f"{topic}: image encoding {message.encoding!r} is not supported "  # type: ignore[attr-defined]
-                           f"(supported: {', '.join(sorted(_ENCODINGS))}); debayer or convert it first")  # fmt: skip
+            raise BagError(
+                f"{topic}: image encoding {message.encoding!r} is not supported "  # type: ignore[attr-defined]
+                f"(supported: {', '.join(sorted(_ENCODINGS))}); debayer or convert it first"
+            )
         channels, kind, order = _ENCODINGS[encoding]
         dtype = np.dtype(kind).newbyteorder(">" if message.is_bigendian else "<")  # type: ignore[attr-defined]
         height, width, step = int(message.height), int(message.width), int(message.step)  # type: ignore[attr-defined]
         row_bytes = width * channels * dtype.itemsize
         if step < row_bytes or data.size < step * height:
-            raise BagError(f"{topic}: {message.encoding} image of {width}x{height} has step {step} and "  # type: ignore[attr-defined]
-                           f"{data.size} bytes; need a step >= {row_bytes} and {step * height} bytes")  # fmt: skip
+            raise BagError(
+                f"{topic}: {message.encoding} image of {width}x{height} has step {step} and "  # type: ignore[attr-defined]
+                f"{data.size} bytes; need a step >= {row_bytes} and {step * height} bytes"
+            )
         rows = data[: step * height].reshape(height, step)[:, :row_bytes]
         array = np.ascontiguousarray(rows).view(dtype).reshape(height, width, channels)[..., order]
     scale = 65535.0 if array.dtype.itemsize == 2 else 255.0
@@ -165,12 +179,20 @@ def decode_points(message: object, topic: str = "points") -> tuple[torch.Tensor,
         formats.append(order + _POINT_FIELD_TYPES[fields[name].datatype])
     point_step, width, height = int(message.point_step), int(message.width), int(message.height)  # type: ignore[attr-defined]
     row_step = int(message.row_step) or width * point_step  # type: ignore[attr-defined]
-    dtype = np.dtype({"names": wanted, "formats": formats, "offsets": [int(fields[n].offset) for n in wanted],
-                      "itemsize": point_step})  # fmt: skip
+    dtype = np.dtype(
+        {
+            "names": wanted,
+            "formats": formats,
+            "offsets": [int(fields[n].offset) for n in wanted],
+            "itemsize": point_step,
+        }
+    )
     data = np.asarray(message.data, dtype=np.uint8)  # type: ignore[attr-defined]
     if point_step * width > row_step or data.size < row_step * height or dtype.itemsize > point_step:
-        raise BagError(f"{topic}: PointCloud2 of {width}x{height} points, point step {point_step}, row step "
-                       f"{row_step} does not fit its {data.size} bytes")  # fmt: skip
+        raise BagError(
+            f"{topic}: PointCloud2 of {width}x{height} points, point step {point_step}, row step "
+            f"{row_step} does not fit its {data.size} bytes"
+        )
     rows = data[: row_step * height].reshape(height, row_step)[:, : width * point_step]
     table = np.ascontiguousarray(rows).reshape(-1).view(dtype)
     columns = [table[n].astype(np.float32) for n in wanted]
@@ -308,8 +330,10 @@ class BagFrames(Sequence[Frame]):
             self.report.unmatched_scans = self.report.scans - len(pairs)
             if not pairs:
                 gap = _closest_gap_ns(image_stamps, scan_stamps) / 1e6
-                raise BagError(f"{self.path}: no scan on {points_topic} has an image on {image_topic} within "
-                               f"{1000 * tolerance_s:g} ms (closest: {gap:.1f} ms); raise the tolerance")  # fmt: skip
+                raise BagError(
+                    f"{self.path}: no scan on {points_topic} has an image on {image_topic} within "
+                    f"{1000 * tolerance_s:g} ms (closest: {gap:.1f} ms); raise the tolerance"
+                )
             self.report.median_offset_ms = float(np.median([scan_stamps[s] - image_stamps[i] for i, s in pairs])) / 1e6
             if max_frames is not None and len(pairs) > max_frames:
                 pairs = [pairs[i] for i in np.unique(np.round(np.linspace(0, len(pairs) - 1, max_frames)).astype(int))]
@@ -336,8 +360,10 @@ class BagFrames(Sequence[Frame]):
             self.report.intrinsics_from = "the given K"
             return K if isinstance(K, Camera) else Camera(torch.as_tensor(K, dtype=torch.float32))
         if topic is None:
-            raise BagError(f"{self.path}: no K given and no CameraInfo topic beside the image topic; name the "
-                           "camera info topic or give a calibration file with K")  # fmt: skip
+            raise BagError(
+                f"{self.path}: no K given and no CameraInfo topic beside the image topic; name the "
+                "camera info topic or give a calibration file with K"
+            )
         if camera_info is None:
             raise BagError(f"{self.path}: camera info topic {topic} has no messages")
         distortion = torch.from_numpy(np.asarray(_field(camera_info, "d", "D"), dtype=np.float32))
@@ -355,8 +381,14 @@ class BagFrames(Sequence[Frame]):
         from tqdm import tqdm
 
         total = sum(c.msgcount for c in connections)
-        yield from tqdm(reader.messages(connections=connections), total=total, desc=what, unit="msg",
-                        disable=not progress, leave=False)  # fmt: skip
+        yield from tqdm(
+            reader.messages(connections=connections),
+            total=total,
+            desc=what,
+            unit="msg",
+            disable=not progress,
+            leave=False,
+        )
 
     def _keep_raw(self, reader, connections, progress: bool) -> None:
         wanted = {("image", p.image_index): p for p in self._pairs} | {("points", p.scan_index): p for p in self._pairs}
@@ -389,8 +421,9 @@ class BagFrames(Sequence[Frame]):
             self._counted.add(index % len(self))
             self.report.dropped_points += dropped
         name = f"{pair.stamp_ns // 1_000_000_000}.{pair.stamp_ns % 1_000_000_000:09d}"
-        return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), name, self.camera.distortion,
-                     self.camera.model)  # fmt: skip
+        return Frame(
+            image, points, self.K.clone(), self.T_cam_lidar.clone(), name, self.camera.distortion, self.camera.model
+        )
 
 
 def open_bag(
@@ -434,8 +467,17 @@ def open_bag(
             K = Camera(calibration.K, calibration.distortion, calibration.distortion_model or "radtan")
         except ValueError as err:
             raise BagError(f"{calibration.path}: {err}") from None
-    return BagFrames(path, image_topic, points_topic, T, K=K, camera_info_topic=camera_info_topic,
-                     tolerance_s=tolerance_s, max_frames=max_frames, progress=progress)  # fmt: skip
+    return BagFrames(
+        path,
+        image_topic,
+        points_topic,
+        T,
+        K=K,
+        camera_info_topic=camera_info_topic,
+        tolerance_s=tolerance_s,
+        max_frames=max_frames,
+        progress=progress,
+    )
 
 
 def write_bag(
@@ -526,13 +568,28 @@ def write_bag(
                 data = np.frombuffer(iio.imwrite("<bytes>", pixels, extension=".png"), dtype=np.uint8)
                 image = msg["CompressedImage"](header=header(t_image, camera_frame), format="png", data=data)
             else:
-                image = msg["Image"](header=header(t_image, camera_frame), height=height, width=width, encoding="rgb8",
-                                     is_bigendian=0, step=3 * width, data=pixels.reshape(-1))  # fmt: skip
+                image = msg["Image"](
+                    header=header(t_image, camera_frame),
+                    height=height,
+                    width=width,
+                    encoding="rgb8",
+                    is_bigendian=0,
+                    step=3 * width,
+                    data=pixels.reshape(-1),
+                )
             writer.write(image_conn, t_image, serialize(image, image_type))
             pts = np.ascontiguousarray(frame.points.numpy(), dtype=np.float32)
-            cloud = msg["PointCloud2"](header=header(t_scan, lidar_frame), height=1, width=len(pts), fields=fields,
-                                       is_bigendian=False, point_step=16, row_step=16 * len(pts),
-                                       data=pts.view(np.uint8).reshape(-1), is_dense=True)  # fmt: skip
+            cloud = msg["PointCloud2"](
+                header=header(t_scan, lidar_frame),
+                height=1,
+                width=len(pts),
+                fields=fields,
+                is_bigendian=False,
+                point_step=16,
+                row_step=16 * len(pts),
+                data=pts.view(np.uint8).reshape(-1),
+                is_dense=True,
+            )
             writer.write(points_conn, t_scan, serialize(cloud, POINTS_TYPE))
             if info_conn is not None:
                 K = frame.K.double().numpy()
@@ -544,9 +601,16 @@ def write_bag(
                 model = "plumb_bob" if len(D) <= 5 else "rational_polynomial"
                 model = "equidistant" if lens.model == "fisheye" else model
                 values = (D, K.reshape(-1), np.eye(3).reshape(-1), P)
-                info = msg["CameraInfo"](header=header(t_image, camera_frame), height=height, width=width,
-                                         distortion_model=model, binning_x=0, binning_y=0, roi=roi,
-                                         **dict(zip(names, values, strict=True)))  # fmt: skip
+                info = msg["CameraInfo"](
+                    header=header(t_image, camera_frame),
+                    height=height,
+                    width=width,
+                    distortion_model=model,
+                    binning_x=0,
+                    binning_y=0,
+                    roi=roi,
+                    **dict(zip(names, values, strict=True)),
+                )
                 writer.write(info_conn, t_image, serialize(info, CAMERA_INFO_TYPE))
     return path
 

@@ -92,8 +92,9 @@ def _numbers_of(path: Path, values: dict[str, np.ndarray], key: str, n: int) -> 
 
 def _read_text(path: Path) -> Calibration:
     values = read_calib_file(path)
-    written_by_kcalib = any(line.startswith("calib_time") and WRITTEN_BY_KCALIB in line
-                            for line in path.read_text().splitlines())  # fmt: skip
+    written_by_kcalib = any(
+        line.startswith("calib_time") and WRITTEN_BY_KCALIB in line for line in path.read_text().splitlines()
+    )
     if "P2" in values or "R0_rect" in values or "Tr_velo_to_cam" in values:
         K, T = read_object_calib(path)
         frame = "camera_2_rectified"
@@ -105,22 +106,33 @@ def _read_text(path: Path) -> Calibration:
         K = _numbers_of(path, values, "K", 9).reshape(3, 3) if "K" in values else None
         T = _transform(path, "T", values["T"]) if "T" in values else None
         D = values.get("D")
-        return Calibration(None if K is None else torch.from_numpy(K).float(),
-                           None if T is None else torch.from_numpy(T).float(),
-                           None if D is None else torch.from_numpy(D).float(), None, "camera", path)  # fmt: skip
+        return Calibration(
+            None if K is None else torch.from_numpy(K).float(),
+            None if T is None else torch.from_numpy(T).float(),
+            None if D is None else torch.from_numpy(D).float(),
+            None,
+            "camera",
+            path,
+        )
     if "R" in values and "T" in values:
         if written_by_kcalib:
             T = np.eye(4)
-            T[:3] = np.concatenate([_numbers_of(path, values, "R", 9).reshape(3, 3),
-                                    _numbers_of(path, values, "T", 3).reshape(3, 1)], axis=1)  # fmt: skip
+            T[:3] = np.concatenate(
+                [_numbers_of(path, values, "R", 9).reshape(3, 3), _numbers_of(path, values, "T", 3).reshape(3, 1)],
+                axis=1,
+            )
             return Calibration(None, torch.from_numpy(T).float(), None, None, "camera", path)
         if not path.with_name("calib_cam_to_cam.txt").is_file():
-            raise ValueError(f"{path}: KITTI raw R/T map LiDAR -> unrectified camera 0; put calib_cam_to_cam.txt "
-                             "beside it to get the rectified camera-2 extrinsic kcalib uses")  # fmt: skip
+            raise ValueError(
+                f"{path}: KITTI raw R/T map LiDAR -> unrectified camera 0; put calib_cam_to_cam.txt "
+                "beside it to get the rectified camera-2 extrinsic kcalib uses"
+            )
         K, T, _ = read_raw_calib(path.parent)
         return Calibration(K, T, None, None, "camera_2_rectified", path)
-    raise ValueError(f"{path}: not a calibration kcalib knows (found keys {sorted(values)}; expected KITTI "
-                     "P2/R0_rect/Tr_velo_to_cam, KITTI raw R/T, or K:/D:/T: lines)")  # fmt: skip
+    raise ValueError(
+        f"{path}: not a calibration kcalib knows (found keys {sorted(values)}; expected KITTI "
+        "P2/R0_rect/Tr_velo_to_cam, KITTI raw R/T, or K:/D:/T: lines)"
+    )
 
 
 def _read_mapping(path: Path) -> Calibration:
@@ -227,6 +239,8 @@ def read_intrinsics_and_extrinsic(path: str | Path) -> tuple[torch.Tensor, torch
         missing = " and ".join(n for n, v in (("K", calib.K), ("T_cam_lidar", calib.T_cam_lidar)) if v is None)
         raise ValueError(f"{calib.path}: missing {missing}")
     if calib.distortion is not None and bool((calib.distortion != 0).any()):
-        raise ValueError(f"{calib.path}: distortion coefficients {calib.distortion.tolist()} are not zero and K alone "
-                         "cannot carry them; read it with read_camera_and_extrinsic")  # fmt: skip
+        raise ValueError(
+            f"{calib.path}: distortion coefficients {calib.distortion.tolist()} are not zero and K alone "
+            "cannot carry them; read it with read_camera_and_extrinsic"
+        )
     return calib.K, calib.T_cam_lidar

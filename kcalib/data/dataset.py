@@ -151,9 +151,15 @@ class CalibrationDataset(Dataset):
         frame = self.frames[frame_index]
         T_rand = T_rand.to(frame.T_cam_lidar.dtype)
         T_init = T_rand @ frame.T_cam_lidar
-        inputs = prepare_network_inputs(frame.image[None], frame.points[None], frame.camera, T_init[None],
-                                        self.image_size or frame.image_size, self.densify_kernel,
-                                        fit=self.fit)  # fmt: skip
+        inputs = prepare_network_inputs(
+            frame.image[None],
+            frame.points[None],
+            frame.camera,
+            T_init[None],
+            self.image_size or frame.image_size,
+            self.densify_kernel,
+            fit=self.fit,
+        )
         return {
             "image": inputs.image[0],
             "depth": inputs.depth[0],
@@ -185,6 +191,10 @@ def collate_calibration(samples: list[dict]) -> dict:
     batch = {
         key: torch.stack([s[key] for s in samples]) for key in samples[0] if key not in ("points", "index", "name")
     }
-    batch.update(points=points, lengths=lengths, index=torch.tensor([s["index"] for s in samples]),
-                 name=[s["name"] for s in samples])  # fmt: skip
+    batch.update(
+        points=points,
+        lengths=lengths,
+        index=torch.tensor([s["index"] for s in samples]),
+        name=[s["name"] for s in samples],
+    )
     return batch

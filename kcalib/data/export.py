@@ -89,9 +89,15 @@ def urdf_joint(T_parent_child: torch.Tensor, parent: str, child: str) -> str:
     check_transform(T_parent_child, "T_parent_child")
     xyz, _, rpy = _pose(T_parent_child)
     numbers = lambda values: " ".join(f"{v:.6f}" for v in values)  # noqa: E731
-    return "\n".join([f'<joint name="{parent}_to_{child}" type="fixed">', f'  <parent link="{parent}"/>',
-                      f'  <child link="{child}"/>', f'  <origin xyz="{numbers(xyz)}" rpy="{numbers(rpy)}"/>',
-                      "</joint>"])  # fmt: skip
+    return "\n".join(
+        [
+            f'<joint name="{parent}_to_{child}" type="fixed">',
+            f'  <parent link="{parent}"/>',
+            f'  <child link="{child}"/>',
+            f'  <origin xyz="{numbers(xyz)}" rpy="{numbers(rpy)}"/>',
+            "</joint>",
+        ]
+    )
 
 
 def ros_snippets(T_cam_lidar: torch.Tensor, parent: str = "camera", child: str = "lidar") -> str:
@@ -113,10 +119,19 @@ def ros_snippets(T_cam_lidar: torch.Tensor, parent: str = "camera", child: str =
         f"ros2 run tf2_ros static_transform_publisher --x {x:.6f} --y {y:.6f} --z {z:.6f} --qx {qx:.9f} "
         f"--qy {qy:.9f} --qz {qz:.9f} --qw {qw:.9f} --frame-id {parent} --child-frame-id {child}"
     )
-    return "\n".join([f"# ROS 1 (tf2_ros): the pose of {child} in {parent}, x y z qx qy qz qw parent child",
-                      f"rosrun tf2_ros static_transform_publisher {t} {q} {parent} {child}", "",
-                      "# ROS 2 (Humble and newer)", ros2, "", "# URDF", urdf_joint(T_cam_lidar, parent, child),
-                      ""])  # fmt: skip
+    return "\n".join(
+        [
+            f"# ROS 1 (tf2_ros): the pose of {child} in {parent}, x y z qx qy qz qw parent child",
+            f"rosrun tf2_ros static_transform_publisher {t} {q} {parent} {child}",
+            "",
+            "# ROS 2 (Humble and newer)",
+            ros2,
+            "",
+            "# URDF",
+            urdf_joint(T_cam_lidar, parent, child),
+            "",
+        ]
+    )
 
 
 def write_calibration(
@@ -155,10 +170,13 @@ def write_calibration(
         T = T_cam_lidar.detach().double().cpu().numpy()
         P2 = np.concatenate([K.detach().double().cpu().numpy(), np.zeros((3, 1))], axis=1)
         numbers = lambda a: " ".join(f"{v:.12e}" for v in np.asarray(a).reshape(-1))  # noqa: E731
-        lines = [f"# {WRITTEN_BY_KCALIB}; Tr_velo_to_cam maps points of {child} into {parent} (p = Tr p_lidar)",
-                 f"# R0_rect is the identity and P2 = K [I | 0] because Tr_velo_to_cam already ends in {parent}",
-                 f"P2: {numbers(P2)}", f"R0_rect: {numbers(np.eye(3))}",
-                 f"Tr_velo_to_cam: {numbers(T[:3])}"]  # fmt: skip
+        lines = [
+            f"# {WRITTEN_BY_KCALIB}; Tr_velo_to_cam maps points of {child} into {parent} (p = Tr p_lidar)",
+            f"# R0_rect is the identity and P2 = K [I | 0] because Tr_velo_to_cam already ends in {parent}",
+            f"P2: {numbers(P2)}",
+            f"R0_rect: {numbers(np.eye(3))}",
+            f"Tr_velo_to_cam: {numbers(T[:3])}",
+        ]
         path.write_text("\n".join(lines) + "\n")
         return path
     record = calibration_record(T_cam_lidar, parent=parent, child=child, extra=extra)
@@ -171,4 +189,64 @@ def write_calibration(
     return path
 
 
-__all__ = ["EULER_CONVENTION", "calibration_record", "ros_snippets", "urdf_joint", "write_calibration"]
+CALIBRATION_FORMATS = (".json", ".yaml", ".txt")
+
+
+def write_calibration_files(
+    folder: str | Path,
+    T_cam_lidar: torch.Tensor,
+    K: torch.Tensor,
+    stem: str = "T_cam_lidar",
+    parent: str = "camera",
+    child: str = "lidar",
+    extra: dict | None = None,
+    overwrite: bool = False,
+) -> list[Path]:
+    """Write ``T_cam_lidar`` in every format a user may need, into ``folder``.
+
+    The files are ``{stem}.json``, ``{stem}.yaml``, ``{stem}.txt`` (:func:`write_calibration`) and
+    ``{stem}_ros.txt`` (:func:`ros_snippets`).
+
+    Nothing is written when one of the files exists and ``overwrite`` is false.
+
+    Args:
+        folder: the output folder (made if missing).
+        T_cam_lidar: ``(4, 4)`` extrinsic, LiDAR -> camera.
+        K: ``(3, 3)`` camera matrix (for the KITTI layout).
+        stem: the file names' stem.
+        parent, child: frame names.
+        extra: more fields for JSON/YAML (e.g. how the extrinsic was found).
+        overwrite: replace existing files.
+
+    Returns:
+        The paths written.
+
+    Example:
+        >>> import tempfile
+        >>> K = torch.tensor([[700.0, 0.0, 600.0], [0.0, 700.0, 180.0], [0.0, 0.0, 1.0]])
+        >>> [p.name for p in write_calibration_files(tempfile.mkdtemp(), torch.eye(4), K)]
+        ['T_cam_lidar.json', 'T_cam_lidar.yaml', 'T_cam_lidar.txt', 'T_cam_lidar_ros.txt']
+    """
+    folder = Path(folder)
+    paths = [folder / f"{stem}{ext}" for ext in CALIBRATION_FORMATS] + [folder / f"{stem}_ros.txt"]
+    existing = [str(p) for p in paths if p.exists()]
+    if existing and not overwrite:
+        raise FileExistsError(f"{', '.join(existing)} exist(s); nothing written")
+    check_transform(T_cam_lidar, "T_cam_lidar")
+    folder.mkdir(parents=True, exist_ok=True)
+    names = {"parent": parent, "child": child}
+    for path in paths[:-1]:
+        write_calibration(path, T_cam_lidar, overwrite=True, K=K, extra=extra, **names)
+    paths[-1].write_text(ros_snippets(T_cam_lidar, parent, child))
+    return paths
+
+
+__all__ = [
+    "CALIBRATION_FORMATS",
+    "EULER_CONVENTION",
+    "calibration_record",
+    "ros_snippets",
+    "urdf_joint",
+    "write_calibration",
+    "write_calibration_files",
+]

@@ -18,8 +18,16 @@ SCAN_SUFFIXES = (".bin", ".npy", ".pcd", ".ply")
 # Names a LiDAR driver gives its return strength, in the order taken when a cloud has several.
 INTENSITY_FIELDS = ("intensity", "reflectance", "reflectivity", "i")
 
-_PCD_TYPES = {("F", 4): np.float32, ("F", 8): np.float64, ("U", 1): np.uint8, ("U", 2): np.uint16,
-              ("U", 4): np.uint32, ("I", 1): np.int8, ("I", 2): np.int16, ("I", 4): np.int32}  # fmt: skip
+_PCD_TYPES = {
+    ("F", 4): np.float32,
+    ("F", 8): np.float64,
+    ("U", 1): np.uint8,
+    ("U", 2): np.uint16,
+    ("U", 4): np.uint32,
+    ("I", 1): np.int8,
+    ("I", 2): np.int16,
+    ("I", 4): np.int32,
+}
 
 
 def _decompress_pcd(path, raw, offset, fields, types, sizes, counts, n) -> dict[str, np.ndarray]:
@@ -89,9 +97,13 @@ def read_pcd(path: str | Path) -> torch.Tensor:
             columns[name] = table[:, col]
             col += count
     elif mode == "binary":
-        dtype = np.dtype([(f"{name}_{i}" if count > 1 else name, _PCD_TYPES[(t, s)])
-                          for name, t, s, count in zip(fields, types, sizes, counts, strict=True)
-                          for i in range(count)])  # fmt: skip
+        dtype = np.dtype(
+            [
+                (f"{name}_{i}" if count > 1 else name, _PCD_TYPES[(t, s)])
+                for name, t, s, count in zip(fields, types, sizes, counts, strict=True)
+                for i in range(count)
+            ]
+        )
         if len(raw) - offset < n * dtype.itemsize:
             raise ValueError(f"{path}: PCD body holds {len(raw) - offset} bytes, {n} points need {n * dtype.itemsize}")
         table = np.frombuffer(raw, dtype=dtype, count=n, offset=offset)
@@ -111,9 +123,24 @@ def read_pcd(path: str | Path) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(pts))
 
 
-_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2", "ushort": "u2",
-              "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4", "float": "f4",
-              "float32": "f4", "double": "f8", "float64": "f8"}  # fmt: skip
+_PLY_TYPES = {
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
+}
 
 
 def read_ply(path: str | Path) -> torch.Tensor:
@@ -165,8 +192,7 @@ def read_ply(path: str | Path) -> torch.Tensor:
         columns = {n: table[n].astype(np.float64) for n in names}
     else:
         raise ValueError(f"{path}: PLY format {fmt!r} is not supported")
-    intensity = next((columns[k] for k in INTENSITY_FIELDS if k in columns),
-                     np.zeros(count))  # fmt: skip
+    intensity = next((columns[k] for k in INTENSITY_FIELDS if k in columns), np.zeros(count))
     pts = np.stack([columns["x"], columns["y"], columns["z"], intensity], axis=1).astype(np.float32)
     if not np.isfinite(pts).all():
         raise ValueError(f"{path}: PLY holds non-finite values")
@@ -271,8 +297,9 @@ class FolderFrames(Sequence[Frame]):
         image = read_image(self.images[stem])
         check_principal_point(self.K, image, str(self.images[stem]))
         points = read_scan(self.scans[stem])
-        return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), stem, self.camera.distortion,
-                     self.camera.model)  # fmt: skip
+        return Frame(
+            image, points, self.K.clone(), self.T_cam_lidar.clone(), stem, self.camera.distortion, self.camera.model
+        )
 
 
 def open_frames(root: str | Path, ids: Sequence[str] | None = None) -> Sequence[Frame]:
@@ -340,9 +367,13 @@ def open_image_scan_pairs(
     T_file = cameras[0][1]
     for c, (_, T) in zip(calibs, cameras, strict=True):
         if not torch.allclose(T, T_file, atol=1e-4):
-            raise ValueError(f"{c} and {calibs[0]} hold different extrinsics: these frames are not one rig "
-                             "(calibrate them apart, or give one initial extrinsic)")  # fmt: skip
+            raise ValueError(
+                f"{c} and {calibs[0]} hold different extrinsics: these frames are not one rig "
+                "(calibrate them apart, or give one initial extrinsic)"
+            )
     T_start = read_extrinsic(init) if init is not None else T_file
-    frames = [Frame(read_image(i), read_scan(p), camera.K, T_start, i.stem, camera.distortion, camera.model)
-              for (i, p), (camera, _) in zip(pairs, cameras, strict=True)]  # fmt: skip
+    frames = [
+        Frame(read_image(i), read_scan(p), camera.K, T_start, i.stem, camera.distortion, camera.model)
+        for (i, p), (camera, _) in zip(pairs, cameras, strict=True)
+    ]
     return frames, read_calibration_file(calibs[0]).camera_frame

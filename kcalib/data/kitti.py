@@ -97,8 +97,10 @@ def read_float32_scan(path: str | Path, columns: int = 4) -> torch.Tensor:
         raise FileNotFoundError(f"scan not found: {path}")
     size = path.stat().st_size
     if size % (4 * columns):
-        raise ValueError(f"{path}: {size} bytes is not a multiple of {4 * columns} ({columns} float32 per point); "
-                         "truncated or not a scan")  # fmt: skip
+        raise ValueError(
+            f"{path}: {size} bytes is not a multiple of {4 * columns} ({columns} float32 per point); "
+            "truncated or not a scan"
+        )
     pts = np.ascontiguousarray(np.fromfile(path, dtype=np.float32).reshape(-1, columns)[:, :4])
     bad = int((~np.isfinite(pts)).any(axis=1).sum())
     if bad:
@@ -227,8 +229,11 @@ def write_kitti_object(frames: Sequence[Frame], root: str | Path, overwrite: boo
     ids = []
     for i, frame in enumerate(frames):
         frame_id = f"{i:06d}"
-        paths = [root / "image_2" / f"{frame_id}.png", root / "velodyne" / f"{frame_id}.bin",
-                 root / "calib" / f"{frame_id}.txt"]  # fmt: skip
+        paths = [
+            root / "image_2" / f"{frame_id}.png",
+            root / "velodyne" / f"{frame_id}.bin",
+            root / "calib" / f"{frame_id}.txt",
+        ]
         existing = [p for p in paths if p.exists()]
         if existing and not overwrite:
             raise FileExistsError(f"{existing[0]} exists; pass overwrite=True to replace it")
@@ -241,8 +246,11 @@ def write_kitti_object(frames: Sequence[Frame], root: str | Path, overwrite: boo
             return " ".join(f"{v:.12e}" for v in m.reshape(-1))
 
         lines = [f"P{c}: {row(P)}" for c in range(4)]
-        lines += [f"R0_rect: {row(np.eye(3))}", f"Tr_velo_to_cam: {row(frame.T_cam_lidar.double().numpy()[:3])}",
-                  f"Tr_imu_to_velo: {row(np.eye(4)[:3])}"]  # fmt: skip
+        lines += [
+            f"R0_rect: {row(np.eye(3))}",
+            f"Tr_velo_to_cam: {row(frame.T_cam_lidar.double().numpy()[:3])}",
+            f"Tr_imu_to_velo: {row(np.eye(4)[:3])}",
+        ]
         paths[2].write_text("\n".join(lines) + "\n")
         ids.append(frame_id)
     return ids

@@ -136,8 +136,16 @@ class _Scene:
         self.box_material = torch.tensor(colors, device=device)
         self.box_tint = torch.from_numpy(rng.uniform(0.3, 1.0, size=(len(boxes), 3))).float().to(device)
         # Vertical cylinders (x, y, radius, top z, material): poles by the kerb and tree trunks on the sidewalk.
-        self.cylinders = [(rng.uniform(2.0, 60.0), rng.choice([-1.0, 1.0]) * (half_road + 0.5), rng.uniform(0.08, 0.15),
-                           self.ground_z + 7.0, POLE) for _ in range(rng.integers(2, 7))]  # fmt: skip
+        self.cylinders = [
+            (
+                rng.uniform(2.0, 60.0),
+                rng.choice([-1.0, 1.0]) * (half_road + 0.5),
+                rng.uniform(0.08, 0.15),
+                self.ground_z + 7.0,
+                POLE,
+            )
+            for _ in range(rng.integers(2, 7))
+        ]
         for side in (-1.0, 1.0):  # bollards along the kerb
             if rng.random() < 0.4:
                 x0, step = rng.uniform(0.0, 20.0), rng.uniform(1.5, 3.0)
@@ -450,13 +458,15 @@ class SyntheticFrames(Sequence[Frame]):
         )
         T_cam_lidar = mount @ _NOMINAL_CAM_FROM_LIDAR
         focal = cfg.focal * (1.0 + rng.uniform(-cfg.focal_jitter, cfg.focal_jitter))
-        K = torch.tensor([[focal, 0.0, (width - 1) / 2.0], [0.0, focal, (height - 1) / 2.0], [0.0, 0.0, 1.0]],
-                         dtype=torch.float64)  # fmt: skip
+        K = torch.tensor(
+            [[focal, 0.0, (width - 1) / 2.0], [0.0, focal, (height - 1) / 2.0], [0.0, 0.0, 1.0]], dtype=torch.float64
+        )
 
         # Camera rays through pixel centres, into the LiDAR frame.
         T_lidar_cam = invert_transform(T_cam_lidar)
-        rows, cols = torch.meshgrid(torch.arange(height, dtype=torch.float64), torch.arange(width, dtype=torch.float64),
-                                    indexing="ij")  # fmt: skip
+        rows, cols = torch.meshgrid(
+            torch.arange(height, dtype=torch.float64), torch.arange(width, dtype=torch.float64), indexing="ij"
+        )
         lens = None
         if cfg.distortion is not None:
             lens = Camera(K, torch.tensor(cfg.distortion, dtype=torch.float64), cfg.camera_model, (height, width))
@@ -489,5 +499,4 @@ class SyntheticFrames(Sequence[Frame]):
         intensity = (albedo * (normal[keep] * -beams[keep]).sum(1).abs()).clamp(0, 1)
         points = torch.cat([xyz, intensity[:, None]], dim=1).float().cpu()
         distortion = None if lens is None or lens.distortion is None else lens.distortion.float()
-        return Frame(image, points, K.float(), T_cam_lidar.float(), f"synthetic/{seed}", distortion,
-                     cfg.camera_model)  # fmt: skip
+        return Frame(image, points, K.float(), T_cam_lidar.float(), f"synthetic/{seed}", distortion, cfg.camera_model)

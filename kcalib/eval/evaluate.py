@@ -57,8 +57,9 @@ def evaluate(model: Calibrator, dataset: CalibrationDataset, batch_size: int = 4
         rands.append(batch["T_rand"].cpu())
     predicted_all, initial_all = concat_errors(predicted), concat_errors(initial)
     summary = {"predicted": summarize_errors(predicted_all), "initial": summarize_errors(initial_all)}
-    return EvalReport(predicted_all, initial_all, summary, elapsed / max(len(names), 1), names,
-                      torch.cat(preds), torch.cat(rands))  # fmt: skip
+    return EvalReport(
+        predicted_all, initial_all, summary, elapsed / max(len(names), 1), names, torch.cat(preds), torch.cat(rands)
+    )
 
 
 def format_table(report: EvalReport) -> str:
@@ -66,10 +67,18 @@ def format_table(report: EvalReport) -> str:
     rows = [("", "roll", "pitch", "yaw", "X", "Y", "Z", "mean rot", "mean trans", "geodesic", "|t|", "<=1deg/2.5cm")]
     for label in ("initial", "predicted"):
         s = report.summary[label]
-        rows.append((label, *(f"{s[k]:.3f}" for k in ("roll_deg", "pitch_deg", "yaw_deg")),
-                     *(f"{100 * s[k]:.2f}" for k in ("x_m", "y_m", "z_m")), f"{s['mean_rotation_deg']:.3f}",
-                     f"{100 * s['mean_translation_m']:.2f}", f"{s['angle_mean_deg']:.3f}",
-                     f"{100 * s['translation_mean_m']:.2f}", f"{100 * s['success_1deg_2.5cm']:.1f}%"))  # fmt: skip
+        rows.append(
+            (
+                label,
+                *(f"{s[k]:.3f}" for k in ("roll_deg", "pitch_deg", "yaw_deg")),
+                *(f"{100 * s[k]:.2f}" for k in ("x_m", "y_m", "z_m")),
+                f"{s['mean_rotation_deg']:.3f}",
+                f"{100 * s['mean_translation_m']:.2f}",
+                f"{s['angle_mean_deg']:.3f}",
+                f"{100 * s['translation_mean_m']:.2f}",
+                f"{100 * s['success_1deg_2.5cm']:.1f}%",
+            )
+        )
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
@@ -88,9 +97,14 @@ def save_report(report: EvalReport, out_dir: str | Path, overwrite: bool = False
     existing = [p for p in paths if p.exists()]
     if existing and not overwrite:
         raise FileExistsError(f"{existing[0]} exists; not overwritten")
-    payload = {**report.summary, "seconds_per_frame": report.seconds_per_frame,
-               "conventions": {"rotation": "abs roll/pitch/yaw of R_pred^T R_gt (extrinsic xyz, degrees)",
-                               "translation": "abs per-axis difference of T_cam_lidar translations (m)"}}  # fmt: skip
+    payload = {
+        **report.summary,
+        "seconds_per_frame": report.seconds_per_frame,
+        "conventions": {
+            "rotation": "abs roll/pitch/yaw of R_pred^T R_gt (extrinsic xyz, degrees)",
+            "translation": "abs per-axis difference of T_cam_lidar translations (m)",
+        },
+    }
     paths[0].write_text(json.dumps(payload, indent=2))
     r_rand, t_rand = transform_to_vec(report.T_rand.double())
     with paths[1].open("w", newline="") as f:

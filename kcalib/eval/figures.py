@@ -109,8 +109,10 @@ def pose_error_title(T: torch.Tensor, T_gt: torch.Tensor, name: str = "result") 
     from kcalib.geometry import pose_errors
 
     e = pose_errors(T.double(), T_gt.double())
-    return (f"{name} vs truth: roll {float(e.roll):.2f} pitch {float(e.pitch):.2f} yaw {float(e.yaw):.2f} deg, "
-            f"X {100 * float(e.x):.1f} Y {100 * float(e.y):.1f} Z {100 * float(e.z):.1f} cm")  # fmt: skip
+    return (
+        f"{name} vs truth: roll {float(e.roll):.2f} pitch {float(e.pitch):.2f} yaw {float(e.yaw):.2f} deg, "
+        f"X {100 * float(e.x):.1f} Y {100 * float(e.y):.1f} Z {100 * float(e.z):.1f} cm"
+    )
 
 
 def _edge_crop(lidar: np.ndarray, image: np.ndarray, crop: tuple[int, int]) -> tuple[int, int]:
@@ -211,9 +213,13 @@ def plot_error_vs_miscalibration(report: EvalReport, path: str | Path, overwrite
     axes = fig.subplots(1, 2)
     pairs = [
         (report.initial.angle, report.predicted.angle, "input rotation error (deg)", "rotation error (deg)"),
-        (100 * report.initial.translation, 100 * report.predicted.translation, "input translation error (cm)",
-         "translation error (cm)"),
-    ]  # fmt: skip
+        (
+            100 * report.initial.translation,
+            100 * report.predicted.translation,
+            "input translation error (cm)",
+            "translation error (cm)",
+        ),
+    ]
     for ax, (x, y, xlabel, ylabel) in zip(axes, pairs, strict=True):
         x, y = x.double().cpu().numpy(), y.double().cpu().numpy()
         ax.scatter(x, y, s=6, alpha=0.4, label="samples")
@@ -280,15 +286,21 @@ def plot_landscape(check: object, path: str | Path, overwrite: bool = False) -> 
     for k, (name, pair) in enumerate(pairs):
         ax = grid[2, k]
         first, second = pair["offsets"]
-        ax.imshow(np.asarray(pair["score"]).T, origin="lower", aspect="auto", cmap="viridis",
-                  extent=(first[0], first[-1], second[0], second[-1]))  # fmt: skip
+        ax.imshow(
+            np.asarray(pair["score"]).T,
+            origin="lower",
+            aspect="auto",
+            cmap="viridis",
+            extent=(first[0], first[-1], second[0], second[-1]),
+        )
         ax.plot(*pair["peak"], "r+", ms=12)
         ax.plot(0.0, 0.0, "wx", ms=8)
         ax.set_xlabel(pair["axes"][0])
         ax.set_ylabel(pair["axes"][1])
         ax.set_title(f"{name} (x: given, +: peak)", fontsize=8)
-    fig.suptitle("kcalib check: score around the given extrinsic (grey: frames, shifted to the mean; red: peak)",
-                 fontsize=9)  # fmt: skip
+    fig.suptitle(
+        "kcalib check: score around the given extrinsic (grey: frames, shifted to the mean; red: peak)", fontsize=9
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     return path

@@ -29,9 +29,13 @@ def summarize_errors(errors: PoseErrors) -> dict[str, float]:
         0.02
     """
     out = {
-        "roll_deg": errors.roll, "pitch_deg": errors.pitch, "yaw_deg": errors.yaw,
-        "x_m": errors.x, "y_m": errors.y, "z_m": errors.z,
-    }  # fmt: skip
+        "roll_deg": errors.roll,
+        "pitch_deg": errors.pitch,
+        "yaw_deg": errors.yaw,
+        "x_m": errors.x,
+        "y_m": errors.y,
+        "z_m": errors.z,
+    }
     stats = {k: float(v.double().mean()) for k, v in out.items()}
     stats["mean_rotation_deg"] = (stats["roll_deg"] + stats["pitch_deg"] + stats["yaw_deg"]) / 3
     stats["mean_translation_m"] = (stats["x_m"] + stats["y_m"] + stats["z_m"]) / 3

@@ -136,8 +136,10 @@ def evaluate_rig(
         winners[winner] = winners.get(winner, 0) + 1
         runs = {"multi_frame": [result.T_cam_lidar]}
         if single_frame:
-            runs["single_frame"] = [calibrate_rig([f], T_init, model=model, check=False, seed=seed + i,
-                                                  **search_kwargs).T_cam_lidar for f in frames]  # fmt: skip
+            runs["single_frame"] = [
+                calibrate_rig([f], T_init, model=model, check=False, seed=seed + i, **search_kwargs).T_cam_lidar
+                for f in frames
+            ]
         for key, estimates in runs.items():
             errors = pose_errors(torch.stack(estimates), T_gt.expand(len(estimates), 4, 4))
             rows[key].append(errors)
@@ -168,10 +170,19 @@ def format_refine_table(report: RefineReport) -> str:
         if label == "winners":
             continue
         never = f"{s['never_worse']:7.0%}" if "never_worse" in s else ""
-        values = (s["roll_deg"], s["pitch_deg"], s["yaw_deg"], 100 * s["x_m"], 100 * s["y_m"], 100 * s["z_m"],
-                  s["mean_rotation_deg"], 100 * s["mean_translation_m"])  # fmt: skip
-        lines.append(f"{label:>13} " + " ".join(f"{v:6.2f}" for v in values)
-                     + f"  {s['success_1deg_5cm']:6.0%} {never:>11}")  # fmt: skip
+        values = (
+            s["roll_deg"],
+            s["pitch_deg"],
+            s["yaw_deg"],
+            100 * s["x_m"],
+            100 * s["y_m"],
+            100 * s["z_m"],
+            s["mean_rotation_deg"],
+            100 * s["mean_translation_m"],
+        )
+        lines.append(
+            f"{label:>13} " + " ".join(f"{v:6.2f}" for v in values) + f"  {s['success_1deg_5cm']:6.0%} {never:>11}"
+        )
     if "winners" in report.summary:
         lines.append("winners: " + ", ".join(f"{k} {v}" for k, v in report.summary["winners"].items()))
     lines.append(f"{report.seconds_per_refinement:.1f} s per multi-frame calibration")

@@ -288,8 +288,10 @@ class Camera:
             check_finite(D, "distortion")
             sizes = RADTAN_SIZES if model == "radtan" else (4,)
             if D.dim() not in (1, 2) or D.shape[-1] not in sizes:
-                raise ValueError(f"distortion of a {model} camera must hold {' or '.join(map(str, sizes))} "
-                                 f"coefficients (shape (n,) or (B, n)), got shape {tuple(D.shape)}")  # fmt: skip
+                raise ValueError(
+                    f"distortion of a {model} camera must hold {' or '.join(map(str, sizes))} "
+                    f"coefficients (shape (n,) or (B, n)), got shape {tuple(D.shape)}"
+                )
             if D.dim() == 2 and (self.K.dim() != 3 or D.shape[0] != self.K.shape[0]):
                 raise ValueError(f"distortion {tuple(D.shape)} and K {tuple(self.K.shape)} must share the batch size")
             if not bool((D != 0).any()):
@@ -353,8 +355,9 @@ class Camera:
         rising = torch.diff(mapped, dim=1) > 0
         rising = torch.cat([rising, torch.zeros_like(rising[:, :1])], dim=1)
         first_fold = (~rising).to(torch.int64).argmax(dim=1)
-        limit = torch.where(first_fold == rising.shape[1] - 1, torch.full_like(radius[:1], float("inf")),
-                            radius[first_fold])  # fmt: skip
+        limit = torch.where(
+            first_fold == rising.shape[1] - 1, torch.full_like(radius[:1], float("inf")), radius[first_fold]
+        )
         return (limit if self.distortion.dim() == 2 else limit[0]).to(self.K.dtype)
 
     def distort(self, xy: torch.Tensor) -> torch.Tensor:

@@ -94,8 +94,9 @@ class CalibDNNConfig:
         data = dict(data)
         for name, default in _REMOVED_OPTIONS.items():
             if name in data and data.pop(name) != default:
-                raise ValueError(f"this configuration uses the removed option {name}; kcalib supports only "
-                                 f"{name}={default!r}")  # fmt: skip
+                raise ValueError(
+                    f"this configuration uses the removed option {name}; kcalib supports only {name}={default!r}"
+                )
         return cls(**data)
 
 
@@ -244,8 +245,9 @@ class CalibDNN(nn.Module):
         Returns:
             ``(image (B, 3, h, w), depth (B, 1, h, w))`` at the network size ``(h, w)``.
         """
-        inputs = prepare_network_inputs(image, pts, K, T_init, self.config.image_size, self.config.densify_kernel,
-                                        lengths, self.config.fit)  # fmt: skip
+        inputs = prepare_network_inputs(
+            image, pts, K, T_init, self.config.image_size, self.config.densify_kernel, lengths, self.config.fit
+        )
         return inputs.image, inputs.depth_dense
 
     def calibrate(

@@ -9,7 +9,7 @@ import torch
 from torch import nn
 
 from kcalib.geometry import Camera
-from kcalib.models.calibdnn import CalibDNN
+from kcalib.models.calibdnn import CalibDNN, CalibDNNConfig
 
 CASCADE_FORMAT = "kcalib.Cascade"
 
@@ -39,6 +39,11 @@ class Cascade(nn.Module):
 
     def __len__(self) -> int:
         return len(self.stages)
+
+    @property
+    def config(self) -> CalibDNNConfig:
+        """The first stage's configuration: it sets the input size and preprocessing of the data fed in."""
+        return self.stages[0].config
 
     def calibrate(
         self,

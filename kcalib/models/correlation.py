@@ -90,8 +90,9 @@ def edge_alignment(image: torch.Tensor, depth: torch.Tensor, radius: int, pool: 
     check_float_tensor(image, "image")
     check_float_tensor(depth, "depth")
     if image.dim() != 4 or image.shape[1] != 3 or depth.shape != (image.shape[0], 1, *image.shape[2:]):
-        raise ValueError(f"image (B, 3, H, W) and depth (B, 1, H, W) must match, got {tuple(image.shape)} and "
-                         f"{tuple(depth.shape)}")  # fmt: skip
+        raise ValueError(
+            f"image (B, 3, H, W) and depth (B, 1, H, W) must match, got {tuple(image.shape)} and {tuple(depth.shape)}"
+        )
     if not isinstance(radius, int) or radius < 1 or pool < 1:
         raise ValueError(f"radius and pool must be ints >= 1, got {radius!r} and {pool!r}")
     valid = (depth > 0).to(depth.dtype)

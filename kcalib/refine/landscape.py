@@ -102,8 +102,9 @@ class Landscape:
         else:
             lines = ["no axis is off, but not every axis is observable from these frames"]
         for a in self.axes.values():
-            lines.append(f"{a.axis}: peak {a.peak:+.2f} {a.unit} (+-{a.uncertainty:.2f}, width {a.width:.2f}) "
-                         f"-> {a.verdict}")  # fmt: skip
+            lines.append(
+                f"{a.axis}: peak {a.peak:+.2f} {a.unit} (+-{a.uncertainty:.2f}, width {a.width:.2f}) -> {a.verdict}"
+            )
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
@@ -206,8 +207,12 @@ def landscape(
     check_transform(T_cam_lidar, "T_cam_lidar")
     if T_cam_lidar.shape != (4, 4):
         raise ValueError(f"T_cam_lidar must be one (4, 4) transform, got {tuple(T_cam_lidar.shape)}")
-    for name, value in (("trans_step_m", trans_step_m), ("rot_step_deg", rot_step_deg),
-                        ("trans_range_m", trans_range_m), ("rot_range_deg", rot_range_deg)):  # fmt: skip
+    for name, value in (
+        ("trans_step_m", trans_step_m),
+        ("rot_step_deg", rot_step_deg),
+        ("trans_range_m", trans_range_m),
+        ("rot_range_deg", rot_range_deg),
+    ):
         if not value > 0:
             raise ValueError(f"{name} must be positive, got {value}")
     tol = tolerances or CheckTolerances()
@@ -235,10 +240,20 @@ def landscape(
             contrast = float(mean.max() - mean.min())
             gain = float(mean.max() - mean[len(offsets) // 2])
             axes[axis] = AxisCheck(
-                axis, unit, shown.tolist(), mean.tolist(), per_frame.T.tolist(), peak,
-                [_peak(shown, per_frame[:, f])[0] for f in range(n_frames)], _width(shown, mean), uncertainty,
-                contrast, gain, at_end, _verdict(axis, peak, uncertainty, contrast, at_end, tol),
-            )  # fmt: skip
+                axis,
+                unit,
+                shown.tolist(),
+                mean.tolist(),
+                per_frame.T.tolist(),
+                peak,
+                [_peak(shown, per_frame[:, f])[0] for f in range(n_frames)],
+                _width(shown, mean),
+                uncertainty,
+                contrast,
+                gain,
+                at_end,
+                _verdict(axis, peak, uncertainty, contrast, at_end, tol),
+            )
         pairs = {}
         if pair_steps:
             for first, second in PAIRS:

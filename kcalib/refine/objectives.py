@@ -60,8 +60,12 @@ class FrameObjective:
 
 def prepare_frame(frame: Frame, canny_sigma: float = 2.0, min_jump_m: float = 0.5) -> FrameObjective:
     """Compute the image-edge distance map and the LiDAR edge points of one frame."""
-    return FrameObjective(frame, image_edge_distance(frame.image, canny_sigma),
-                          lidar_edge_points(frame.points, min_jump_m), frame.image.mean(0))  # fmt: skip
+    return FrameObjective(
+        frame,
+        image_edge_distance(frame.image, canny_sigma),
+        lidar_edge_points(frame.points, min_jump_m),
+        frame.image.mean(0),
+    )
 
 
 def _sample(image: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
@@ -96,8 +100,10 @@ def score(obj: FrameObjective, T_cam_lidar: torch.Tensor, objective: str, scale:
     if objective == "nmi":
         if frame.points.shape[1] < 4:
             where = f" of frame {frame.name!r}" if frame.name else ""
-            raise ValueError(f'objective "nmi" needs LiDAR intensity, but the points{where} have '
-                             f'{frame.points.shape[1]} columns; pass (N, 4) points or use "edges"')  # fmt: skip
+            raise ValueError(
+                f'objective "nmi" needs LiDAR intensity, but the points{where} have '
+                f'{frame.points.shape[1]} columns; pass (N, 4) points or use "edges"'
+            )
         uv, _, valid = lidar_to_pixels(frame.points[None], frame.camera, T[None])
         h, w = frame.image_size
         inside = valid[0] & (uv[0, :, 0] > 0) & (uv[0, :, 0] < w - 1) & (uv[0, :, 1] > 0) & (uv[0, :, 1] < h - 1)
@@ -105,6 +111,7 @@ def score(obj: FrameObjective, T_cam_lidar: torch.Tensor, objective: str, scale:
             return uv.sum() * 0.0 + 1.0  # Studholme's NMI lies in [1, 2]; 1: independent
         gray = _sample(obj.gray_at(scale), torch.where(inside[:, None], uv[0], torch.zeros_like(uv[0])))
         reflectance = frame.points[:, 3].clamp(0, 1)
-        return -normalized_mutual_information_loss(gray[None], reflectance[None], input_mask=inside, target_mask=inside,
-                                                   num_bins=32)[0]  # fmt: skip
+        return -normalized_mutual_information_loss(
+            gray[None], reflectance[None], input_mask=inside, target_mask=inside, num_bins=32
+        )[0]
     raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")

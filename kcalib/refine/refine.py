@@ -43,6 +43,17 @@ class RefineResult:
     seconds: float
     history: list[float] = field(default_factory=list)
 
+    def to_dict(self) -> dict:
+        """Return a JSON-ready record of the refinement's quality (for the calibration file); no tensors."""
+        return {
+            "score": self.score,
+            "initial_score": self.initial_score,
+            "curvature": self.curvature.tolist(),
+            "restart_spread_deg": self.restart_spread_deg,
+            "restart_spread_m": self.restart_spread_m,
+            "seconds": self.seconds,
+        }
+
 
 def _total(objs: Sequence[FrameObjective], T: torch.Tensor, objective: str, scale: float) -> torch.Tensor:
     return torch.stack([score(o, T, objective, scale) for o in objs]).mean()
@@ -176,8 +187,16 @@ def refine(
             spread_deg, spread_m = max(spread_deg, angle), max(spread_m, float((T_a[:3, 3] - T_b[:3, 3]).norm()))
     with torch.no_grad():
         curvature = _curvature(objs, best_T, objective, scales[-1])
-    return RefineResult(best_T.to(T_init.dtype), best_score, initial, curvature, spread_deg, spread_m,
-                        time.perf_counter() - start, history)  # fmt: skip
+    return RefineResult(
+        best_T.to(T_init.dtype),
+        best_score,
+        initial,
+        curvature,
+        spread_deg,
+        spread_m,
+        time.perf_counter() - start,
+        history,
+    )
 
 
 class PerFrameRefinement:

@@ -59,9 +59,11 @@ def reflectance_bins(intensity: torch.Tensor, bins: int, name: str = "points") -
         tensor([0, 0, 1, 1])
     """
     if intensity.numel() == 0 or float(intensity.max() - intensity.min()) == 0.0:
-        raise ValueError(f"{name}: the intensity channel is constant, so NMI has nothing to match, and no "
-                         "substitute works (NMI of grey level against range left all six axes unobservable on 5 "
-                         "KITTI frames); give points with intensity or reflectance")  # fmt: skip
+        raise ValueError(
+            f"{name}: the intensity channel is constant, so NMI has nothing to match, and no "
+            "substitute works (NMI of grey level against range left all six axes unobservable on 5 "
+            "KITTI frames); give points with intensity or reflectance"
+        )
     sorted_values, _ = torch.sort(intensity)
     # Equal intensities share the bin of their first rank, so ties (KITTI's many zeros) are not split at random.
     first = torch.searchsorted(sorted_values, intensity.contiguous())
@@ -127,8 +129,10 @@ class RigObjective:
         for frame in self.frames:
             name = f"points of frame {frame.name!r}" if frame.name else "points"
             if frame.points.shape[1] < 4:
-                raise ValueError(f"{name} have no intensity column (shape {tuple(frame.points.shape)}); NMI needs "
-                                 "it and no substitute works without it (see reflectance_bins)")  # fmt: skip
+                raise ValueError(
+                    f"{name} have no intensity column (shape {tuple(frame.points.shape)}); NMI needs "
+                    "it and no substitute works without it (see reflectance_bins)"
+                )
             keep = self._within_view(frame, T_ref.float(), margin_deg)
             pts = frame.points[keep].float()
             if max_points is not None and len(pts) > max_points:
@@ -178,8 +182,10 @@ class RigObjective:
                 r = self.occlusion_window // 2
                 nearest = -F.max_pool2d(-nearest.view(1, 1, h, w), 2 * r + 1, 1, r).view(-1)
                 self.visible[i] = ~inside | (z <= nearest[pix] * (1 + relative_depth))
-        self._active = [(p[v].T.contiguous(), r[v].contiguous())
-                        for p, r, v in zip(self.points, self.rbins, self.visible, strict=True)]  # fmt: skip
+        self._active = [
+            (p[v].T.contiguous(), r[v].contiguous())
+            for p, r, v in zip(self.points, self.rbins, self.visible, strict=True)
+        ]
 
     def in_image_counts(self, T_cam_lidar: torch.Tensor) -> torch.Tensor:
         """``(F,)`` number of kept, visible points of each frame that land in its image at ``T_cam_lidar (4, 4)``."""

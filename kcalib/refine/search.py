@@ -104,6 +104,22 @@ class RigCalibration:
         """Per-axis uncertainty of the result (cm, deg) from the check's bootstrap over frames (empty without)."""
         return {} if self.check is None else {k: a.uncertainty for k, a in self.check.axes.items()}
 
+    def to_dict(self) -> dict:
+        """Return a JSON-ready record of how the result was reached (for the calibration file); no tensors."""
+        return {
+            "frames": self.check.frames if self.check else None,
+            "winner": self.winner,
+            "accepted": self.accepted,
+            "score": self.score,
+            "start_score": self.start_score,
+            "candidates": self.candidates,
+            "seconds": self.seconds,
+            "reliable": self.reliable,
+            "uncertainty_cm_deg": self.uncertainty,
+            "kept_at_start_not_observable": self.kept_axes,
+            "verdicts": {k: a.verdict for k, a in self.check.axes.items()} if self.check else None,
+        }
+
 
 def _log(T_from: torch.Tensor, T_to: torch.Tensor) -> torch.Tensor:
     """``xi (6,)`` with ``exp(xi) @ T_from = T_to``."""
@@ -120,8 +136,9 @@ def _decoupled(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
         return out.float()
 
 
-def _cross_entropy_stage(objective, T_start, mean, stage, bound, generator, elite_fraction=0.25, free=None,
-                         poses=perturb):  # fmt: skip
+def _cross_entropy_stage(
+    objective, T_start, mean, stage, bound, generator, elite_fraction=0.25, free=None, poses=perturb
+):
     """Search ``poses(T_start, xi)`` with ``|xi| <= bound`` from ``mean``; return the best ``xi`` and its score.
 
     ``free`` (6,) masks the axes that may move (1) or stay (0).
@@ -309,8 +326,9 @@ def calibrate_rig(
     with torch.no_grad():
         new_scores = final.scores(T, last_blur)
         old_scores = final.scores(T_start, last_blur)
-        accepted = _significantly_better(final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds),
-                                         errors)  # fmt: skip
+        accepted = _significantly_better(
+            final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds), errors
+        )
     frozen: list[str] = []
     if keep_unobservable is None:
         keep_unobservable = len(frames) < 3
@@ -326,14 +344,23 @@ def calibrate_rig(
                 T[index, 3] = T_start[index, 3]
                 free[index] = 0.0
             fine.set_reference(T)
-            xi, _ = _cross_entropy_stage(fine, T, torch.zeros(6, dtype=torch.float64), stages[-1], 2 * bound,
-                                         generator, free=free, poses=_decoupled)  # fmt: skip
+            xi, _ = _cross_entropy_stage(
+                fine,
+                T,
+                torch.zeros(6, dtype=torch.float64),
+                stages[-1],
+                2 * bound,
+                generator,
+                free=free,
+                poses=_decoupled,
+            )
             T = _decoupled(T, xi[None])[0]
             final.set_reference(T)
             with torch.no_grad():
                 new_scores = final.scores(T, last_blur)
-                accepted = _significantly_better(final.scores(T, last_blur, folds),
-                                                 final.scores(T_start, last_blur, folds), errors)  # fmt: skip
+                accepted = _significantly_better(
+                    final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds), errors
+                )
     result_T = T if accepted else T_start
     winner = f"{best_name} -> search" if accepted else "start"
     if accepted and frozen:
@@ -344,5 +371,15 @@ def calibrate_rig(
         around.set_reference(result_T)
     health = landscape(around, result_T, blur_px=last_blur) if check else None
     score = float((new_scores if accepted else old_scores).mean())
-    return RigCalibration(result_T.to(T_init.dtype), score, float(old_scores.mean()), ranking, winner, accepted,
-                          seconds, health, history, frozen if accepted else [])  # fmt: skip
+    return RigCalibration(
+        result_T.to(T_init.dtype),
+        score,
+        float(old_scores.mean()),
+        ranking,
+        winner,
+        accepted,
+        seconds,
+        health,
+        history,
+        frozen if accepted else [],
+    )

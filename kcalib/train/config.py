@@ -68,8 +68,15 @@ class TrainConfig:
 
     def make_loss(self) -> CalibLoss:
         """Build the run's :class:`~kcalib.losses.CalibLoss` (weights, schedule, depth scale, Chamfer queries)."""
-        return CalibLoss(self.lambda_t, self.lambda_d, self.lambda_p, self.alpha, self.lambda_decay,
-                         max_depth=self.model.max_depth, chamfer_queries=self.chamfer_queries)  # fmt: skip
+        return CalibLoss(
+            self.lambda_t,
+            self.lambda_d,
+            self.lambda_p,
+            self.alpha,
+            self.lambda_decay,
+            max_depth=self.model.max_depth,
+            chamfer_queries=self.chamfer_queries,
+        )
 
     def to_dict(self) -> dict:
         """Plain-dict form (the model configuration nested), as stored in checkpoints."""

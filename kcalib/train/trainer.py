@@ -27,11 +27,27 @@ from kcalib.train.config import TrainConfig
 from kcalib.train.state import TrainState, save_atomic
 
 METRIC_COLUMNS = (
-    "epoch", "step", "lr", "loss", "transformation", "depth", "point_cloud", "point_cloud_skipped", "samples_per_s",
+    "epoch",
+    "step",
+    "lr",
+    "loss",
+    "transformation",
+    "depth",
+    "point_cloud",
+    "point_cloud_skipped",
+    "samples_per_s",
     "elapsed_s",
-    "val_roll_deg", "val_pitch_deg", "val_yaw_deg", "val_x_m", "val_y_m", "val_z_m", "val_angle_deg",
-    "val_translation_m", "val_input_angle_deg", "val_input_translation_m",
-)  # fmt: skip
+    "val_roll_deg",
+    "val_pitch_deg",
+    "val_yaw_deg",
+    "val_x_m",
+    "val_y_m",
+    "val_z_m",
+    "val_angle_deg",
+    "val_translation_m",
+    "val_input_angle_deg",
+    "val_input_translation_m",
+)
 
 
 def load_frames(config: TrainConfig, validation: bool) -> Sequence[Frame]:
@@ -68,10 +84,17 @@ def validate(model: CalibDNN, loader: DataLoader, device: torch.device) -> dict[
             e = pose_errors(T_pred, batch["T_cam_lidar"])
             e_in = pose_errors(batch["T_init"], batch["T_cam_lidar"])
             values = {
-                "val_roll_deg": e.roll, "val_pitch_deg": e.pitch, "val_yaw_deg": e.yaw, "val_x_m": e.x,
-                "val_y_m": e.y, "val_z_m": e.z, "val_angle_deg": e.angle, "val_translation_m": e.translation,
-                "val_input_angle_deg": e_in.angle, "val_input_translation_m": e_in.translation,
-            }  # fmt: skip
+                "val_roll_deg": e.roll,
+                "val_pitch_deg": e.pitch,
+                "val_yaw_deg": e.yaw,
+                "val_x_m": e.x,
+                "val_y_m": e.y,
+                "val_z_m": e.z,
+                "val_angle_deg": e.angle,
+                "val_translation_m": e.translation,
+                "val_input_angle_deg": e_in.angle,
+                "val_input_translation_m": e_in.translation,
+            }
             for key, value in values.items():
                 sums[key] = sums.get(key, 0.0) + float(value.sum())
             count += len(rvec)
@@ -162,24 +185,47 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
         start_epoch, start_step, global_step = state.epoch, state.step_in_epoch, state.global_step
         torch.set_rng_state(state.rng.cpu())
 
-    train_set = CalibrationDataset(load_frames(config, False), config.model.image_size, config.max_rot_deg,
-                                   config.max_trans_m, config.samples_per_epoch, config.model.densify_kernel,
-                                   seed=config.seed, fit=config.model.fit)  # fmt: skip
+    train_set = CalibrationDataset(
+        load_frames(config, False),
+        config.model.image_size,
+        config.max_rot_deg,
+        config.max_trans_m,
+        config.samples_per_epoch,
+        config.model.densify_kernel,
+        seed=config.seed,
+        fit=config.model.fit,
+    )
     val_frames = load_frames(config, True) if config.data == "synthetic" else train_set.frames
     probe = CalibrationDataset(val_frames, config.model.image_size, config.max_rot_deg, config.max_trans_m)
-    val_set = CalibrationDataset(val_frames, config.model.image_size, densify_kernel=config.model.densify_kernel,
-                                 perturbations=probe.fixed_perturbations(config.val_samples, seed=config.seed + 1),
-                                 fit=config.model.fit)  # fmt: skip
+    val_set = CalibrationDataset(
+        val_frames,
+        config.model.image_size,
+        densify_kernel=config.model.densify_kernel,
+        perturbations=probe.fixed_perturbations(config.val_samples, seed=config.seed + 1),
+        fit=config.model.fit,
+    )
     # DataLoaders get their own generators: creating an iterator must not draw from the global RNG (dropout's),
     # or a resumed run would diverge from an uninterrupted one.
-    val_loader = DataLoader(val_set, batch_size=config.batch_size, collate_fn=collate_calibration,
-                            generator=torch.Generator().manual_seed(config.seed))  # fmt: skip
+    val_loader = DataLoader(
+        val_set,
+        batch_size=config.batch_size,
+        collate_fn=collate_calibration,
+        generator=torch.Generator().manual_seed(config.seed),
+    )
     steps_per_epoch = math.ceil(len(train_set) / (config.batch_size * world))
 
     def save_state(epoch: int, step_in_epoch: int) -> None:
         if rank == 0:
-            TrainState(model.checkpoint(), optimizer.state_dict(), scheduler.state_dict(), epoch, step_in_epoch,
-                       global_step, torch.get_rng_state(), config.to_dict()).save(last)  # fmt: skip
+            TrainState(
+                model.checkpoint(),
+                optimizer.state_dict(),
+                scheduler.state_dict(),
+                epoch,
+                step_in_epoch,
+                global_step,
+                torch.get_rng_state(),
+                config.to_dict(),
+            ).save(last)
 
     metrics_path = out_dir / "metrics.csv"
     use_amp = config.amp and device.type == "cuda"
@@ -196,15 +242,27 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
                 len(train_set), generator=torch.Generator().manual_seed(config.seed * 1009 + epoch)
             ).tolist()
         skip = start_step if epoch == start_epoch else 0
-        loader = DataLoader(train_set, batch_size=config.batch_size, sampler=order[skip * config.batch_size :],
-                            collate_fn=collate_calibration, num_workers=config.num_workers,
-                            generator=torch.Generator().manual_seed(config.seed + epoch))  # fmt: skip
+        loader = DataLoader(
+            train_set,
+            batch_size=config.batch_size,
+            sampler=order[skip * config.batch_size :],
+            collate_fn=collate_calibration,
+            num_workers=config.num_workers,
+            generator=torch.Generator().manual_seed(config.seed + epoch),
+        )
         net.train()
         sums = {"loss": 0.0, "transformation": 0.0, "depth": 0.0, "point_cloud": 0.0}
         skipped = 0
         seen, epoch_start = 0, time.perf_counter()
-        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{config.epochs}", disable=rank != 0, initial=skip,
-                   total=steps_per_epoch, unit="batch", leave=False)  # fmt: skip
+        bar = tqdm(
+            loader,
+            desc=f"epoch {epoch + 1}/{config.epochs}",
+            disable=rank != 0,
+            initial=skip,
+            total=steps_per_epoch,
+            unit="batch",
+            leave=False,
+        )
         step_in_epoch = skip
         for batch in bar:
             batch = _to_device(batch, device)
@@ -226,11 +284,16 @@ def train(config: TrainConfig, out_dir: str | Path, resume: bool = False, max_st
         scheduler.step()
         save_state(epoch + 1, 0)
         if rank == 0:
-            row = {"epoch": epoch + 1, "step": global_step, "lr": optimizer.param_groups[0]["lr"],
-                   **{k: v / max(seen, 1) for k, v in sums.items()},
-                   "point_cloud_skipped": skipped,
-                   "samples_per_s": seen * world / max(time.perf_counter() - epoch_start, 1e-9),
-                   "elapsed_s": time.perf_counter() - started, **validate(model, val_loader, device)}  # fmt: skip
+            row = {
+                "epoch": epoch + 1,
+                "step": global_step,
+                "lr": optimizer.param_groups[0]["lr"],
+                **{k: v / max(seen, 1) for k, v in sums.items()},
+                "point_cloud_skipped": skipped,
+                "samples_per_s": seen * world / max(time.perf_counter() - epoch_start, 1e-9),
+                "elapsed_s": time.perf_counter() - started,
+                **validate(model, val_loader, device),
+            }
             new_file = not metrics_path.exists()
             with metrics_path.open("a", newline="") as f:
                 writer = csv.DictWriter(f, fieldnames=METRIC_COLUMNS)

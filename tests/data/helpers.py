@@ -49,11 +49,23 @@ def write_compressed_pcd(path, columns):
     names = list(columns)
     types = {np.dtype(np.float32): ("F", 4), np.dtype(np.uint16): ("U", 2), np.dtype(np.float64): ("F", 8)}
     n = len(columns[names[0]])
-    header = "\n".join(["VERSION 0.7", "FIELDS " + " ".join(names),
-                        "SIZE " + " ".join(str(types[columns[k].dtype][1]) for k in names),
-                        "TYPE " + " ".join(types[columns[k].dtype][0] for k in names),
-                        "COUNT " + " ".join("1" for _ in names), f"WIDTH {n}", "HEIGHT 1",
-                        "VIEWPOINT 0 0 0 1 0 0 0", f"POINTS {n}", "DATA binary_compressed"]) + "\n"  # fmt: skip
+    header = (
+        "\n".join(
+            [
+                "VERSION 0.7",
+                "FIELDS " + " ".join(names),
+                "SIZE " + " ".join(str(types[columns[k].dtype][1]) for k in names),
+                "TYPE " + " ".join(types[columns[k].dtype][0] for k in names),
+                "COUNT " + " ".join("1" for _ in names),
+                f"WIDTH {n}",
+                "HEIGHT 1",
+                "VIEWPOINT 0 0 0 1 0 0 0",
+                f"POINTS {n}",
+                "DATA binary_compressed",
+            ]
+        )
+        + "\n"
+    )
     body = b"".join(np.ascontiguousarray(columns[k]).tobytes() for k in names)
     packed = lzf.compress(body, 2 * len(body) + 16)  # random floats do not shrink: allow growth
     path.write_bytes(header.encode() + np.array([len(packed), len(body)], "<u4").tobytes() + packed)

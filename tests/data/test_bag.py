@@ -26,8 +26,14 @@ def _bag_path(tmp_path, version):
 @pytest.mark.parametrize(("version", "compressed"), [("ros1", False), ("ros2", False), ("mcap", True)])
 def test_bag_round_trip_gives_the_same_arrays(tmp_path, version, compressed):
     frames = _kitti_frames(RIG[:2])
-    path = write_bag(_bag_path(tmp_path, version), frames, version=version, compressed=compressed,
-                     camera_frame="camera_2_rectified", lidar_frame="velodyne")  # fmt: skip
+    path = write_bag(
+        _bag_path(tmp_path, version),
+        frames,
+        version=version,
+        compressed=compressed,
+        camera_frame="camera_2_rectified",
+        lidar_frame="velodyne",
+    )
     bag = BagFrames(path, "/camera/image_raw", "/lidar/points", T_cam_lidar=frames[0].T_cam_lidar, progress=False)
     assert len(bag) == 2
     for original, read in zip(frames, bag, strict=True):
@@ -92,17 +98,28 @@ def _cloud(fields, point_step, rows, width, height=1, row_step=None, bigendian=F
     PointField = TYPES["sensor_msgs/msg/PointField"]
     header = TYPES["std_msgs/msg/Header"](stamp=TYPES["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="l")
     return TYPES["sensor_msgs/msg/PointCloud2"](
-        header=header, height=height, width=width,
+        header=header,
+        height=height,
+        width=width,
         fields=[PointField(name=n, offset=o, datatype=d, count=1) for n, o, d in fields],
-        is_bigendian=bigendian, point_step=point_step, row_step=row_step or point_step * width,
-        data=np.frombuffer(rows, dtype=np.uint8), is_dense=False,
-    )  # fmt: skip
+        is_bigendian=bigendian,
+        point_step=point_step,
+        row_step=row_step or point_step * width,
+        data=np.frombuffer(rows, dtype=np.uint8),
+        is_dense=False,
+    )
 
 
 def test_point_cloud_fields_by_name_any_step_padding_and_no_returns():
     # An Ouster-like layout: x y z, a gap, uint16 reflectivity at 20, ring, 32-byte points, rows padded to 80 bytes.
-    dtype = np.dtype({"names": ["x", "y", "z", "reflectivity", "ring"], "formats": ["<f4"] * 3 + ["<u2", "<u2"],
-                      "offsets": [0, 4, 8, 20, 22], "itemsize": 32})  # fmt: skip
+    dtype = np.dtype(
+        {
+            "names": ["x", "y", "z", "reflectivity", "ring"],
+            "formats": ["<f4"] * 3 + ["<u2", "<u2"],
+            "offsets": [0, 4, 8, 20, 22],
+            "itemsize": 32,
+        }
+    )
     table = np.zeros((2, 2), dtype=dtype)
     table["x"], table["y"], table["z"] = [[1, 2], [3, np.nan]], 5, 6
     table["reflectivity"] = [[10, 200], [300, 7]]
@@ -125,8 +142,15 @@ def _image(encoding, pixels, step=None):
     step = step or pixels[0].nbytes
     rows = b"".join(pixels[r].tobytes() + b"\0" * (step - pixels[r].nbytes) for r in range(height))
     header = TYPES["std_msgs/msg/Header"](stamp=TYPES["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="c")
-    return TYPES["sensor_msgs/msg/Image"](header=header, height=height, width=width, encoding=encoding, is_bigendian=0,
-                                          step=step, data=np.frombuffer(rows, dtype=np.uint8))  # fmt: skip
+    return TYPES["sensor_msgs/msg/Image"](
+        header=header,
+        height=height,
+        width=width,
+        encoding=encoding,
+        is_bigendian=0,
+        step=step,
+        data=np.frombuffer(rows, dtype=np.uint8),
+    )
 
 
 def test_image_encodings_are_converted_to_rgb():
@@ -145,8 +169,13 @@ def test_image_encodings_are_converted_to_rgb():
 def test_bag_frames_equal_the_folder_frames_for_both_generations(tmp_path):
     frames = _kitti_frames(RIG)
     for version in ("ros1", "ros2"):
-        bag = BagFrames(write_bag(_bag_path(tmp_path, version), frames, version=version), "/camera/image_raw",
-                        "/lidar/points", frames[0].T_cam_lidar, progress=False)  # fmt: skip
+        bag = BagFrames(
+            write_bag(_bag_path(tmp_path, version), frames, version=version),
+            "/camera/image_raw",
+            "/lidar/points",
+            frames[0].T_cam_lidar,
+            progress=False,
+        )
         assert len(bag) == len(frames)
         for original, read in zip(frames, bag, strict=True):
             assert torch.equal(read.image, original.image) and torch.equal(read.points, original.points)
@@ -164,14 +193,44 @@ def test_calibrate_from_bags_gives_the_folder_result(tmp_path, capsys):
         (tmp_path / "scans" / f"{name}.bin").symlink_to(root / "velodyne" / f"{name}.bin")
     calib = str(root / "calib" / "000001.txt")
     common = ["--init", calib, "--no-network"]
-    assert main(["calibrate", "--image", str(tmp_path / "images"), "--points", str(tmp_path / "scans"),
-                 "--calib", calib, *common, "--out", str(tmp_path / "folder")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "calibrate",
+                "--image",
+                str(tmp_path / "images"),
+                "--points",
+                str(tmp_path / "scans"),
+                "--calib",
+                calib,
+                *common,
+                "--out",
+                str(tmp_path / "folder"),
+            ]
+        )
+        == 0
+    )
     expected = json.loads((tmp_path / "folder" / "T_cam_lidar.json").read_text())["T_cam_lidar"]["matrix_row_major"]
     for version in ("ros1", "ros2"):
         path = write_bag(_bag_path(tmp_path, version), frames, version=version, lidar_frame="velodyne")
         out = tmp_path / f"out_{version}"
-        assert main(["calibrate", "--bag", str(path), "--image-topic", "/camera/image_raw", "--points-topic",
-                     "/lidar/points", *common, "--out", str(out)]) == 0  # fmt: skip
+        assert (
+            main(
+                [
+                    "calibrate",
+                    "--bag",
+                    str(path),
+                    "--image-topic",
+                    "/camera/image_raw",
+                    "--points-topic",
+                    "/lidar/points",
+                    *common,
+                    "--out",
+                    str(out),
+                ]
+            )
+            == 0
+        )
         record = json.loads((out / "T_cam_lidar.json").read_text())
         assert np.allclose(record["T_cam_lidar"]["matrix_row_major"], expected, atol=1e-6)
         assert record["T_cam_lidar"]["child_frame"] == "velodyne" and record["bag"]["pairs"] == 6
@@ -205,8 +264,26 @@ def test_check_and_eval_refine_read_bags_and_bad_topics_are_one_line(tmp_path, c
     report = json.loads((tmp_path / "check" / "check.json").read_text())
     assert set(report["axes"]) == {"tx", "ty", "tz", "rx", "ry", "rz"}
     assert (tmp_path / "check" / "1.003000000_edges.png").stat().st_size > 5000
-    assert main(["eval-refine", *topics, "--calib", calib, "--samples", "1", "--max-rot-deg", "0.5",
-                 "--max-trans-m", "0.02", "--no-single", "--out", str(tmp_path / "er")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "eval-refine",
+                *topics,
+                "--calib",
+                calib,
+                "--samples",
+                "1",
+                "--max-rot-deg",
+                "0.5",
+                "--max-trans-m",
+                "0.02",
+                "--no-single",
+                "--out",
+                str(tmp_path / "er"),
+            ]
+        )
+        == 0
+    )
     assert json.loads((tmp_path / "er" / "refine_metrics.json").read_text())["frames"] == 2
     assert (
         main(["refine", *topics, "--calib", calib, "--restarts", "0", "--steps", "2", "--out", str(tmp_path / "r")])

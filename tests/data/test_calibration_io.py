@@ -50,9 +50,13 @@ def test_plain_text_json_yaml_and_camera_info(tmp_path):
     inverse = torch.linalg.inv(T.double()).float()
     (tmp_path / "t.yaml").write_text(yaml.safe_dump({"T_lidar_cam": inverse.tolist()}))
     assert torch.allclose(read_extrinsic(tmp_path / "t.yaml"), T, atol=1e-6)
-    info = {"image_width": 1920, "image_height": 1200, "distortion_model": "plumb_bob",
-            "camera_matrix": {"rows": 3, "cols": 3, "data": kitti_K().flatten().tolist()},
-            "distortion_coefficients": {"rows": 1, "cols": 5, "data": [-0.12, 0.16, 7e-4, 1.4e-3, 0.0]}}  # fmt: skip
+    info = {
+        "image_width": 1920,
+        "image_height": 1200,
+        "distortion_model": "plumb_bob",
+        "camera_matrix": {"rows": 3, "cols": 3, "data": kitti_K().flatten().tolist()},
+        "distortion_coefficients": {"rows": 1, "cols": 5, "data": [-0.12, 0.16, 7e-4, 1.4e-3, 0.0]},
+    }
     (tmp_path / "camera_info.yaml").write_text(yaml.safe_dump(info))
     calib = read_calibration_file(tmp_path / "camera_info.yaml")
     assert torch.allclose(calib.K, kitti_K()) and calib.distortion_model == "plumb_bob"
@@ -71,9 +75,16 @@ def test_distortion_becomes_a_camera_and_is_never_dropped(tmp_path):
     camera, T_read = read_camera_and_extrinsic(tmp_path / "rig.txt")
     assert camera.model == "radtan" and camera.distortion.tolist() == pytest.approx([-0.12, 0.16, 0.0007, 0.0014])
     assert torch.allclose(T_read, T)
-    (tmp_path / "fish.yaml").write_text(yaml.safe_dump({"K": [400, 0, 640, 0, 400, 480, 0, 0, 1],
-                                                        "D": [0.01, -0.002, 0.0, 0.0], "model": "equidistant",
-                                                        "T_cam_lidar": T.flatten().tolist()}))  # fmt: skip
+    (tmp_path / "fish.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "K": [400, 0, 640, 0, 400, 480, 0, 0, 1],
+                "D": [0.01, -0.002, 0.0, 0.0],
+                "model": "equidistant",
+                "T_cam_lidar": T.flatten().tolist(),
+            }
+        )
+    )
     assert read_camera_and_extrinsic(tmp_path / "fish.yaml")[0].model == "fisheye"
     bad = {"K": [400, 0, 640, 0, 400, 480, 0, 0, 1], "D": [0.01, -0.002, 0.0], "T": T.flatten().tolist()}
     (tmp_path / "bad.yaml").write_text(yaml.safe_dump(bad))

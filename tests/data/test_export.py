@@ -6,7 +6,13 @@ import torch
 import yaml
 from scipy.spatial.transform import Rotation
 
-from kcalib.data import calibration_record, read_calibration_file, read_extrinsic, write_calibration
+from kcalib.data import (
+    calibration_record,
+    read_calibration_file,
+    read_extrinsic,
+    write_calibration,
+    write_calibration_files,
+)
 from kcalib.data.export import ros_snippets, urdf_joint
 from kcalib.geometry import vec_to_transform
 
@@ -51,6 +57,22 @@ def test_write_and_read_back(tmp_path, T, suffix):
         record = read_calibration_file(path) if suffix == ".json" else None
         if record is not None:
             assert record.camera_frame == "camera_2_rectified"
+
+
+def test_write_calibration_files_writes_every_format_or_nothing(tmp_path, T):
+    K = torch.tensor([[721.5, 0.0, 609.6], [0.0, 721.5, 172.9], [0.0, 0.0, 1.0]])
+    paths = write_calibration_files(tmp_path / "out", T, K, parent="cam", child="velodyne", extra={"note": 1})
+    for path in paths[:3]:
+        assert torch.allclose(read_extrinsic(path), T.float(), atol=1e-6)
+    assert json.loads(paths[0].read_text())["note"] == 1
+    assert "--child-frame-id velodyne" in paths[3].read_text()
+    paths[1].unlink()  # one file missing, the others present: still nothing is replaced
+    before = paths[0].read_text()
+    with pytest.raises(FileExistsError, match="nothing written"):
+        write_calibration_files(tmp_path / "out", torch.eye(4, dtype=torch.float64), K)
+    assert paths[0].read_text() == before and not paths[1].exists()
+    write_calibration_files(tmp_path / "out", torch.eye(4, dtype=torch.float64), K, overwrite=True)
+    assert torch.allclose(read_extrinsic(paths[0]), torch.eye(4), atol=1e-6)
 
 
 def test_ros_static_transform_publisher_arguments(T):

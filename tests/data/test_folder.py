@@ -88,8 +88,13 @@ def test_open_frames_picks_the_layout(tmp_path):
 def test_pcd_binary_compressed_round_trips(tmp_path):
     rng = np.random.default_rng(0)
     xyz = rng.normal(size=(500, 3)).astype(np.float32) * 10
-    columns = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "ring": rng.integers(0, 64, 500).astype(np.uint16),
-               "intensity": rng.uniform(0, 255, 500).astype(np.float32)}  # fmt: skip
+    columns = {
+        "x": xyz[:, 0],
+        "y": xyz[:, 1],
+        "z": xyz[:, 2],
+        "ring": rng.integers(0, 64, 500).astype(np.uint16),
+        "intensity": rng.uniform(0, 255, 500).astype(np.float32),
+    }
     write_compressed_pcd(tmp_path / "scan.pcd", columns)
     pts = read_scan(tmp_path / "scan.pcd")
     assert pts.shape == (500, 4)
@@ -108,9 +113,24 @@ def test_ply_scans_by_property_name(tmp_path, fmt):
     n = 200
     xyz = rng.normal(size=(n, 3)).astype(np.float32)
     reflectivity = rng.integers(0, 255, n).astype(np.uint8)
-    header = "\n".join(["ply", f"format {fmt} 1.0", f"element vertex {n}", "property float x", "property float y",
-                        "property float z", "property uchar reflectivity", "property ushort ring",
-                        "element face 0", "property list uchar int vertex_indices", "end_header"]) + "\n"  # fmt: skip
+    header = (
+        "\n".join(
+            [
+                "ply",
+                f"format {fmt} 1.0",
+                f"element vertex {n}",
+                "property float x",
+                "property float y",
+                "property float z",
+                "property uchar reflectivity",
+                "property ushort ring",
+                "element face 0",
+                "property list uchar int vertex_indices",
+                "end_header",
+            ]
+        )
+        + "\n"
+    )
     ring = np.arange(n, dtype=np.uint16)
     if fmt == "ascii":
         body = "".join(
@@ -119,8 +139,9 @@ def test_ply_scans_by_property_name(tmp_path, fmt):
         data = header.encode() + body.encode()
     else:
         order = "<" if fmt == "binary_little_endian" else ">"
-        rows = np.zeros(n, dtype=[("x", order + "f4"), ("y", order + "f4"), ("z", order + "f4"), ("r", "u1"),
-                                  ("g", order + "u2")])  # fmt: skip
+        rows = np.zeros(
+            n, dtype=[("x", order + "f4"), ("y", order + "f4"), ("z", order + "f4"), ("r", "u1"), ("g", order + "u2")]
+        )
         rows["x"], rows["y"], rows["z"], rows["r"], rows["g"] = xyz[:, 0], xyz[:, 1], xyz[:, 2], reflectivity, ring
         data = header.encode() + rows.tobytes()
     (tmp_path / "scan.ply").write_bytes(data)

@@ -31,7 +31,8 @@ def test_training_samples_and_calibrate_see_the_same_inputs(fit):
     identity = (torch.tensor([0]), torch.eye(4, dtype=torch.float64)[None])
     dataset = CalibrationDataset([frame], config.image_size, densify_kernel=3, fit=fit, perturbations=identity)
     sample = dataset[0]
-    image, depth = CalibDNN(config).prepare_inputs(frame.image[None], frame.points[None], frame.K[None],
-                                                   frame.T_cam_lidar[None])  # fmt: skip
+    image, depth = CalibDNN(config).prepare_inputs(
+        frame.image[None], frame.points[None], frame.K[None], frame.T_cam_lidar[None]
+    )
     assert torch.equal(image[0], sample["image"]) and torch.equal(depth[0], sample["depth_dense"])
     assert (depth > 0).sum() > 50

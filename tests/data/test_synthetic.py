@@ -123,8 +123,9 @@ def test_a_distorted_camera_is_rendered_through_its_lens():
     from kcalib.data import Frame
     from kcalib.refine import RigObjective
 
-    lens = replace(SMALL, distortion=(-0.3, 0.1, 0.0005, -0.0003, -0.02), image_size=(150, 240), focal=125.0,
-                   mount_rot_deg=0.0)  # fmt: skip
+    lens = replace(
+        SMALL, distortion=(-0.3, 0.1, 0.0005, -0.0003, -0.02), image_size=(150, 240), focal=125.0, mount_rot_deg=0.0
+    )
     frame = SyntheticFrames(1, seed=4, config=lens)[0]
     assert frame.camera.is_distorted and frame.camera.model == "radtan"
     plain = SyntheticFrames(1, seed=4, config=replace(lens, distortion=None))[0]

@@ -36,8 +36,10 @@ def report():
 
 def test_summary_names_and_values():
     T_gt = torch.eye(4).expand(4, 4, 4)
-    T_pred = vec_to_transform(torch.deg2rad(torch.tensor([[0.5, 0, 0], [0, 1.5, 0], [0, 0, 3.0], [0, 0, 0.0]])),
-                              torch.tensor([[0.01, 0, 0], [0, 0.03, 0], [0, 0, 0.1], [0.0, 0, 0]]))  # fmt: skip
+    T_pred = vec_to_transform(
+        torch.deg2rad(torch.tensor([[0.5, 0, 0], [0, 1.5, 0], [0, 0, 3.0], [0, 0, 0.0]])),
+        torch.tensor([[0.01, 0, 0], [0, 0.03, 0], [0, 0, 0.1], [0.0, 0, 0]]),
+    )
     s = summarize_errors(pose_errors(T_pred, T_gt))
     assert s["roll_deg"] == pytest.approx(0.125, abs=1e-4) and s["x_m"] == pytest.approx(0.0025, abs=1e-6)
     assert s["mean_rotation_deg"] == pytest.approx(5.0 / 12, abs=1e-4)
@@ -85,8 +87,14 @@ def test_edge_check_picture_draws_both_edge_kinds_on_the_busiest_crop(tmp_path):
     T_off = vec_to_transform(torch.tensor([0.0, 0.03, 0.0]), torch.tensor([0.0, 0.0, 0.0])) @ frame.T_cam_lidar
     title = pose_error_title(T_off, frame.T_cam_lidar, "start")
     assert title.startswith("start vs truth: roll") and "cm" in title
-    path = plot_edge_check(frame.image, frame.points, frame.K, {"start": T_off, "truth": frame.T_cam_lidar},
-                           tmp_path / "edges.png", title=title)  # fmt: skip
+    path = plot_edge_check(
+        frame.image,
+        frame.points,
+        frame.K,
+        {"start": T_off, "truth": frame.T_cam_lidar},
+        tmp_path / "edges.png",
+        title=title,
+    )
     picture = io.imread(path)[..., :3].astype(int)
     red = (picture[..., 0] > 200) & (picture[..., 1] < 90) & (picture[..., 2] < 90)
     cyan = (picture[..., 0] < 80) & (picture[..., 1] > 180) & (picture[..., 2] > 200)
@@ -94,8 +102,9 @@ def test_edge_check_picture_draws_both_edge_kinds_on_the_busiest_crop(tmp_path):
     with pytest.raises(FileExistsError):
         plot_edge_check(frame.image, frame.points, frame.K, {"truth": frame.T_cam_lidar}, path)
     with pytest.raises(ValueError, match="crop"):
-        plot_edge_check(frame.image, frame.points, frame.K, {"truth": frame.T_cam_lidar}, tmp_path / "x.png",
-                        crop=(200, 50))  # fmt: skip
+        plot_edge_check(
+            frame.image, frame.points, frame.K, {"truth": frame.T_cam_lidar}, tmp_path / "x.png", crop=(200, 50)
+        )
 
 
 def test_importing_kcalib_leaves_the_matplotlib_backend_alone():

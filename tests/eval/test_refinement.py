@@ -4,8 +4,15 @@ import torch
 from kcalib.data import Frame, SimulatorConfig, SyntheticFrames
 from kcalib.eval import evaluate_rig, group_by_calibration
 
-RIG = SimulatorConfig(image_size=(90, 300), focal=174.0, beams=32, azimuth_step_deg=0.3, mount_rot_deg=0.0,
-                      lever_arm_m=0.0, focal_jitter=0.0)  # fmt: skip
+RIG = SimulatorConfig(
+    image_size=(90, 300),
+    focal=174.0,
+    beams=32,
+    azimuth_step_deg=0.3,
+    mount_rot_deg=0.0,
+    lever_arm_m=0.0,
+    focal_jitter=0.0,
+)
 
 
 def test_group_by_calibration_splits_rigs():
@@ -31,8 +38,17 @@ def test_evaluate_rig_reports_errors_success_and_winners():
 def test_refine_table_lists_every_row_with_success_and_winners():
     from kcalib.eval import RefineReport, format_refine_table
 
-    row = {"roll_deg": 0.1, "pitch_deg": 0.2, "yaw_deg": 0.3, "x_m": 0.01, "y_m": 0.02, "z_m": 0.04,
-           "mean_rotation_deg": 0.2, "mean_translation_m": 0.0233, "success_1deg_5cm": 0.5}  # fmt: skip
+    row = {
+        "roll_deg": 0.1,
+        "pitch_deg": 0.2,
+        "yaw_deg": 0.3,
+        "x_m": 0.01,
+        "y_m": 0.02,
+        "z_m": 0.04,
+        "mean_rotation_deg": 0.2,
+        "mean_translation_m": 0.0233,
+        "success_1deg_5cm": 0.5,
+    }
     summary = {"initial": row, "multi_frame": {**row, "never_worse": 0.75}, "winners": {"start": 3, "search": 1}}
     lines = format_refine_table(RefineReport(summary, 4.25, 4)).splitlines()
     multi = next(line for line in lines if line.strip().startswith("multi_frame"))

@@ -100,10 +100,12 @@ def test_chamfer_query_subsampling_is_unbiased(gen):
     exact = chamfer_distance(x, y, lengths_x, lengths_y, reduction="none")
     # At least as many queries as points: the exact value.
     assert torch.allclose(chamfer_distance(x, y, lengths_x, lengths_y, reduction="none", num_queries=400), exact)
-    draws = torch.stack([
-        chamfer_distance(x, y, lengths_x, lengths_y, reduction="none", num_queries=50, generator=gen)
-        for _ in range(400)
-    ])  # fmt: skip
+    draws = torch.stack(
+        [
+            chamfer_distance(x, y, lengths_x, lengths_y, reduction="none", num_queries=50, generator=gen)
+            for _ in range(400)
+        ]
+    )
     assert not torch.allclose(draws[0], exact)  # a draw is an estimate...
     standard_error = draws.std(0) / 400**0.5
     assert ((draws.mean(0) - exact).abs() < 4 * standard_error).all()  # ...whose mean is the exact value

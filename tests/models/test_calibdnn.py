@@ -161,8 +161,14 @@ def test_fusion_stage_shapes_and_backbone_loading(fusion_stage):
 
 @pytest.mark.parametrize("fusion_stage", [1, 4])
 def test_correlation_fusion(fusion_stage):
-    config = CalibDNNConfig(image_size=(64, 192), width=8, fusion_stage=fusion_stage, correlation_radius=2,
-                            aggregation_pool=1, head_grid=(2, 3))  # fmt: skip
+    config = CalibDNNConfig(
+        image_size=(64, 192),
+        width=8,
+        fusion_stage=fusion_stage,
+        correlation_radius=2,
+        aggregation_pool=1,
+        head_grid=(2, 3),
+    )
     model = CalibDNN(config)
     first = model.joint[0][0] if fusion_stage < 4 else model.aggregate[0]
     assert first.conv1.in_channels == 2 * model.rgb.out_channels + 25
@@ -175,8 +181,9 @@ def test_correlation_fusion(fusion_stage):
 
 
 def test_edge_alignment_volume_joins_the_fused_features():
-    config = CalibDNNConfig(image_size=(64, 192), width=8, fusion_stage=1, edge_alignment_radius=3,
-                            aggregation_pool=1, head_grid=(2, 3))  # fmt: skip
+    config = CalibDNNConfig(
+        image_size=(64, 192), width=8, fusion_stage=1, edge_alignment_radius=3, aggregation_pool=1, head_grid=(2, 3)
+    )
     model = CalibDNN(config)
     assert model.joint[0][0].conv1.in_channels == 2 * model.rgb.out_channels + 14
     rvec, tvec = model(torch.rand(2, 3, 64, 192), 5.0 + 30.0 * torch.rand(2, 1, 64, 192))

@@ -12,6 +12,7 @@ K = torch.tensor([[100.0, 0.0, 95.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
 def test_cascade_composes_stages(tmp_path):
     stages = [CalibDNN(SMALL).eval() for _ in range(2)]
     cascade = Cascade(stages)
+    assert cascade.config is stages[0].config  # the first stage sets the input size
     pts = torch.cat([scan_points(800, 1)[0], torch.rand(800, 1)], 1)
     image = torch.rand(3, 64, 192)
     T_final, history = cascade.calibrate(image, pts, K, kitti_T(), return_stages=True)

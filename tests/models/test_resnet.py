@@ -6,8 +6,14 @@ from kcalib.models import ResNet18Trunk
 
 def test_trunk_parameter_names_match_torchvision():
     names = set(ResNet18Trunk(3).state_dict())
-    for expected in ("conv1.weight", "bn1.running_mean", "layer1.0.conv1.weight", "layer2.0.downsample.0.weight",
-                     "layer4.1.bn2.weight", "layer3.0.downsample.1.running_var"):  # fmt: skip
+    for expected in (
+        "conv1.weight",
+        "bn1.running_mean",
+        "layer1.0.conv1.weight",
+        "layer2.0.downsample.0.weight",
+        "layer4.1.bn2.weight",
+        "layer3.0.downsample.1.running_var",
+    ):
         assert expected in names
     assert sum(p.numel() for p in ResNet18Trunk(3).parameters()) == 11_176_512  # torchvision resnet18 minus fc
 

@@ -98,8 +98,9 @@ def test_calibrate_and_refine_starts_from_the_best_network_estimate(frame):
             return next(self.outputs)
 
     good, bad = perturbed(frame.T_cam_lidar, 0.5, 0.0), perturbed(frame.T_cam_lidar, 6.0, 0.0)
-    result = calibrate_and_refine(FixedModel([bad, good]), [frame, frame], frame.T_cam_lidar, steps_per_scale=3,
-                                  scales=(4.0,))  # fmt: skip
+    result = calibrate_and_refine(
+        FixedModel([bad, good]), [frame, frame], frame.T_cam_lidar, steps_per_scale=3, scales=(4.0,)
+    )
     assert float(pose_errors(result.T_cam_lidar[None], frame.T_cam_lidar[None]).angle) < 1.0
 
 

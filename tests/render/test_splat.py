@@ -41,8 +41,10 @@ def test_soft_depth_gradcheck_points(stencil):
 
 def test_soft_depth_gradcheck_pose_through_a_lens():
     pts = tiny_cloud()
-    lenses = [Camera(K_TINY, torch.tensor([-0.2, 0.05, 0.01, -0.01, 0.02], dtype=torch.float64)),
-              Camera(K_TINY, torch.tensor([0.05, -0.02, 0.01, 0.0], dtype=torch.float64), "fisheye")]  # fmt: skip
+    lenses = [
+        Camera(K_TINY, torch.tensor([-0.2, 0.05, 0.01, -0.01, 0.02], dtype=torch.float64)),
+        Camera(K_TINY, torch.tensor([0.05, -0.02, 0.01, 0.0], dtype=torch.float64), "fisheye"),
+    ]
     params = torch.tensor([0.02, -0.03, 0.01, 0.05, -0.02, 0.1], dtype=torch.float64, requires_grad=True)
     for lens in lenses:
 
@@ -51,8 +53,9 @@ def test_soft_depth_gradcheck_pose_through_a_lens():
 
         assert torch.autograd.gradcheck(fn, (params,), atol=1e-6)
         # the lens moves the splats: not the pinhole picture
-        assert not torch.allclose(fn(params)[0], soft_depth_map(pts, K_TINY[None], torch.eye(4)[None].double(),
-                                                               (6, 8), sigma=0.3, tau=0.3)[0])  # fmt: skip
+        assert not torch.allclose(
+            fn(params)[0], soft_depth_map(pts, K_TINY[None], torch.eye(4)[None].double(), (6, 8), sigma=0.3, tau=0.3)[0]
+        )
 
 
 def test_soft_depth_gradcheck_pose():

@@ -83,8 +83,26 @@ def test_config_roundtrip():
 
 
 def test_cli_train_and_user_errors(tmp_path, capsys):
-    args = ["train", "--preset", "cpu-small", "--out", str(tmp_path / "cli"), "--epochs", "1", "--samples-per-epoch",
-            "4", "--num-scenes", "2", "--image-size", "48", "160", "--batch-size", "2", "--max-steps", "1"]  # fmt: skip
+    args = [
+        "train",
+        "--preset",
+        "cpu-small",
+        "--out",
+        str(tmp_path / "cli"),
+        "--epochs",
+        "1",
+        "--samples-per-epoch",
+        "4",
+        "--num-scenes",
+        "2",
+        "--image-size",
+        "48",
+        "160",
+        "--batch-size",
+        "2",
+        "--max-steps",
+        "1",
+    ]
     assert cli_main(args) == 0
     assert (tmp_path / "cli" / "last.pt").exists()
     assert cli_main(args) == 2
@@ -97,12 +115,16 @@ def test_cli_train_and_user_errors(tmp_path, capsys):
 
 
 def test_apply_overrides():
-    config = apply_overrides(preset("cpu-small"), ["lambda_p=0", "chamfer_queries=null", "data=/tmp/x y",
-                                                   "model.image_size=[64, 192]"])  # fmt: skip
+    config = apply_overrides(
+        preset("cpu-small"), ["lambda_p=0", "chamfer_queries=null", "data=/tmp/x y", "model.image_size=[64, 192]"]
+    )
     assert config.lambda_p == 0 and config.chamfer_queries is None and config.data == "/tmp/x y"
     assert config.model.image_size == (64, 192) and config.model.width == preset("cpu-small").model.width
-    for bad, message in (("epochs", "KEY=VALUE"), ("epoch=3", "unknown training setting 'epoch'"),
-                         ("model.fusion_stage=9", "fusion_stage must be 0..4")):  # fmt: skip
+    for bad, message in (
+        ("epochs", "KEY=VALUE"),
+        ("epoch=3", "unknown training setting 'epoch'"),
+        ("model.fusion_stage=9", "fusion_stage must be 0..4"),
+    ):
         with pytest.raises(ValueError, match=message):
             apply_overrides(preset("cpu-small"), [bad])
 
@@ -118,10 +140,20 @@ def test_distributed_two_cpu_processes(tmp_path):
     )
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2]), "OMP_NUM_THREADS": "1"}
     done = subprocess.run(
-        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29531", str(script),
-         str(tmp_path / "ddp")],
-        capture_output=True, text=True, timeout=300, env=env,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc_per_node=2",
+            "--master_port=29531",
+            str(script),
+            str(tmp_path / "ddp"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     rows = list(csv.DictReader((tmp_path / "ddp" / "metrics.csv").open()))
     assert [int(r["epoch"]) for r in rows] == [1, 2]
