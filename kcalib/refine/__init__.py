@@ -1,7 +1,7 @@
 """Training-free calibration of a rig from several frames: objectives, search, refinement and the health check."""
 
 from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, landscape
-from kcalib.refine.objectives import OBJECTIVES, prepare_frame, score
+from kcalib.refine.objectives import OBJECTIVES, edge_alignment, prepare_frame, score
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
 from kcalib.refine.rig_objective import RigObjective, reflectance_bins
 from kcalib.refine.search import DEFAULT_STAGES, RigCalibration, SearchStage, calibrate_rig
@@ -21,6 +21,7 @@ __all__ = [
     "PerFrameRefinement",
     "RefineResult",
     "calibrate_and_refine",
+    "edge_alignment",
     "prepare_frame",
     "refine",
     "score",

@@ -75,6 +75,42 @@ def _sample(image: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
     return F.grid_sample(image[None, None], grid[None, None], align_corners=False, padding_mode="zeros")[0, 0, 0]
 
 
+def edge_alignment(obj: FrameObjective, T_cam_lidar: torch.Tensor, scale: float = 2.0) -> torch.Tensor:
+    """How close the LiDAR depth edges that land in the image fall to image edges, for one or many poses.
+
+    The mean of ``exp(-d / scale)`` over the frame's depth-edge points inside the image, ``d`` the distance in pixels
+    to the nearest Canny edge. Averaging over the points *inside* (not over all) keeps a pose from gaining by pushing
+    edge points out of view. It is a cue independent of NMI's reflectance/grey statistics, so a pose both prefer is
+    unlikely to be a false maximum of either.
+
+    Args:
+        obj: the frame's prepared data (:func:`prepare_frame`).
+        T_cam_lidar: ``(P, 4, 4)`` or ``(4, 4)`` extrinsics, LiDAR -> camera.
+        scale: edge-map falloff, pixels.
+
+    Returns:
+        ``(P,)`` scores in ``[0, 1]`` (``()`` for one pose); 0 when no edge point lands in the image.
+
+    Example:
+        >>> from kcalib.data import Frame
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> obj = prepare_frame(Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4)))
+        >>> edge_alignment(obj, torch.eye(4).expand(2, 4, 4)).shape
+        torch.Size([2])
+    """
+    single = T_cam_lidar.dim() == 2
+    T = (T_cam_lidar[None] if single else T_cam_lidar).to(obj.frame.points.dtype)
+    points = obj.edge_points[None].expand(len(T), -1, -1)
+    uv, _, valid = lidar_to_pixels(points, obj.frame.camera.batched(len(T)), T)
+    height, width = obj.frame.image_size
+    inside = valid & (uv[..., 0] >= 0) & (uv[..., 0] <= width - 1) & (uv[..., 1] >= 0) & (uv[..., 1] <= height - 1)
+    edge_map = torch.exp(-obj.edge_distance / scale)
+    values = torch.stack([_sample(edge_map, uv[i]) for i in range(len(T))]) * inside
+    result = values.sum(-1) / inside.sum(-1).clamp_min(1)
+    return result[0] if single else result
+
+
 def score(obj: FrameObjective, T_cam_lidar: torch.Tensor, objective: str, scale: float) -> torch.Tensor:
     """Agreement of one frame at ``T_cam_lidar (4, 4)`` (higher is better), differentiable w.r.t. ``T_cam_lidar``.
 

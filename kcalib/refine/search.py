@@ -14,7 +14,9 @@
 3. **Never worse**: with one or two frames, a translation axis they cannot see (the check's ``not observable``)
    keeps the start's value, and the rotation is searched again around it. The result then replaces the start only
    when its score at the finest level beats the start's by more than one standard error of the paired gains over
-   frames, or, with one or two frames, four over disjoint point subsets of them (8 in all).
+   frames, or, with one or two frames, four over disjoint point subsets of them (8 in all). A result that passes
+   is still refused when its LiDAR depth edges fit the image edges worse than the start's
+   (:func:`~kcalib.refine.edge_alignment`, mean over frames): an independent cue against NMI's false maxima.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
 from kcalib.models.calibrator import Calibrator
 from kcalib.refine.landscape import Landscape, landscape, perturb
+from kcalib.refine.objectives import edge_alignment, prepare_frame
 from kcalib.refine.rig_objective import RigObjective
 
 
@@ -79,6 +82,9 @@ class RigCalibration:
         check: the health check around the result (:func:`kcalib.refine.landscape`), when asked for.
         history: best mean score after each stage.
         kept_axes: translation axes left at the start's value because the frames cannot see them.
+        edge_scores: :func:`kcalib.refine.edge_alignment` (mean over frames) of the search result and of the start,
+            when the result passed the NMI test and was checked against the depth edges; the result is kept only if
+            the first is not lower.
     """
 
     T_cam_lidar: torch.Tensor
@@ -91,6 +97,7 @@ class RigCalibration:
     check: Landscape | None = None
     history: list[float] = field(default_factory=list)
     kept_axes: list[str] = field(default_factory=list)
+    edge_scores: tuple[float, float] | None = None
 
     @property
     def reliable(self) -> bool:
@@ -117,6 +124,7 @@ class RigCalibration:
             "reliable": self.reliable,
             "uncertainty_cm_deg": self.uncertainty,
             "kept_at_start_not_observable": self.kept_axes,
+            "edge_scores_result_start": self.edge_scores,
             "verdicts": {k: a.verdict for k, a in self.check.axes.items()} if self.check else None,
         }
 
@@ -213,6 +221,7 @@ def calibrate_rig(
     max_trans_m: float = 0.3,
     keep_unobservable: bool | None = None,
     check: bool = True,
+    edge_veto: bool = True,
     seed: int = 0,
 ) -> RigCalibration:
     """Calibrate one rig from frames that share its extrinsic, training-free, with a network's help if given.
@@ -239,6 +248,8 @@ def calibrate_rig(
             frames, where the acceptance test has no independent frames to go by (on 5 KITTI frames the search's
             forward translation beat the start's on average although its bootstrap spread was 8 cm).
         check: run the health check (:func:`kcalib.refine.landscape`) around the result.
+        edge_veto: keep the start when the search result, although NMI prefers it, fits the image edges worse than
+            the start by :func:`kcalib.refine.edge_alignment`.
         seed: seed of the search and the point subsets.
 
     Returns:
@@ -361,8 +372,22 @@ def calibrate_rig(
                 accepted = _significantly_better(
                     final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds), errors
                 )
+    vetoed = False
+    edge_scores: tuple[float, float] | None = None
+    if accepted and edge_veto:
+        # NMI's false maxima on few frames can outscore the truth (on 2 development frames, poses 10-12 deg off
+        # scored above it while depth edges preferred the truth); a second, independent cue must not disagree.
+        prepared = [prepare_frame(f) for f in frames]
+        with torch.no_grad():
+            edge_scores = tuple(
+                float(torch.stack([edge_alignment(o, pose) for o in prepared]).mean()) for pose in (T, T_start)
+            )
+        vetoed = edge_scores[0] < edge_scores[1]
+        accepted = not vetoed
     result_T = T if accepted else T_start
     winner = f"{best_name} -> search" if accepted else "start"
+    if vetoed:
+        winner += " (the search result's depth edges fit the image worse than the start's)"
     if accepted and frozen:
         winner += f" ({', '.join(frozen)} kept at the start: not observable)"
     seconds = time.perf_counter() - start_time
@@ -382,4 +407,5 @@ def calibrate_rig(
         health,
         history,
         frozen if accepted else [],
+        edge_scores,
     )

@@ -33,3 +33,18 @@ def test_calibrate_rig_ranks_the_network_and_keeps_a_start_nothing_beats(kitti):
         calibrate_rig(kitti, T, model=object())
     with pytest.raises(ValueError, match="stages"):
         calibrate_rig(kitti, T, stages=())
+
+
+def test_calibrate_rig_keeps_the_start_when_the_depth_edges_disagree(frame, monkeypatch):
+    import kcalib.refine.search as search
+
+    T = frame.T_cam_lidar
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    # A stand-in edge cue that rates every pose below the start: the NMI winner must then be refused.
+    monkeypatch.setattr(search, "edge_alignment", lambda obj, pose: -(pose - start).abs().sum())
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    result = calibrate_rig([frame], start, **quick)
+    assert not result.accepted and torch.equal(result.T_cam_lidar, start)
+    assert "depth edges" in result.winner and result.edge_scores[0] < result.edge_scores[1]
+    unchecked = calibrate_rig([frame], start, edge_veto=False, **quick)
+    assert unchecked.accepted and unchecked.edge_scores is None
