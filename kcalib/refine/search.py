@@ -15,7 +15,7 @@
    keeps the start's value, and the rotation is searched again around it. The result then replaces the start only
    when its score at the finest level beats the start's by more than one standard error of the paired gains over
    frames, or, with one or two frames, four over disjoint point subsets of them (8 in all). A result that passes
-   is still refused when its LiDAR depth edges fit the image edges worse than the start's
+   from one or two frames is still refused when its LiDAR depth edges fit the image edges worse than the start's
    (:func:`~kcalib.refine.edge_alignment`, mean over frames): an independent cue against NMI's false maxima.
 """
 
@@ -221,7 +221,7 @@ def calibrate_rig(
     max_trans_m: float = 0.3,
     keep_unobservable: bool | None = None,
     check: bool = True,
-    edge_veto: bool = True,
+    edge_veto: bool | None = None,
     seed: int = 0,
 ) -> RigCalibration:
     """Calibrate one rig from frames that share its extrinsic, training-free, with a network's help if given.
@@ -249,7 +249,9 @@ def calibrate_rig(
             forward translation beat the start's on average although its bootstrap spread was 8 cm).
         check: run the health check (:func:`kcalib.refine.landscape`) around the result.
         edge_veto: keep the start when the search result, although NMI prefers it, fits the image edges worse than
-            the start by :func:`kcalib.refine.edge_alignment`.
+            the start by :func:`kcalib.refine.edge_alignment`; ``None`` (default): only with fewer than 3 frames,
+            where NMI's false maxima can outscore the truth (with 5 development frames from the paper's range NMI
+            was right and the veto refused a good result in 1 of 8 runs: 0.13 -> 0.35 deg).
         seed: seed of the search and the point subsets.
 
     Returns:
@@ -374,6 +376,8 @@ def calibrate_rig(
                 )
     vetoed = False
     edge_scores: tuple[float, float] | None = None
+    if edge_veto is None:
+        edge_veto = len(frames) < 3
     if accepted and edge_veto:
         # NMI's false maxima on few frames can outscore the truth (on 2 development frames, poses 10-12 deg off
         # scored above it while depth edges preferred the truth); a second, independent cue must not disagree.

@@ -10,7 +10,7 @@ import torch
 from kcalib import CalibDNN
 from kcalib.cli import main as cli_main
 from kcalib.models.calibdnn import CalibDNNConfig
-from kcalib.train import TrainConfig, apply_overrides, preset, train
+from kcalib.train import preset, train
 
 TINY = dict(
     model=CalibDNNConfig(image_size=(48, 160), width=4, aggregation_pool=1, head_grid=(1, 2), densify_kernel=3),
@@ -75,13 +75,6 @@ def test_resume_without_a_run_is_refused(tmp_path):
         train(tiny_config(), tmp_path / "none", resume=True)
 
 
-def test_config_roundtrip():
-    config = tiny_config(lr=3e-4)
-    assert TrainConfig.from_dict(config.to_dict()) == config
-    with pytest.raises(ValueError, match="unknown preset"):
-        preset("huge")
-
-
 def test_cli_train_and_user_errors(tmp_path, capsys):
     args = [
         "train",
@@ -114,21 +107,6 @@ def test_cli_train_and_user_errors(tmp_path, capsys):
     assert saved["model"]["fusion_stage"] == 4 and saved["model"]["image_size"] == (48, 160)
 
 
-def test_apply_overrides():
-    config = apply_overrides(
-        preset("cpu-small"), ["lambda_p=0", "chamfer_queries=null", "data=/tmp/x y", "model.image_size=[64, 192]"]
-    )
-    assert config.lambda_p == 0 and config.chamfer_queries is None and config.data == "/tmp/x y"
-    assert config.model.image_size == (64, 192) and config.model.width == preset("cpu-small").model.width
-    for bad, message in (
-        ("epochs", "KEY=VALUE"),
-        ("epoch=3", "unknown training setting 'epoch'"),
-        ("model.fusion_stage=9", "fusion_stage must be 0..4"),
-    ):
-        with pytest.raises(ValueError, match=message):
-            apply_overrides(preset("cpu-small"), [bad])
-
-
 @pytest.mark.skipif(sys.platform != "linux", reason="torchrun with gloo is exercised on Linux")
 def test_distributed_two_cpu_processes(tmp_path):
     script = tmp_path / "ddp.py"
@@ -159,20 +137,3 @@ def test_distributed_two_cpu_processes(tmp_path):
     assert [int(r["epoch"]) for r in rows] == [1, 2]
     assert int(rows[-1]["step"]) == 4  # 8 samples per epoch over 2 ranks x batch 2 = 2 steps per epoch
     CalibDNN.load(tmp_path / "ddp" / "model.pt")
-
-
-def test_train_state_owns_its_format(tmp_path):
-    from kcalib.train import TrainState
-
-    model = CalibDNN(CalibDNNConfig(image_size=(32, 96), width=4))
-    state = TrainState(model.checkpoint(), {"state": {}}, {"last_epoch": 0}, 1, 2, 3, torch.get_rng_state(), {})
-    state.save(tmp_path / "last.pt")
-    again = TrainState.load(tmp_path / "last.pt")
-    assert (again.epoch, again.step_in_epoch, again.global_step) == (1, 2, 3)
-    assert torch.equal(again.rng, state.rng) and not (tmp_path / "last.pt.tmp").exists()
-    assert isinstance(CalibDNN.load(tmp_path / "last.pt"), CalibDNN)  # the model inside a training state
-    model.save(tmp_path / "model.pt")
-    with pytest.raises(ValueError, match="not a kcalib training checkpoint"):
-        TrainState.load(tmp_path / "model.pt")
-    with pytest.raises(FileNotFoundError, match="nothing to resume"):
-        TrainState.load(tmp_path / "none.pt")

@@ -1,0 +1,68 @@
+import pytest
+import torch
+
+from kcalib.data import SimulatorConfig, SyntheticFrames
+from kcalib.eval import (
+    plot_edge_check,
+    plot_error_histograms,
+    plot_error_vs_miscalibration,
+    plot_overlays,
+    pose_error_title,
+)
+from kcalib.geometry import vec_to_transform
+from tests.eval.conftest import SIZE
+
+
+def test_figures(report, tmp_path):
+    for fn, name in ((plot_error_vs_miscalibration, "curve.png"), (plot_error_histograms, "hist.png")):
+        path = fn(report, tmp_path / name)
+        assert path.stat().st_size > 5000
+        with pytest.raises(FileExistsError):
+            fn(report, tmp_path / name)
+    depth = torch.zeros(1, *SIZE)
+    depth[0, 10:20, 30:60] = 12.0
+    image = torch.full((3, *SIZE), 0.2)
+    path = plot_overlays(image, {"input": depth, "predicted": depth}, tmp_path / "overlay.png", max_depth=20.0)
+    assert path.stat().st_size > 5000
+    from skimage import io
+
+    picture = io.imread(path)[..., :3].astype(float)
+    assert picture.shape[0] > 2.5 * picture.shape[1] * SIZE[0] / SIZE[1]  # three panels stacked
+    # The dots are drawn in colour (turbo at 12 of 20 m: orange-yellow) on the grey image: some pixels are not grey.
+    assert (picture.max(-1) - picture.min(-1) > 60).mean() > 0.002
+
+
+def test_edge_check_picture_draws_both_edge_kinds_on_the_busiest_crop(tmp_path):
+    from skimage import io
+
+    frame = SyntheticFrames(1, seed=2, config=SimulatorConfig(image_size=(120, 400), focal=230.0))[0]
+    T_off = vec_to_transform(torch.tensor([0.0, 0.03, 0.0]), torch.tensor([0.0, 0.0, 0.0])) @ frame.T_cam_lidar
+    title = pose_error_title(T_off, frame.T_cam_lidar, "start")
+    assert title.startswith("start vs truth: roll") and "cm" in title
+    path = plot_edge_check(
+        frame.image,
+        frame.points,
+        frame.K,
+        {"start": T_off, "truth": frame.T_cam_lidar},
+        tmp_path / "edges.png",
+        title=title,
+    )
+    picture = io.imread(path)[..., :3].astype(int)
+    red = (picture[..., 0] > 200) & (picture[..., 1] < 90) & (picture[..., 2] < 90)
+    cyan = (picture[..., 0] < 80) & (picture[..., 1] > 180) & (picture[..., 2] > 200)
+    assert red.sum() > 50 and cyan.sum() > 50
+    with pytest.raises(FileExistsError):
+        plot_edge_check(frame.image, frame.points, frame.K, {"truth": frame.T_cam_lidar}, path)
+    with pytest.raises(ValueError, match="crop"):
+        plot_edge_check(
+            frame.image, frame.points, frame.K, {"truth": frame.T_cam_lidar}, tmp_path / "x.png", crop=(200, 50)
+        )
+
+
+def test_importing_kcalib_leaves_the_matplotlib_backend_alone():
+    import subprocess
+    import sys
+
+    code = "import matplotlib; matplotlib.use('svg'); import kcalib.eval; print(matplotlib.get_backend())"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert run.stdout.strip() == "svg"
