@@ -194,6 +194,12 @@ def _add_frame_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all)")
 
 
+def _add_truth_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", help="a KITTI object split or a folder")
+    p.add_argument("--calib", help="with --bag: the calibration (K and/or the true extrinsic)")
+    p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all; the largest calibration group is used)")
+
+
 def _add_bag_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("ROS bags (ROS 1 .bag or a ROS 2 sqlite3/MCAP folder; read with rosbags, no ROS needed)")
     g.add_argument("--bag", help="read the frames from this bag instead of files")
@@ -410,10 +416,9 @@ def _cmd_refine(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_eval_refine(args: argparse.Namespace) -> int:
-    import json
-
-    from kcalib.eval import evaluate_refinement, evaluate_rig, format_refine_table, group_by_calibration
+def _truth_frames(args: argparse.Namespace) -> list:
+    """Return the largest calibration group of ``--data`` or ``--bag``: their extrinsic is the truth."""
+    from kcalib.eval import group_by_calibration
 
     if args.bag:
         if not args.calib:
@@ -423,7 +428,36 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
         if args.calib:
             raise ValueError("--calib is for --bag; a --data folder brings its own calibration")
         frames = _frames_of(args.data, args.ids)
-    group = max(group_by_calibration(frames), key=len)
+    return max(group_by_calibration(frames), key=len)
+
+
+def _cmd_eval_check(args: argparse.Namespace) -> int:
+    from kcalib.eval import evaluate_check, format_check_table
+
+    frames = _truth_frames(args)
+    out = Path(args.out)
+    path = out / "check_eval.json"
+    if path.exists() and not args.force:
+        raise FileExistsError(f"{path} exists; not overwritten")
+    start = time.perf_counter()
+    report = evaluate_check(
+        frames, rot_deg=args.rot_deg, trans_m=args.trans_m, blur_px=args.blur, axes=args.axes, seed=args.seed
+    )
+    print(f"kcalib check on {len(frames)} frame(s) ({', '.join(report.frames)}), at their calibration and moved by")
+    print(f"+-{args.rot_deg} deg / +-{100 * args.trans_m:g} cm along each axis, {time.perf_counter() - start:.0f} s")
+    print(format_check_table(report))
+    out.mkdir(parents=True, exist_ok=True)
+    written = _write_json(path, report.to_dict(), args.force)
+    print(f"wrote {written}")
+    return 0
+
+
+def _cmd_eval_refine(args: argparse.Namespace) -> int:
+    import json
+
+    from kcalib.eval import evaluate_refinement, evaluate_rig, format_refine_table
+
+    group = _truth_frames(args)
     model = _load_model(args.model)[0] if args.model else None
     out = Path(args.out)
     path = out / "refine_metrics.json"
@@ -499,6 +533,7 @@ def _cmd_cascade(args: argparse.Namespace) -> int:
 
 
 REFINE_OBJECTIVES = ("nmi", "edges", "soft_edges")  # kcalib.refine.OBJECTIVES, without importing torch to parse
+CHECK_AXES = ("tx", "ty", "tz", "rx", "ry", "rz")  # kcalib.refine.AXES, likewise
 
 
 def _add_refine_options(p: argparse.ArgumentParser, what: str) -> None:
@@ -686,9 +721,7 @@ per frame.
       --max-frames 6 --out runs/refine-bag                     # --calib: the extrinsic taken as the truth
 """,
     )
-    p.add_argument("--data", help="a KITTI object split or a folder")
-    p.add_argument("--calib", help="with --bag: the calibration (K and/or the true extrinsic)")
-    p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all; the largest calibration group is used)")
+    _add_truth_options(p)
     p.add_argument(
         "--method",
         default="rig",
@@ -707,6 +740,25 @@ per frame.
     _add_output_options(p)
     _add_bag_options(p)
     p.set_defaults(func=_cmd_eval_refine)
+
+    p = sub.add_parser(
+        "eval-check",
+        help="does kcalib check tell the true calibration from one moved along an axis?",
+        formatter_class=raw,
+        epilog="""examples:
+  kcalib eval-check --data ../shared/data/kitti_object/training --ids 000001 000002 000003 000004 000005 --out ec
+  kcalib eval-check --bag run.bag --image-topic /cam/image --points-topic /points --calib truth.yaml --out ec
+""",
+    )
+    _add_truth_options(p)
+    p.add_argument("--rot-deg", type=float, default=1.0, help="rotation move per axis, degrees")
+    p.add_argument("--trans-m", type=float, default=0.05, help="translation move per axis, metres")
+    p.add_argument("--blur", type=float, default=1.0, help="image blur of the check, pixels")
+    p.add_argument("--axes", nargs="+", default=list(CHECK_AXES), choices=CHECK_AXES, help="axes to move (default all)")
+    p.add_argument("--seed", type=int, default=0)
+    _add_output_options(p)
+    _add_bag_options(p)
+    p.set_defaults(func=_cmd_eval_check)
 
     p = sub.add_parser(
         "cascade",

@@ -91,11 +91,12 @@ def test_eval_with_per_frame_refinement(tmp_path, model_path, capsys):
     assert "scales must be" in capsys.readouterr().err
 
 
-def test_cli_refine_objectives_are_the_library_ones():
-    from kcalib.cli import REFINE_OBJECTIVES
-    from kcalib.refine import OBJECTIVES
+def test_cli_choices_are_the_library_ones():
+    from kcalib.cli import CHECK_AXES, REFINE_OBJECTIVES
+    from kcalib.refine import AXES, OBJECTIVES
 
     assert set(REFINE_OBJECTIVES) == set(OBJECTIVES)
+    assert CHECK_AXES == AXES
 
 
 def test_cascade_joins_models_and_evaluates(tmp_path, model_path, capsys):
@@ -403,3 +404,17 @@ def test_calibrate_a_distorted_rig_started_at_the_truth_stays_there(tmp_path):
     )
     e = pose_errors(result.double(), T.double())
     assert float(e.angle) <= 0.1 and float(e.translation) <= 0.01
+
+
+def test_eval_check_names_each_rotation_moved_by_one_degree_on_real_frames(tmp_path, capsys):
+    """Issue 13's goal for ``kcalib check``, on the rotation axes of 3 real KITTI frames."""
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip("../shared/data is not here")
+    args = ["eval-check", "--data", str(split), "--ids", "000001", "000002", "000003", "--out", str(tmp_path)]
+    assert main([*args, "--axes", "rx", "ry", "rz"]) == 0
+    assert "named as the worst: 6 of 6" in capsys.readouterr().out
+    record = json.loads((tmp_path / "check_eval.json").read_text())
+    assert all(record["truth_verdicts"][axis] == "ok" for axis in ("rx", "ry", "rz")), record["truth_verdicts"]
+    assert [m["axis"] for m in record["moves"]] == ["rx", "rx", "ry", "ry", "rz", "rz"]
+    assert main([*args, "--axes", "rx"]) == 2  # the report exists: not overwritten without --force

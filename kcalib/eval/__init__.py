@@ -1,5 +1,6 @@
 """Evaluation with the paper's metrics and figures: the network on fixed test sets, refinement and rig calibration."""
 
+from kcalib.eval.check import CheckMove, CheckReport, evaluate_check, format_check_table
 from kcalib.eval.evaluate import EvalReport, evaluate, format_table, save_report
 from kcalib.eval.figures import (
     depth_overlay,
@@ -22,13 +23,17 @@ from kcalib.eval.sensitivity import pose_sensitivity
 
 __all__ = [
     "SUCCESS_THRESHOLDS",
+    "CheckMove",
+    "CheckReport",
     "EvalReport",
     "RefineReport",
     "concat_errors",
     "depth_overlay",
     "evaluate",
+    "evaluate_check",
     "evaluate_refinement",
     "evaluate_rig",
+    "format_check_table",
     "format_refine_table",
     "format_table",
     "group_by_calibration",
