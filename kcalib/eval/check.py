@@ -101,7 +101,7 @@ def evaluate_check(
         frames: frames that share one ``T_cam_lidar`` (the truth of the measurement).
         rot_deg: the rotation move, degrees (issue 13's goal: 1).
         trans_m: the translation move, metres (the goal: 0.05).
-        blur_px: image blur of the check (``kcalib check --blur``).
+        blur_px: image blur of the check, pixels.
         bootstrap: bootstrap resamples over frames per check.
         axes: the axes to move (default: all six).
         seed: seed of the bootstraps.

@@ -19,7 +19,7 @@ class Cascade(nn.Module):
 
     Stage ``i`` predicts ``dT_i`` from the depth map rendered with ``T_i``, and ``T_{i+1} = dT_i @ T_i``, so the
     result is ``dT_k ... dT_0 @ T_init``: the paper's ``T_pred^-1 = T_0^-1 T_1^-1 ...`` with ``T_i^-1 = dT_i``.
-    Train the stages on decreasing ranges (large to small), e.g. with ``kcalib train --init-from``.
+    Train the stages on decreasing ranges (large to small), each from the previous (``TrainConfig.init_from``).
 
     Args:
         models: the stages, first = trained on the largest range.

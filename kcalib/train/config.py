@@ -12,7 +12,7 @@ from kcalib.models.calibdnn import CalibDNNConfig
 
 @dataclass
 class TrainConfig:
-    """Everything a training run depends on; saved in its checkpoints so ``--resume`` continues the same run.
+    """Everything a training run depends on; saved in its checkpoints so that a resumed run is the same run.
 
     Attributes:
         model: network configuration (input size, width, depth normalisation, densification).
@@ -160,7 +160,7 @@ def preset(name: str, **overrides: object) -> TrainConfig:
 
 
 def apply_overrides(config: TrainConfig, assignments: Iterable[str]) -> TrainConfig:
-    """Return ``config`` with ``"key=value"`` assignments applied (the CLI's ``--set``).
+    """Return ``config`` with ``"key=value"`` assignments applied (dotted keys reach the model settings).
 
     ``key`` is a :class:`TrainConfig` field or ``model.<field>`` of its :class:`~kcalib.models.CalibDNNConfig`;
     ``value`` is read as JSON (``0``, ``1e-4``, ``false``, ``null``, ``[96, 320]``), else taken as a string.
