@@ -1,0 +1,35 @@
+import numpy as np
+import pytest
+import torch
+
+from kcalib.data import Frame
+from kcalib.data.frame import kitti_cam2_extrinsic
+
+K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+
+
+def test_frame_takes_user_arrays_and_names_itself_in_errors():
+    image = np.full((64, 128, 3), 128, dtype=np.uint8)  # what PIL or OpenCV give
+    points = np.random.default_rng(0).uniform(0, 255, (500, 4)).astype(np.float32)
+    frame = Frame(image, points, K, torch.eye(4), "cam0/000001", distortion=torch.tensor([-0.1, 0.01, 0.0, 0.0]))
+    assert frame.image.shape == (3, 64, 128) and frame.image_size == (64, 128)
+    assert frame.intensity_unit == "0-255" and float(frame.points[:, 3].max()) <= 1.0
+    assert frame.camera.image_size == (64, 128) and frame.camera.model == "radtan"
+    with pytest.raises(ValueError, match="T_cam_lidar of frame 'cam0/000001'"):
+        Frame(image, points, K, torch.eye(3), "cam0/000001")
+    with pytest.raises(ValueError, match="points of frame 'x'"):
+        Frame(image, np.full((10, 4), np.nan, dtype=np.float32), K, torch.eye(4), "x")
+
+
+def test_kitti_cam2_extrinsic_reproduces_kittis_projection():
+    rng = np.random.default_rng(1)
+    P2 = np.array([[721.5, 0, 609.6, 44.9], [0, 721.5, 172.9, 0.2], [0, 0, 1, 0.003]])
+    angle = 0.01
+    R0 = np.array([[1, 0, 0], [0, np.cos(angle), -np.sin(angle)], [0, np.sin(angle), np.cos(angle)]])
+    Tr = np.concatenate([np.array([[0, -1, 0], [0, 0, -1], [1, 0, 0]]), rng.normal(0, 0.1, (3, 1))], 1)
+    K, T = kitti_cam2_extrinsic(P2, R0, Tr)
+    x = np.concatenate([rng.uniform(5, 30, (20, 3)), np.ones((20, 1))], 1)
+    R0_h = np.eye(4)
+    R0_h[:3, :3] = R0
+    Tr_h = np.concatenate([Tr, [[0, 0, 0, 1]]])
+    np.testing.assert_allclose(K @ (T @ x.T)[:3], P2 @ R0_h @ Tr_h @ x.T, rtol=1e-10, atol=1e-8)
