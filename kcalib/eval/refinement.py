@@ -100,6 +100,7 @@ def evaluate_rig(
     seed: int = 0,
     single_frame: bool = True,
     model: object | None = None,
+    mounts: torch.Tensor | None = None,
     **search_kwargs: object,
 ) -> RefineReport:
     """Measure :func:`kcalib.refine.calibrate_rig` on fixed miscalibrations of one calibration group.
@@ -116,9 +117,12 @@ def evaluate_rig(
         seed: seed of the perturbations.
         single_frame: also calibrate on each frame alone.
         model: optional network whose per-frame estimates become candidates.
+        mounts: ``(F, 4, 4)`` when the frames are cameras of one rig around one LiDAR
+            (:func:`kcalib.refine.camera_rig`); the truth and the errors are then the reference camera's, and a single
+            camera's result is mapped to the reference camera through its mount.
         search_kwargs: passed to :func:`kcalib.refine.calibrate_rig`.
     """
-    T_gt = frames[0].T_cam_lidar
+    T_gt = frames[0].T_cam_lidar if mounts is None else torch.linalg.inv(mounts[0]) @ frames[0].T_cam_lidar
     T_rand = random_miscalibration(samples, max_rot_deg, max_trans_m, torch.Generator().manual_seed(seed))
     rows: dict[str, list] = {"initial": [], "multi_frame": []}
     if single_frame:
@@ -130,15 +134,23 @@ def evaluate_rig(
         T_init = T_rand[i] @ T_gt
         start = pose_errors(T_init[None], T_gt[None])
         rows["initial"].append(start)
-        result = calibrate_rig(frames, T_init, model=model, check=False, seed=seed + i, **search_kwargs)
+        result = calibrate_rig(frames, T_init, model=model, check=False, mounts=mounts, seed=seed + i, **search_kwargs)
         seconds += result.seconds
         winner = result.winner.split(" on ")[0]
         winners[winner] = winners.get(winner, 0) + 1
         runs = {"multi_frame": [result.T_cam_lidar]}
         if single_frame:
             runs["single_frame"] = [
-                calibrate_rig([f], T_init, model=model, check=False, seed=seed + i, **search_kwargs).T_cam_lidar
-                for f in frames
+                calibrate_rig(
+                    [f],
+                    T_init,
+                    model=model,
+                    check=False,
+                    mounts=None if mounts is None else mounts[j : j + 1],
+                    seed=seed + i,
+                    **search_kwargs,
+                ).T_cam_lidar
+                for j, f in enumerate(frames)
             ]
         for key, estimates in runs.items():
             errors = pose_errors(torch.stack(estimates), T_gt.expand(len(estimates), 4, 4))

@@ -3,7 +3,7 @@
 from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, landscape
 from kcalib.refine.objectives import OBJECTIVES, edge_alignment, prepare_frame, score
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
-from kcalib.refine.rig_objective import RigObjective, reflectance_bins
+from kcalib.refine.rig_objective import RigObjective, camera_rig, reflectance_bins
 from kcalib.refine.search import DEFAULT_STAGES, RigCalibration, SearchStage, calibrate_rig
 
 __all__ = [
@@ -15,6 +15,7 @@ __all__ = [
     "RigObjective",
     "SearchStage",
     "calibrate_rig",
+    "camera_rig",
     "landscape",
     "reflectance_bins",
     "OBJECTIVES",

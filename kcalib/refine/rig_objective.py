@@ -85,6 +85,9 @@ class RigObjective:
         seed: seed of the subsets.
         min_points: a frame with fewer points in the image scores 1.
         coverage: fraction of the reference pose's in-image points below which a frame's score is scaled down.
+        mounts: ``(F, 4, 4)`` for cameras of one rig that see one LiDAR: frame ``i`` is scored at ``mounts[i] @ T``,
+            so the poses are the reference camera's extrinsic and ``mounts[i]`` maps the reference camera into camera
+            ``i`` (:func:`camera_rig`); ``None``: every frame at ``T`` itself (frames of one camera).
 
     Example:
         >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
@@ -106,12 +109,19 @@ class RigObjective:
         seed: int = 0,
         min_points: int = 32,
         coverage: float = 0.5,
+        mounts: torch.Tensor | None = None,
     ) -> None:
         if len(frames) == 0:
             raise ValueError("frames is empty")
         check_transform(T_ref, "T_ref")
         if T_ref.shape != (4, 4):
             raise ValueError(f"T_ref must be one (4, 4) transform, got {tuple(T_ref.shape)}")
+        if mounts is None:
+            mounts = torch.eye(4).expand(len(frames), 4, 4)
+        check_transform(mounts, "mounts")
+        if mounts.shape != (len(frames), 4, 4):
+            raise ValueError(f"mounts must have shape ({len(frames)}, 4, 4), one per frame, got {tuple(mounts.shape)}")
+        self.mounts = mounts.detach().float().contiguous()
         if bins < 2:
             raise ValueError(f"bins must be >= 2, got {bins}")
         if occlusion_window < 0 or (occlusion_window and occlusion_window % 2 == 0):
@@ -126,14 +136,14 @@ class RigObjective:
         self.rbins: list[torch.Tensor] = []
         self._gray = [f.image.float().mean(0) for f in self.frames]
         self._blurred: dict[tuple[int, float], torch.Tensor] = {}
-        for frame in self.frames:
+        for i, frame in enumerate(self.frames):
             name = f"points of frame {frame.name!r}" if frame.name else "points"
             if frame.points.shape[1] < 4:
                 raise ValueError(
                     f"{name} have no intensity column (shape {tuple(frame.points.shape)}); NMI needs "
                     "it and no substitute works without it (see reflectance_bins)"
                 )
-            keep = self._within_view(frame, T_ref.float(), margin_deg)
+            keep = self._within_view(frame, self.mounts[i] @ T_ref.float(), margin_deg)
             pts = frame.points[keep].float()
             if max_points is not None and len(pts) > max_points:
                 pts = pts[torch.randperm(len(pts), generator=generator)[:max_points]]
@@ -199,6 +209,7 @@ class RigObjective:
     def _project(self, i: int, pts: torch.Tensor, T: torch.Tensor):
         """Project points ``(N, 3)`` of frame ``i`` at poses ``(P, 4, 4)``: pixels ``(P, N, 2)``, depths, in-image."""
         h, w = self.frames[i].image_size
+        T = self.mounts[i] @ T
         cam = pts[None] @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]  # (P, N, 3)
         z = cam[..., 2]
         if self._lenses[i] is not None:
@@ -244,7 +255,9 @@ class RigObjective:
         if folds < 1:
             raise ValueError(f"folds must be >= 1, got {folds}")
         columns = []
+        poses = T
         for i, fold in ((i, k) for i in range(len(self.frames)) for k in range(folds)):
+            T = self.mounts[i] @ poses
             frame = self.frames[i]
             pts, rbins = self._active[i]
             if folds > 1:
@@ -295,3 +308,37 @@ class RigObjective:
 
     def __len__(self) -> int:
         return len(self.frames)
+
+
+def camera_rig(frames: Sequence[Frame], reference: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mounts of the cameras of one rig, from the frames' own extrinsics, for :class:`RigObjective` ``mounts``.
+
+    Several cameras that see one LiDAR share one unknown, the LiDAR's pose: with the camera-to-camera transforms
+    known (from the cameras' calibration), ``T_cam_i_lidar = mounts[i] @ T_ref_lidar`` for the reference camera's
+    extrinsic ``T_ref_lidar``. A forward shift of the front camera is a sideways shift for a side camera, so the
+    cameras together see translation that none sees alone.
+
+    Args:
+        frames: one frame per camera, each with its ``T_cam_lidar``.
+        reference: index of the reference camera.
+
+    Returns:
+        ``(mounts (F, 4, 4), T_ref_lidar (4, 4))`` with ``mounts[i] = T_i @ T_ref^-1`` (``mounts[reference]`` is
+        the identity).
+
+    Example:
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> side = torch.tensor([[0.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0, 0, 0, 1.0]])
+        >>> frames = [Frame(torch.rand(3, 64, 128), torch.rand(100, 4), K, T) for T in (torch.eye(4), side)]
+        >>> mounts, T_ref = camera_rig(frames)
+        >>> torch.allclose(mounts[1] @ T_ref, side)
+        True
+    """
+    if len(frames) == 0:
+        raise ValueError("frames is empty")
+    if not 0 <= reference < len(frames):
+        raise ValueError(f"reference must index one of the {len(frames)} frames, got {reference}")
+    T_ref = frames[reference].T_cam_lidar.double()
+    inverse = torch.linalg.inv(T_ref)
+    mounts = torch.stack([f.T_cam_lidar.double() @ inverse for f in frames])
+    return mounts.float(), T_ref.float()

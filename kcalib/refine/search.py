@@ -222,6 +222,7 @@ def calibrate_rig(
     keep_unobservable: bool | None = None,
     check: bool = True,
     edge_veto: bool | None = None,
+    mounts: torch.Tensor | None = None,
     seed: int = 0,
 ) -> RigCalibration:
     """Calibrate one rig from frames that share its extrinsic, training-free, with a network's help if given.
@@ -252,6 +253,9 @@ def calibrate_rig(
             the start by :func:`kcalib.refine.edge_alignment`; ``None`` (default): only with fewer than 3 frames,
             where NMI's false maxima can outscore the truth (with 5 development frames from the paper's range NMI
             was right and the veto refused a good result in 1 of 8 runs: 0.13 -> 0.35 deg).
+        mounts: ``(F, 4, 4)`` for the cameras of one rig around one LiDAR (:func:`kcalib.refine.camera_rig`):
+            frame ``i`` is seen through ``mounts[i] @ T``, and ``T_init`` and the result are the reference camera's
+            extrinsic; ``None``: frames of one camera.
         seed: seed of the search and the point subsets.
 
     Returns:
@@ -275,6 +279,12 @@ def calibrate_rig(
         raise ValueError("stages is empty")
     if model is not None and not isinstance(model, Calibrator):
         raise TypeError(f"model must have a calibrate() method or be None, got {type(model).__name__}")
+    if mounts is None:
+        mounts = torch.eye(4).expand(len(frames), 4, 4)
+    check_transform(mounts, "mounts")
+    if mounts.shape != (len(frames), 4, 4):
+        raise ValueError(f"mounts must have shape ({len(frames)}, 4, 4), one per frame, got {tuple(mounts.shape)}")
+    mounts = mounts.detach().float()
     start_time = time.perf_counter()
     generator = torch.Generator().manual_seed(seed)
     T_start = T_init.detach().float()
@@ -282,8 +292,9 @@ def calibrate_rig(
     if model is not None:
         with torch.no_grad():
             for i, f in enumerate(frames):
-                T_net = model.calibrate(f.image, f.points, f.camera, T_start)  # type: ignore[attr-defined]
-                pool[f"network on {f.name or f'frame {i}'}"] = T_net.detach().float()
+                T_net = model.calibrate(f.image, f.points, f.camera, mounts[i] @ T_start)  # type: ignore[attr-defined]
+                # Back to the reference camera's extrinsic (the identity for frames of one camera).
+                pool[f"network on {f.name or f'frame {i}'}"] = torch.linalg.inv(mounts[i]) @ T_net.detach().float()
     for name, T in (candidates or {}).items():
         check_transform(T, f"candidates[{name!r}]")
         pool[name] = T.detach().float()
@@ -292,7 +303,7 @@ def calibrate_rig(
     networks = [_log(T_start, T) for name, T in pool.items() if name.startswith("network on")]
     if len(networks) >= 2:  # the per-frame estimates scatter; their median is often nearer than any one of them
         pool["network median"] = perturb(T_start, torch.stack(networks).median(0).values[None])[0]
-    wide = RigObjective(frames, T_start, max_points=max_points, seed=seed)
+    wide = RigObjective(frames, T_start, max_points=max_points, seed=seed, mounts=mounts)
     with torch.no_grad():
         initial = wide.scores(torch.stack(list(pool.values())), ascent_blurs[0]).mean(1)
     others = sorted(
@@ -313,9 +324,13 @@ def calibrate_rig(
     best_name = next(iter(ranking))
     xi = screened[best_name][0]
     # The local search stays within a few degrees of the winner: only points that can reach the image from there.
-    fine = RigObjective(frames, perturb(T_start, xi[None])[0], max_points=max_points, margin_deg=4.0, seed=seed)
+    fine = RigObjective(
+        frames, perturb(T_start, xi[None])[0], max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts
+    )
     coarse = (
-        RigObjective(frames, T_start, max_points=coarse_points, seed=seed) if any(st.coarse for st in stages) else fine
+        RigObjective(frames, T_start, max_points=coarse_points, seed=seed, mounts=mounts)
+        if any(st.coarse for st in stages)
+        else fine
     )
 
     history = []
@@ -384,7 +399,8 @@ def calibrate_rig(
         prepared = [prepare_frame(f) for f in frames]
         with torch.no_grad():
             edge_scores = tuple(
-                float(torch.stack([edge_alignment(o, pose) for o in prepared]).mean()) for pose in (T, T_start)
+                float(torch.stack([edge_alignment(o, m @ pose) for o, m in zip(prepared, mounts, strict=True)]).mean())
+                for pose in (T, T_start)
             )
         vetoed = edge_scores[0] < edge_scores[1]
         accepted = not vetoed

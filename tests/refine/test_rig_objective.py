@@ -73,3 +73,25 @@ def test_rig_objective_argument_errors(frame):
         RigObjective([no_intensity], frame.T_cam_lidar)
     with pytest.raises(ValueError, match="T_cam_lidar must have shape"):
         RigObjective([frame], frame.T_cam_lidar).scores(torch.eye(4)[None, :3])
+
+
+def test_mounts_score_each_camera_of_a_rig_at_its_own_extrinsic():
+    from kcalib.data import SimulatorConfig, SyntheticFrames
+    from kcalib.refine import camera_rig
+    from kcalib.refine.landscape import perturb
+
+    config = SimulatorConfig(image_size=(96, 320), focal=185.0, beams=32, azimuth_step_deg=0.4)
+    scenes = SyntheticFrames(2, seed=7, config=config)
+    frames = [scenes[0], scenes[1]]  # two different extrinsics: two cameras of one rig
+    assert not torch.allclose(frames[0].T_cam_lidar, frames[1].T_cam_lidar)
+    mounts, T_ref = camera_rig(frames)
+    assert torch.allclose(mounts[0], torch.eye(4), atol=1e-6) and torch.allclose(T_ref, frames[0].T_cam_lidar)
+    xi = torch.tensor([[0.0] * 6, [0.05, -0.02, 0.1, 0.01, -0.02, 0.005]])
+    poses = perturb(T_ref, xi)  # corrections of the reference camera
+    rig = RigObjective(frames, T_ref, mounts=mounts).scores(poses)
+    for i, frame in enumerate(frames):  # each camera alone, at the extrinsic the mount gives it
+        alone = RigObjective([frame], mounts[i] @ T_ref).scores(mounts[i] @ poses)
+        assert torch.allclose(rig[:, i], alone[:, 0], atol=1e-5), (i, rig, alone)
+    assert float(rig[0].mean()) > float(rig[1].mean())  # the truth beats the moved pose on the rig
+    with pytest.raises(ValueError, match=r"mounts must have shape \(2, 4, 4\)"):
+        RigObjective(frames, T_ref, mounts=mounts[:1])
