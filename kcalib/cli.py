@@ -416,8 +416,8 @@ def _cmd_refine(args: argparse.Namespace) -> int:
     return 0
 
 
-def _truth_frames(args: argparse.Namespace) -> list:
-    """Return the largest calibration group of ``--data`` or ``--bag``: their extrinsic is the truth."""
+def _truth_frames(args: argparse.Namespace, group: bool = True) -> list:
+    """Return the largest calibration group of ``--data`` or ``--bag`` (all frames with ``group=False``)."""
     from kcalib.eval import group_by_calibration
 
     if args.bag:
@@ -428,7 +428,7 @@ def _truth_frames(args: argparse.Namespace) -> list:
         if args.calib:
             raise ValueError("--calib is for --bag; a --data folder brings its own calibration")
         frames = _frames_of(args.data, args.ids)
-    return max(group_by_calibration(frames), key=len)
+    return max(group_by_calibration(frames), key=len) if group else frames
 
 
 def _cmd_eval_check(args: argparse.Namespace) -> int:
@@ -457,7 +457,14 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
 
     from kcalib.eval import evaluate_refinement, evaluate_rig, format_refine_table
 
-    group = _truth_frames(args)
+    if args.camera_rig and args.method != "rig":
+        raise ValueError("--camera-rig needs --method rig")
+    group = _truth_frames(args, group=not args.camera_rig)
+    mounts = None
+    if args.camera_rig:
+        from kcalib.refine import camera_rig
+
+        mounts, _ = camera_rig(group)
     model = _load_model(args.model)[0] if args.model else None
     out = Path(args.out)
     path = out / "refine_metrics.json"
@@ -472,6 +479,7 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
             args.seed,
             single_frame=not args.no_single,
             model=model,
+            mounts=mounts,
         )
     else:
         initializer = None
@@ -493,14 +501,18 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
             steps_per_scale=args.steps,
         )
     method = "calibrate_rig (candidates, search)" if args.method == "rig" else f"gradient ascent of {args.objective}"
+    what = "frames of one calibration"
+    if args.camera_rig:
+        what = f"cameras of one rig (errors of {group[0].name}'s extrinsic)"
     print(
-        f"{len(group)} frames of one calibration ({', '.join(f.name for f in group)}), {args.samples} "
+        f"{len(group)} {what} ({', '.join(f.name for f in group)}), {args.samples} "
         f"perturbations within +-{args.max_rot_deg} deg / +-{args.max_trans_m} m, {method}"
     )
     print(format_refine_table(report))
     out.mkdir(parents=True, exist_ok=True)
     payload = {
         "frames": len(group),
+        "camera_rig": args.camera_rig,
         "samples": args.samples,
         "max_rot_deg": args.max_rot_deg,
         "max_trans_m": args.max_trans_m,
@@ -719,6 +731,7 @@ per frame.
       --model runs/cpu-small/model.pt --out runs/refine-paper
   kcalib eval-refine --bag run.bag --image-topic /cam/image --points-topic /points --calib truth.yaml \\
       --max-frames 6 --out runs/refine-bag                     # --calib: the extrinsic taken as the truth
+  kcalib eval-refine --data ../shared/data/nuscenes_keyframe --camera-rig --samples 8 --out runs/refine-nuscenes
 """,
     )
     _add_truth_options(p)
@@ -736,6 +749,12 @@ per frame.
     p.add_argument("--steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
     p.add_argument("--model", help="start from this CalibDNN's per-frame estimates")
     p.add_argument("--no-single", action="store_true", help="skip the single-frame refinements")
+    p.add_argument(
+        "--camera-rig",
+        action="store_true",
+        help="the frames are cameras of one rig around one LiDAR (e.g. a nuScenes keyframe): one unknown, the first "
+        "camera's extrinsic, with the camera-to-camera transforms taken from their calibrations",
+    )
     p.add_argument("--seed", type=int, default=0)
     _add_output_options(p)
     _add_bag_options(p)

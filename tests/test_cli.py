@@ -418,3 +418,18 @@ def test_eval_check_names_each_rotation_moved_by_one_degree_on_real_frames(tmp_p
     assert all(record["truth_verdicts"][axis] == "ok" for axis in ("rx", "ry", "rz")), record["truth_verdicts"]
     assert [m["axis"] for m in record["moves"]] == ["rx", "rx", "ry", "ry", "rz", "rz"]
     assert main([*args, "--axes", "rx"]) == 2  # the report exists: not overwritten without --force
+
+
+@pytest.mark.slow
+def test_eval_refine_takes_the_cameras_of_one_rig(tmp_path, capsys):
+    keyframe = SHARED_DATA / "nuscenes_keyframe"
+    if not keyframe.is_dir():
+        pytest.skip("../shared/data is not here")
+    args = ["eval-refine", "--data", str(keyframe), "--camera-rig", "--samples", "1", "--no-single"]
+    args += ["--max-rot-deg", "1", "--max-trans-m", "0.05", "--out", str(tmp_path)]
+    assert main(args) == 0
+    assert "6 cameras of one rig (errors of CAM_FRONT's extrinsic)" in capsys.readouterr().out
+    metrics = json.loads((tmp_path / "refine_metrics.json").read_text())
+    assert metrics["frames"] == 6 and metrics["camera_rig"] and metrics["multi_frame"]["samples"] == 1
+    assert main([*args, "--method", "ascent", "--force"]) == 2
+    assert "--camera-rig needs --method rig" in capsys.readouterr().err
