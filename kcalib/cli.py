@@ -242,6 +242,24 @@ def _calibrate_frames(args: argparse.Namespace):
     from kcalib.data import read_calibration_file
     from kcalib.data.folder import open_image_scan_pairs
 
+    if args.data:
+        if args.bag or args.image or args.points:
+            raise ValueError("give --data, --bag or --image/--points, one of them")
+        from kcalib.data import read_extrinsic
+        from kcalib.eval import group_by_calibration
+
+        frames = _frames_of(args.data, args.ids)
+        groups = len(group_by_calibration(frames))
+        if groups > 1 and not args.camera_rig:
+            raise ValueError(
+                f"--data: the {len(frames)} frames have {groups} different calibrations; give --camera-rig if they are "
+                "cameras of one rig around one LiDAR, or --ids to pick frames of one calibration"
+            )
+        T_init = read_extrinsic(args.init) if args.init else frames[0].T_cam_lidar
+        names = {"parent": frames[0].name if args.camera_rig else "camera", "child": "lidar", "K": frames[0].K}
+        return frames, T_init, names, None
+    if args.camera_rig:
+        raise ValueError("--camera-rig needs --data (frames that carry each camera's calibration)")
     if args.bag:
         if args.image or args.points:
             raise ValueError("give --bag or --image/--points, not both")
@@ -264,33 +282,54 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
     if args.per_frame and args.no_network:
         raise ValueError("--per-frame gives the network's estimate per frame; it cannot be combined with --no-network")
+    import torch
+
     model, checkpoint = _load_model(args.model)
     frames, T_init, names, bag_report = _calibrate_frames(args)
     out = Path(args.out)
+    mounts = torch.eye(4).expand(len(frames), 4, 4)
+    if args.camera_rig:
+        from kcalib.refine import camera_rig
+
+        mounts, _ = camera_rig(frames)  # the camera-to-camera transforms, from each camera's calibration
     if args.per_frame:
-        for frame in frames:
-            T_pred = model.calibrate(frame.image, frame.points, frame.camera, T_init)
+        for frame, mount in zip(frames, mounts, strict=True):
+            start = mount @ T_init
+            T_pred = model.calibrate(frame.image, frame.points, frame.camera, start)
             stem = _file_stem(frame.name)
-            written = write_calibration_files(out, T_pred, stem=f"{stem}_T_cam_lidar", overwrite=args.force, **names)
-            written += _pictures(frame, T_init, T_pred, None, out / stem, args.force, "network estimate")
+            written = write_calibration_files(
+                out, T_pred, stem=f"{stem}_T_cam_lidar", overwrite=args.force, **{**names, "K": frame.K}
+            )
+            written += _pictures(frame, start, T_pred, None, out / stem, args.force, "network estimate")
             print(f"{frame.name}: wrote " + ", ".join(str(p) for p in written))
         print(f"model {checkpoint}")
         return 0
     from kcalib.eval import plot_landscape
     from kcalib.refine import calibrate_rig
 
-    result = calibrate_rig(frames, T_init, model=None if args.no_network else model, seed=args.seed)
+    model = None if args.no_network else model
+    result = calibrate_rig(frames, T_init, model=model, seed=args.seed, mounts=mounts if args.camera_rig else None)
     _print_rig(result, len(frames), None if args.no_network else checkpoint)
     record = {"rig_calibration": result.to_dict()}
     if bag_report is not None:
         record["bag"] = asdict(bag_report)
     written = write_calibration_files(out, result.T_cam_lidar, extra=record, overwrite=args.force, **names)
+    if args.camera_rig:  # every other camera's extrinsic follows through its mount
+        for frame, mount in list(zip(frames, mounts, strict=True))[1:]:
+            written += write_calibration_files(
+                out,
+                mount @ result.T_cam_lidar,
+                stem=f"{_file_stem(frame.name)}_T_cam_lidar",
+                overwrite=args.force,
+                **{**names, "parent": frame.name, "K": frame.K},
+            )
     written.append(_write_json(out / "check.json", result.check.to_dict(), args.force))
     written.append(plot_landscape(result.check, out / "check.png", overwrite=args.force))
     verdict = result.check.summary().splitlines()[0]
     title = f"rig result ({result.winner}): {verdict}"
-    for frame in frames:
-        written += _pictures(frame, T_init, result.T_cam_lidar, None, out / _file_stem(frame.name), args.force, title)
+    for frame, mount in zip(frames, mounts, strict=True):
+        start, end = mount @ T_init, mount @ result.T_cam_lidar
+        written += _pictures(frame, start, end, None, out / _file_stem(frame.name), args.force, title)
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
@@ -653,6 +692,7 @@ def build_parser() -> argparse.ArgumentParser:
   kcalib calibrate --image 000001.png --points 000001.bin --calib calib/000001.txt --out result
   kcalib calibrate --image images/ --points scans/ --calib calib.yaml --init T_init.json --out results
   kcalib calibrate --image images/ --points scans/ --calib calib.yaml --per-frame --out per-frame
+  kcalib calibrate --data ../shared/data/nuscenes_keyframe --camera-rig --out rig   # six cameras, one LiDAR
   kcalib calibrate --bag run.bag --image-topic /camera/image_raw --points-topic /velodyne_points \\
       --init T_init.yaml --max-frames 20 --out result          # K from the bag's /camera/camera_info
 
@@ -663,6 +703,18 @@ per frame.
     )
     p.add_argument("--image", help="image file, or a folder of images")
     p.add_argument("--points", help="scan (.bin/.npy/.pcd/.ply), or a folder of scans (matched by name)")
+    p.add_argument(
+        "--data",
+        help="instead of --image/--points/--calib: a KITTI object split, a folder of frames or a nuScenes keyframe, "
+        "whose calibration is the start",
+    )
+    p.add_argument("--ids", nargs="*", help="with --data: KITTI frame ids or nuScenes camera names (default: all)")
+    p.add_argument(
+        "--camera-rig",
+        action="store_true",
+        help="with --data: the frames are cameras of one rig around one LiDAR; their camera-to-camera transforms "
+        "come from their calibrations, and one extrinsic (the first camera's; --init) is searched",
+    )
     p.add_argument(
         "--calib",
         help="K and T_cam_lidar: KITTI object/raw .txt, K:/D:/T: text, or JSON/YAML (see kcalib.data.calibration_io);"

@@ -433,3 +433,32 @@ def test_eval_refine_takes_the_cameras_of_one_rig(tmp_path, capsys):
     assert metrics["frames"] == 6 and metrics["camera_rig"] and metrics["multi_frame"]["samples"] == 1
     assert main([*args, "--method", "ascent", "--force"]) == 2
     assert "--camera-rig needs --method rig" in capsys.readouterr().err
+
+
+def test_calibrate_data_refuses_mixed_calibrations_without_camera_rig(tmp_path, capsys):
+    keyframe = SHARED_DATA / "nuscenes_keyframe"
+    if not keyframe.is_dir():
+        pytest.skip("../shared/data is not here")
+    assert main(["calibrate", "--data", str(keyframe), "--out", str(tmp_path)]) == 2
+    assert "6 different calibrations; give --camera-rig" in capsys.readouterr().err
+    assert main(["calibrate", "--camera-rig", "--image", "x.png", "--out", str(tmp_path)]) == 2
+    assert "--camera-rig needs --data" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_calibrate_a_camera_rig_writes_every_cameras_extrinsic(tmp_path):
+    from kcalib.data import open_frames, read_extrinsic
+
+    keyframe = SHARED_DATA / "nuscenes_keyframe"
+    if not keyframe.is_dir():
+        pytest.skip("../shared/data is not here")
+    args = ["calibrate", "--data", str(keyframe), "--ids", "CAM_FRONT", "CAM_BACK", "--camera-rig", "--no-network"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    front, back = (read_extrinsic(tmp_path / name) for name in ("T_cam_lidar.json", "CAM_BACK_T_cam_lidar.json"))
+    source = open_frames(keyframe, ids=["CAM_FRONT", "CAM_BACK"])
+    truth_front, truth_back = source[0].T_cam_lidar, source[1].T_cam_lidar
+    # The back camera's result is the front one's through the cameras' known relative pose.
+    mount = truth_back @ torch.linalg.inv(truth_front)
+    assert torch.allclose(back, mount @ front, atol=1e-4)
+    assert json.loads((tmp_path / "CAM_BACK_T_cam_lidar.json").read_text())["T_cam_lidar"]["parent_frame"] == "CAM_BACK"
+    assert (tmp_path / "CAM_BACK_edges.png").exists() and (tmp_path / "check.json").exists()
