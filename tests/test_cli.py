@@ -406,6 +406,7 @@ def test_calibrate_a_distorted_rig_started_at_the_truth_stays_there(tmp_path):
     assert float(e.angle) <= 0.1 and float(e.translation) <= 0.01
 
 
+@pytest.mark.slow
 def test_eval_check_names_each_rotation_moved_by_one_degree_on_real_frames(tmp_path, capsys):
     """Issue 13's goal for ``kcalib check``, on the rotation axes of 3 real KITTI frames."""
     split = SHARED_DATA / "kitti_object" / "training"
