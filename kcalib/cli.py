@@ -245,10 +245,11 @@ def _calibrate_frames(args: argparse.Namespace):
     if args.data:
         if args.bag or args.image or args.points:
             raise ValueError("give --data, --bag or --image/--points, one of them")
-        from kcalib.data import read_extrinsic
+        from kcalib.data import open_frames, read_extrinsic
         from kcalib.eval import group_by_calibration
 
-        frames = _frames_of(args.data, args.ids)
+        source = open_frames(args.data, ids=args.ids)
+        frames = [source[i] for i in range(len(source))]
         groups = len(group_by_calibration(frames))
         if groups > 1 and not args.camera_rig:
             raise ValueError(
@@ -256,7 +257,8 @@ def _calibrate_frames(args: argparse.Namespace):
                 "cameras of one rig around one LiDAR, or --ids to pick frames of one calibration"
             )
         T_init = read_extrinsic(args.init) if args.init else frames[0].T_cam_lidar
-        names = {"parent": frames[0].name if args.camera_rig else "camera", "child": "lidar", "K": frames[0].K}
+        camera = frames[0].name if args.camera_rig else getattr(source, "camera_frame", "camera")
+        names = {"parent": camera, "child": "lidar", "K": frames[0].K}
         return frames, T_init, names, None
     if args.camera_rig:
         raise ValueError("--camera-rig needs --data (frames that carry each camera's calibration)")

@@ -463,3 +463,15 @@ def test_calibrate_a_camera_rig_writes_every_cameras_extrinsic(tmp_path):
     assert torch.allclose(back, mount @ front, atol=1e-4)
     assert json.loads((tmp_path / "CAM_BACK_T_cam_lidar.json").read_text())["T_cam_lidar"]["parent_frame"] == "CAM_BACK"
     assert (tmp_path / "CAM_BACK_edges.png").exists() and (tmp_path / "check.json").exists()
+
+
+@pytest.mark.slow
+def test_calibrate_data_starts_from_the_frames_calibration(tmp_path):
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip("../shared/data is not here")
+    args = ["calibrate", "--data", str(split), "--ids", "000001", "000002", "--no-network", "--out", str(tmp_path)]
+    assert main(args) == 0
+    record = json.loads((tmp_path / "T_cam_lidar.json").read_text())
+    assert record["T_cam_lidar"]["parent_frame"] == "camera_2_rectified"
+    assert record["rig_calibration"]["frames"] == ["training/000001", "training/000002"]
