@@ -129,3 +129,17 @@ def test_z_bias_example_prints_a_peak_per_frame_and_selection():
     assert done.returncode == 0, done.stderr[-2000:]
     rows = [line.split() for line in done.stdout.splitlines()[2:]]
     assert len(rows) == 7 and rows[0][:2] == ["all", "13"]  # 000001's NMI puts Z 13 cm off its calibration
+
+
+@pytest.mark.slow
+def test_camera_rig_example_sees_translation_with_cameras_around():
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "camera_rig.py"), "--samples", "1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = [line.split() for line in done.stdout.splitlines() if line.strip().startswith("multi_frame")]
+    forward, around = (float(row[8]) for row in rows)  # the "trans" column, cm
+    assert around < forward, done.stdout

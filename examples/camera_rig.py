@@ -1,0 +1,52 @@
+"""Cameras around one LiDAR see translation that a forward camera alone cannot: a simulated comparison.
+
+Four simulated frames are calibrated as one rig twice, from the same seeded +-2 deg / +-10 cm starts:
+
+- **forward**: four forward-looking cameras (the frames as simulated);
+- **around**: the same four frames with their LiDAR frames turned by 0, 90, 180 and 270 deg about the vertical, so
+  the one shared correction that is forward for the first camera is sideways or backward for the others, as on a
+  car with cameras all around (nuScenes).
+
+Both runs go through :func:`kcalib.refine.camera_rig` (the camera-to-camera poses from each frame's calibration) and
+``mounts``, as ``kcalib calibrate --data D --camera-rig`` does; the errors are the first camera's extrinsic.
+
+    python examples/camera_rig.py            # 8 starts per arrangement, about 2.5 minutes on 2 cores
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import torch
+
+from kcalib.data import Frame, SimulatorConfig, SyntheticFrames
+from kcalib.eval import evaluate_rig, format_refine_table
+from kcalib.geometry import vec_to_transform
+from kcalib.refine import camera_rig
+
+
+def turned(frame: Frame, degrees: float, name: str) -> Frame:
+    """The frame with its LiDAR frame turned by ``degrees`` about the LiDAR's vertical axis (same camera view)."""
+    turn = vec_to_transform(torch.tensor([0.0, 0.0, math.radians(degrees)]), torch.zeros(3))
+    points = frame.points.clone()
+    points[:, :3] = frame.points[:, :3] @ torch.linalg.inv(turn)[:3, :3].T  # p' = turn^-1 p
+    return Frame(frame.image, points, frame.K, frame.T_cam_lidar @ turn, name)  # T' p' = T p
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=8, help="seeded starts per arrangement")
+    parser.add_argument("--seed", type=int, default=300, help="first simulated scene")
+    args = parser.parse_args()
+    scenes = SyntheticFrames(4, seed=args.seed, config=SimulatorConfig.kitti_like((188, 621)))
+    for arrangement, step in (("forward", 0.0), ("around", 90.0)):
+        frames = [turned(scenes[i], step * i, f"camera {i}") for i in range(4)]
+        mounts, _ = camera_rig(frames)
+        report = evaluate_rig(frames, samples=args.samples, mounts=mounts, max_rot_deg=2.0, max_trans_m=0.1)
+        print(f"=== {arrangement}: 4 cameras, one LiDAR, +-2 deg / +-10 cm")
+        print(format_refine_table(report))
+
+
+if __name__ == "__main__":
+    main()
