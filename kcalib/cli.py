@@ -246,16 +246,10 @@ def _calibrate_frames(args: argparse.Namespace):
         if args.bag or args.image or args.points:
             raise ValueError("give --data, --bag or --image/--points, one of them")
         from kcalib.data import open_frames, read_extrinsic
-        from kcalib.eval import group_by_calibration
 
         source = open_frames(args.data, ids=args.ids)
         frames = [source[i] for i in range(len(source))]
-        groups = len(group_by_calibration(frames))
-        if groups > 1 and not args.camera_rig:
-            raise ValueError(
-                f"--data: the {len(frames)} frames have {groups} different calibrations; give --camera-rig if they are "
-                "cameras of one rig around one LiDAR, or --ids to pick frames of one calibration"
-            )
+        _require_one_calibration(frames, args.camera_rig)
         T_init = read_extrinsic(args.init) if args.init else frames[0].T_cam_lidar
         camera = frames[0].name if args.camera_rig else getattr(source, "camera_frame", "camera")
         names = {"parent": camera, "child": "lidar", "K": frames[0].K}
@@ -277,6 +271,32 @@ def _calibrate_frames(args: argparse.Namespace):
     return frames, T_init, names, None
 
 
+def _require_one_calibration(frames: list, camera_rig: bool) -> None:
+    from kcalib.eval import group_by_calibration
+
+    groups = len(group_by_calibration(frames))
+    if groups > 1 and not camera_rig:
+        raise ValueError(
+            f"--data: the {len(frames)} frames have {groups} different calibrations; give --camera-rig if they are "
+            "cameras of one rig around one LiDAR, or --ids to pick frames of one calibration"
+        )
+
+
+def _camera_mounts(frames: list):
+    from kcalib.refine import camera_rig
+
+    return camera_rig(frames)[0]  # the camera-to-camera transforms, from each camera's calibration
+
+
+def _add_camera_rig_option(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(
+        "--camera-rig",
+        action="store_true",
+        help="the frames are cameras of one rig around one LiDAR (e.g. a nuScenes keyframe), their camera-to-camera "
+        f"poses taken from their calibrations: {what}",
+    )
+
+
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
@@ -289,11 +309,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     model, checkpoint = _load_model(args.model)
     frames, T_init, names, bag_report = _calibrate_frames(args)
     out = Path(args.out)
-    mounts = torch.eye(4).expand(len(frames), 4, 4)
-    if args.camera_rig:
-        from kcalib.refine import camera_rig
-
-        mounts, _ = camera_rig(frames)  # the camera-to-camera transforms, from each camera's calibration
+    mounts = _camera_mounts(frames) if args.camera_rig else torch.eye(4).expand(len(frames), 4, 4)
     if args.per_frame:
         for frame, mount in zip(frames, mounts, strict=True):
             start = mount @ T_init
@@ -379,10 +395,12 @@ def _cmd_check(args: argparse.Namespace) -> int:
         T = frames[0].T_cam_lidar
     else:
         frames = _frames_of(args.data, args.ids)
+        _require_one_calibration(frames, args.camera_rig)
         T = read_extrinsic(args.calib) if args.calib else frames[0].T_cam_lidar
+    mounts = _camera_mounts(frames) if args.camera_rig else None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    check = landscape(RigObjective(frames, T), T, blur_px=args.blur)
+    check = landscape(RigObjective(frames, T, mounts=mounts), T, blur_px=args.blur)
     print(
         f"kcalib check: {len(frames)} frame(s) of {args.bag or args.data} around "
         f"{'--calib ' + args.calib if args.calib else 'the data calibration'}"
@@ -393,13 +411,13 @@ def _cmd_check(args: argparse.Namespace) -> int:
         plot_landscape(check, out / "check.png", overwrite=args.force),
     ]
     verdict = check.summary().splitlines()[0]
-    for frame in frames:
+    for i, frame in enumerate(frames):
         written.append(
             plot_edge_check(
                 frame.image,
                 frame.points,
                 frame.camera,
-                {"checked extrinsic": T},
+                {"checked extrinsic": T if mounts is None else mounts[i] @ T},
                 out / f"{_file_stem(frame.name)}_edges.png",
                 overwrite=args.force,
                 title=verdict,
@@ -475,14 +493,21 @@ def _truth_frames(args: argparse.Namespace, group: bool = True) -> list:
 def _cmd_eval_check(args: argparse.Namespace) -> int:
     from kcalib.eval import evaluate_check, format_check_table
 
-    frames = _truth_frames(args)
+    frames = _truth_frames(args, group=not args.camera_rig)
+    mounts = _camera_mounts(frames) if args.camera_rig else None
     out = Path(args.out)
     path = out / "check_eval.json"
     if path.exists() and not args.force:
         raise FileExistsError(f"{path} exists; not overwritten")
     start = time.perf_counter()
     report = evaluate_check(
-        frames, rot_deg=args.rot_deg, trans_m=args.trans_m, blur_px=args.blur, axes=args.axes, seed=args.seed
+        frames,
+        rot_deg=args.rot_deg,
+        trans_m=args.trans_m,
+        blur_px=args.blur,
+        axes=args.axes,
+        mounts=mounts,
+        seed=args.seed,
     )
     print(f"kcalib check on {len(frames)} frame(s) ({', '.join(report.frames)}), at their calibration and moved by")
     print(f"+-{args.rot_deg} deg / +-{100 * args.trans_m:g} cm along each axis, {time.perf_counter() - start:.0f} s")
@@ -501,11 +526,7 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
     if args.camera_rig and args.method != "rig":
         raise ValueError("--camera-rig needs --method rig")
     group = _truth_frames(args, group=not args.camera_rig)
-    mounts = None
-    if args.camera_rig:
-        from kcalib.refine import camera_rig
-
-        mounts, _ = camera_rig(group)
+    mounts = _camera_mounts(group) if args.camera_rig else None
     model = _load_model(args.model)[0] if args.model else None
     out = Path(args.out)
     path = out / "refine_metrics.json"
@@ -711,12 +732,7 @@ per frame.
         "whose calibration is the start",
     )
     p.add_argument("--ids", nargs="*", help="with --data: KITTI frame ids or nuScenes camera names (default: all)")
-    p.add_argument(
-        "--camera-rig",
-        action="store_true",
-        help="with --data: the frames are cameras of one rig around one LiDAR; their camera-to-camera transforms "
-        "come from their calibrations, and one extrinsic (the first camera's; --init) is searched",
-    )
+    _add_camera_rig_option(p, "with --data, one extrinsic (the first camera's; --init) is searched")
     p.add_argument(
         "--calib",
         help="K and T_cam_lidar: KITTI object/raw .txt, K:/D:/T: text, or JSON/YAML (see kcalib.data.calibration_io);"
@@ -749,6 +765,7 @@ per frame.
     _add_frame_options(p)
     p.add_argument("--calib", help="T_cam_lidar to check (JSON/YAML/KITTI txt); default: the data's calibration")
     p.add_argument("--blur", type=float, default=1.0, help="image blur of the check, pixels")
+    _add_camera_rig_option(p, "checked as one extrinsic, the first camera's (--calib)")
     _add_output_options(p, "kcalib-check")
     _add_bag_options(p)
     p.set_defaults(func=_cmd_check)
@@ -803,12 +820,7 @@ per frame.
     p.add_argument("--steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
     p.add_argument("--model", help="start from this CalibDNN's per-frame estimates")
     p.add_argument("--no-single", action="store_true", help="skip the single-frame refinements")
-    p.add_argument(
-        "--camera-rig",
-        action="store_true",
-        help="the frames are cameras of one rig around one LiDAR (e.g. a nuScenes keyframe): one unknown, the first "
-        "camera's extrinsic, with the camera-to-camera transforms taken from their calibrations",
-    )
+    _add_camera_rig_option(p, "one unknown, the first camera's extrinsic")
     p.add_argument("--seed", type=int, default=0)
     _add_output_options(p)
     _add_bag_options(p)
@@ -828,6 +840,7 @@ per frame.
     p.add_argument("--trans-m", type=float, default=0.05, help="translation move per axis, metres")
     p.add_argument("--blur", type=float, default=1.0, help="image blur of the check, pixels")
     p.add_argument("--axes", nargs="+", default=list(CHECK_AXES), choices=CHECK_AXES, help="axes to move (default all)")
+    _add_camera_rig_option(p, "the first camera's extrinsic is moved")
     p.add_argument("--seed", type=int, default=0)
     _add_output_options(p)
     _add_bag_options(p)

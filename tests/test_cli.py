@@ -436,12 +436,13 @@ def test_eval_refine_takes_the_cameras_of_one_rig(tmp_path, capsys):
     assert "--camera-rig needs --method rig" in capsys.readouterr().err
 
 
-def test_calibrate_data_refuses_mixed_calibrations_without_camera_rig(tmp_path, capsys):
+def test_data_of_mixed_calibrations_needs_camera_rig(tmp_path, capsys):
     keyframe = SHARED_DATA / "nuscenes_keyframe"
     if not keyframe.is_dir():
         pytest.skip("../shared/data is not here")
-    assert main(["calibrate", "--data", str(keyframe), "--out", str(tmp_path)]) == 2
-    assert "6 different calibrations; give --camera-rig" in capsys.readouterr().err
+    for command in ("calibrate", "check"):
+        assert main([command, "--data", str(keyframe), "--out", str(tmp_path / command)]) == 2
+        assert "6 different calibrations; give --camera-rig" in capsys.readouterr().err
     assert main(["calibrate", "--camera-rig", "--image", "x.png", "--out", str(tmp_path)]) == 2
     assert "--camera-rig needs --data" in capsys.readouterr().err
 

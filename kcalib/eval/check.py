@@ -93,6 +93,7 @@ def evaluate_check(
     blur_px: float = 1.0,
     bootstrap: int = 100,
     axes: Sequence[str] = AXES,
+    mounts: torch.Tensor | None = None,
     seed: int = 0,
 ) -> CheckReport:
     """Run the health check at the frames' calibration and at it moved by ``+-rot_deg`` / ``+-trans_m`` per axis.
@@ -104,6 +105,8 @@ def evaluate_check(
         blur_px: image blur of the check, pixels.
         bootstrap: bootstrap resamples over frames per check.
         axes: the axes to move (default: all six).
+        mounts: ``(F, 4, 4)`` when the frames are cameras of one rig around one LiDAR
+            (:func:`kcalib.refine.camera_rig`): the truth and the moves are then the reference camera's extrinsic.
         seed: seed of the bootstraps.
 
     Returns:
@@ -125,15 +128,17 @@ def evaluate_check(
     if unknown:
         raise ValueError(f"axes: unknown {unknown}; choose from {list(AXES)}")
     T = frames[0].T_cam_lidar.float()
+    if mounts is not None:
+        T = torch.linalg.inv(mounts[0].float()) @ T
     others = [f.name or str(i) for i, f in enumerate(frames) if not torch.allclose(f.T_cam_lidar.float(), T, atol=1e-6)]
-    if others:
+    if others and mounts is None:
         raise ValueError(
             f"frames must share one calibration (the truth of the measurement), but {others} differ from the first; "
             "see kcalib.eval.group_by_calibration"
         )
 
     def check_at(pose: torch.Tensor):
-        objective = RigObjective(frames, pose, seed=seed)
+        objective = RigObjective(frames, pose, seed=seed, mounts=mounts)
         return landscape(objective, pose, blur_px=blur_px, pair_steps=0, bootstrap=bootstrap, seed=seed)
 
     truth = check_at(T)

@@ -35,6 +35,14 @@ def test_check_names_a_rotation_moved_by_one_degree(frames):
     assert "ok on every observable axis" in table and "named as the worst: 4 of 4" in table
 
 
+def test_check_evaluation_takes_the_cameras_of_one_rig(frames):
+    from kcalib.refine import camera_rig
+
+    mounts, T_ref = camera_rig(frames)  # three extrinsics, one unknown: the first camera's
+    report = evaluate_check(frames, axes=("rz",), bootstrap=20, mounts=mounts)
+    assert all(m.named for m in report.moves), format_check_table(report)
+
+
 def test_check_evaluation_checks_its_arguments(frames):
     with pytest.raises(ValueError, match="axes"):
         evaluate_check(frames, axes=("yaw",))
