@@ -71,6 +71,7 @@ def test_eval_writes_report_and_reuses_perturbations(tmp_path, model_path, capsy
     )
 
 
+@pytest.mark.slow
 def test_eval_with_per_frame_refinement(tmp_path, model_path, capsys):
     args = ["eval", "--model", str(model_path), "--scenes", "1", "--samples", "2", "--out", str(tmp_path)]
     assert main(args) == 0
@@ -142,6 +143,7 @@ def test_synth_then_calibrate_a_folder_per_frame(tmp_path, model_path, capsys):
     assert "--per-frame" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_calibrate_real_kitti_folder_gives_one_rig_extrinsic_and_its_check(tmp_path, model_path, capsys):
     split = SHARED_DATA / "kitti_object" / "training"
     if not split.is_dir():
