@@ -130,12 +130,14 @@ def evaluate_check(
     T = frames[0].T_cam_lidar.float()
     if mounts is not None:
         T = torch.linalg.inv(mounts[0].float()) @ T
-    others = [f.name or str(i) for i, f in enumerate(frames) if not torch.allclose(f.T_cam_lidar.float(), T, atol=1e-6)]
-    if others and mounts is None:
-        raise ValueError(
-            f"frames must share one calibration (the truth of the measurement), but {others} differ from the first; "
-            "see kcalib.eval.group_by_calibration"
-        )
+    else:
+        differ = [not torch.allclose(f.T_cam_lidar.float(), T, atol=1e-6) for f in frames]
+        others = [f.name or str(i) for i, (f, d) in enumerate(zip(frames, differ, strict=True)) if d]
+        if others:
+            raise ValueError(
+                f"frames must share one calibration (the truth of the measurement), but {others} differ from the "
+                "first; see kcalib.eval.group_by_calibration, or give mounts for cameras of one rig"
+            )
 
     def check_at(pose: torch.Tensor):
         objective = RigObjective(frames, pose, seed=seed, mounts=mounts)

@@ -69,10 +69,15 @@ def prepare_frame(frame: Frame, canny_sigma: float = 2.0, min_jump_m: float = 0.
 
 
 def _sample(image: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
-    """Bilinear samples of ``image (H, W)`` at pixel coordinates ``uv (N, 2)`` (centres on integers), 0 outside."""
+    """Bilinear samples of ``image (H, W)`` at pixel coordinates ``uv (..., N, 2)`` (centres on integers), 0 outside.
+
+    Returns ``(..., N)``; all the leading rows in one ``grid_sample``.
+    """
     height, width = image.shape
-    grid = torch.stack([(uv[:, 0] + 0.5) / width * 2 - 1, (uv[:, 1] + 0.5) / height * 2 - 1], dim=-1)
-    return F.grid_sample(image[None, None], grid[None, None], align_corners=False, padding_mode="zeros")[0, 0, 0]
+    grid = torch.stack([(uv[..., 0] + 0.5) / width * 2 - 1, (uv[..., 1] + 0.5) / height * 2 - 1], dim=-1)
+    rows = grid.reshape(1, -1, uv.shape[-2], 2)
+    samples = F.grid_sample(image[None, None], rows, align_corners=False, padding_mode="zeros")[0, 0]
+    return samples.reshape(uv.shape[:-1])
 
 
 def edge_alignment(obj: FrameObjective, T_cam_lidar: torch.Tensor, scale: float = 2.0) -> torch.Tensor:
@@ -106,7 +111,7 @@ def edge_alignment(obj: FrameObjective, T_cam_lidar: torch.Tensor, scale: float 
     height, width = obj.frame.image_size
     inside = valid & (uv[..., 0] >= 0) & (uv[..., 0] <= width - 1) & (uv[..., 1] >= 0) & (uv[..., 1] <= height - 1)
     edge_map = torch.exp(-obj.edge_distance / scale)
-    values = torch.stack([_sample(edge_map, uv[i]) for i in range(len(T))]) * inside
+    values = _sample(edge_map, uv) * inside
     result = values.sum(-1) / inside.sum(-1).clamp_min(1)
     return result[0] if single else result
 

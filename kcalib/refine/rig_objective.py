@@ -116,12 +116,7 @@ class RigObjective:
         check_transform(T_ref, "T_ref")
         if T_ref.shape != (4, 4):
             raise ValueError(f"T_ref must be one (4, 4) transform, got {tuple(T_ref.shape)}")
-        if mounts is None:
-            mounts = torch.eye(4).expand(len(frames), 4, 4)
-        check_transform(mounts, "mounts")
-        if mounts.shape != (len(frames), 4, 4):
-            raise ValueError(f"mounts must have shape ({len(frames)}, 4, 4), one per frame, got {tuple(mounts.shape)}")
-        self.mounts = mounts.detach().float().contiguous()
+        self.mounts = rig_mounts(mounts, len(frames))
         if bins < 2:
             raise ValueError(f"bins must be >= 2, got {bins}")
         if occlusion_window < 0 or (occlusion_window and occlusion_window % 2 == 0):
@@ -308,6 +303,21 @@ class RigObjective:
 
     def __len__(self) -> int:
         return len(self.frames)
+
+
+def rig_mounts(mounts: torch.Tensor | None, frames: int) -> torch.Tensor:
+    """Check ``mounts`` (``(F, 4, 4)`` or ``None`` for frames of one camera) and return them as float32 ``(F, 4, 4)``.
+
+    Example:
+        >>> rig_mounts(None, 2).shape
+        torch.Size([2, 4, 4])
+    """
+    if mounts is None:
+        return torch.eye(4).expand(frames, 4, 4).contiguous()
+    check_transform(mounts, "mounts")
+    if mounts.shape != (frames, 4, 4):
+        raise ValueError(f"mounts must have shape ({frames}, 4, 4), one per frame, got {tuple(mounts.shape)}")
+    return mounts.detach().float().contiguous()
 
 
 def camera_rig(frames: Sequence[Frame], reference: int = 0) -> tuple[torch.Tensor, torch.Tensor]:

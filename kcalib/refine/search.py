@@ -34,7 +34,7 @@ from kcalib.data.frame import Frame
 from kcalib.models.calibrator import Calibrator
 from kcalib.refine.landscape import Landscape, landscape, perturb
 from kcalib.refine.objectives import edge_alignment, prepare_frame
-from kcalib.refine.rig_objective import RigObjective
+from kcalib.refine.rig_objective import RigObjective, rig_mounts
 
 
 @dataclass(frozen=True)
@@ -279,12 +279,7 @@ def calibrate_rig(
         raise ValueError("stages is empty")
     if model is not None and not isinstance(model, Calibrator):
         raise TypeError(f"model must have a calibrate() method or be None, got {type(model).__name__}")
-    if mounts is None:
-        mounts = torch.eye(4).expand(len(frames), 4, 4)
-    check_transform(mounts, "mounts")
-    if mounts.shape != (len(frames), 4, 4):
-        raise ValueError(f"mounts must have shape ({len(frames)}, 4, 4), one per frame, got {tuple(mounts.shape)}")
-    mounts = mounts.detach().float()
+    mounts = rig_mounts(mounts, len(frames))
     start_time = time.perf_counter()
     generator = torch.Generator().manual_seed(seed)
     T_start = T_init.detach().float()
