@@ -7,6 +7,9 @@ removed the cause of the bias would bring every frame's peak near 0; a peak at +
 
     python examples/z_bias.py --data ../shared/data/kitti_object/training --ids 000001 000002 000003 000004 000005
 
+With ``--edges`` it also prints, per frame, where the depth-edge cue (:func:`kcalib.refine.edge_alignment`, an
+independent measure of fit) peaks along Z: if both cues agreed on every frame, the scan itself would be displaced.
+
 With ``--motion`` it also tries a model of the scan being taken while the car drives: each point moved along the
 LiDAR's forward axis by ``skew * azimuth`` (a Velodyne turning at ``omega`` rad/s on a car at ``v`` m/s gives
 ``skew = +-v / omega``; 10 m/s at 10 Hz is 0.16 m/rad), and prints, per frame, the skew NMI likes best and the Z
@@ -20,7 +23,7 @@ import argparse
 import torch
 
 from kcalib.data import Frame, open_frames
-from kcalib.refine import RigObjective
+from kcalib.refine import RigObjective, edge_alignment, prepare_frame
 from kcalib.refine.landscape import perturb
 
 SELECTIONS = {
@@ -38,6 +41,13 @@ def z_peak(frame: Frame, blur_px: float, offsets: torch.Tensor) -> float:
     xi = torch.zeros(len(offsets), 6)
     xi[:, 2] = offsets
     scores = RigObjective([frame], frame.T_cam_lidar).scores(perturb(frame.T_cam_lidar, xi), blur_px)[:, 0]
+    return float(offsets[int(scores.argmax())])
+
+
+def edge_z_peak(frame: Frame, offsets: torch.Tensor) -> float:
+    xi = torch.zeros(len(offsets), 6)
+    xi[:, 2] = offsets
+    scores = edge_alignment(prepare_frame(frame), perturb(frame.T_cam_lidar, xi))
     return float(offsets[int(scores.argmax())])
 
 
@@ -66,6 +76,7 @@ def main() -> None:
     parser.add_argument("--data", required=True)
     parser.add_argument("--ids", nargs="+", required=True)
     parser.add_argument("--blur", type=float, default=1.0)
+    parser.add_argument("--edges", action="store_true", help="also the depth-edge cue's Z peak per frame")
     parser.add_argument("--motion", action="store_true", help="also fit a motion skew per frame (-0.5..0.5 m/rad)")
     args = parser.parse_args()
     source = open_frames(args.data, ids=args.ids)
@@ -80,6 +91,10 @@ def main() -> None:
             keep = select(f.points, cam)
             peaks.append(100 * z_peak(Frame(f.image, f.points[keep], f.K, f.T_cam_lidar, f.name), args.blur, offsets))
         print(f"{name:>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {sum(map(abs, peaks)) / len(peaks):11.1f}")
+    if args.edges:
+        peaks = [100 * edge_z_peak(f, offsets) for f in frames]
+        mean = sum(map(abs, peaks)) / len(peaks)
+        print(f"{'depth edges':>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {mean:11.1f}")
     if args.motion:
         fits = [best_skew(f, args.blur, offsets, torch.linspace(-0.5, 0.5, 21)) for f in frames]
         print(f"{'best skew':>12} " + " ".join(f"{s:8.2f}" for s, _ in fits) + "  m/rad")

@@ -121,14 +121,15 @@ def test_z_bias_example_prints_a_peak_per_frame_and_selection():
     if not split.is_dir():
         pytest.skip(f"real KITTI sample data not found under {SHARED_DATA}")
     done = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "z_bias.py"), "--data", str(split), "--ids", "000001"],
+        [sys.executable, str(ROOT / "examples" / "z_bias.py"), "--data", str(split), "--ids", "000001", "--edges"],
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     rows = [line.split() for line in done.stdout.splitlines()[2:]]
-    assert len(rows) == 7 and rows[0][:2] == ["all", "13"]  # 000001's NMI puts Z 13 cm off its calibration
+    assert len(rows) == 8 and rows[0][:2] == ["all", "13"]  # 000001's NMI puts Z 13 cm off its calibration
+    assert rows[-1][:3] == ["depth", "edges", "16"]  # and the depth edges 16 cm
 
 
 @pytest.mark.slow

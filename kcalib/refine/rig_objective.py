@@ -191,6 +191,17 @@ class RigObjective:
             (p[v].T.contiguous(), r[v].contiguous())
             for p, r, v in zip(self.points, self.rbins, self.visible, strict=True)
         ]
+        self._reference = T
+        self._columns: list[torch.Tensor] | None = None  # computed when a column partition is first asked for
+
+    def _column_positions(self) -> list[torch.Tensor]:
+        """Where each active point lands across its image at the reference pose, ``[0, 1)`` per frame."""
+        if self._columns is None:
+            self._columns = []
+            for i, (pts, _) in enumerate(self._active):
+                uv, _, _ = self._project(i, pts.T, self._reference[None])
+                self._columns.append((uv[0, :, 0] / self.frames[i].image_size[1]).clamp(0.0, 1.0 - 1e-6))
+        return self._columns
 
     def in_image_counts(self, T_cam_lidar: torch.Tensor) -> torch.Tensor:
         """``(F,)`` number of kept, visible points of each frame that land in its image at ``T_cam_lidar (4, 4)``."""
@@ -230,14 +241,19 @@ class RigObjective:
             self._blurred[key] = gray
         return self._blurred[key]
 
-    def scores(self, T_cam_lidar: torch.Tensor, blur_px: float = 1.0, folds: int = 1) -> torch.Tensor:
+    def scores(
+        self, T_cam_lidar: torch.Tensor, blur_px: float = 1.0, folds: int = 1, partition: str = "interleaved"
+    ) -> torch.Tensor:
         """NMI of every frame at every pose.
 
         Args:
             T_cam_lidar: ``(P, 4, 4)`` or ``(4, 4)`` candidate extrinsics (LiDAR -> camera).
             blur_px: image blur of the pyramid level, pixels (0: the image as given).
-            folds: score each frame on this many disjoint subsets of its points (every ``folds``-th point),
-                e.g. to judge whether a gain holds across independent samples of one frame.
+            folds: score each frame on this many disjoint subsets of its points, e.g. to judge whether a gain holds
+                across independent samples of one frame.
+            partition: how the points are split into ``folds``: ``"interleaved"`` (every ``folds``-th point, subsets
+                that sample the same structures) or ``"columns"`` (``folds`` vertical strips of the image, left to
+                right, by where the points land at the reference pose: subsets that share no structure).
 
         Returns:
             ``(P, F * folds)`` scores in ``[1, 2]``, frame-major (``(F * folds,)`` for one ``(4, 4)`` pose);
@@ -249,14 +265,19 @@ class RigObjective:
             raise ValueError(f"T_cam_lidar must have shape (P, 4, 4) or (4, 4), got {tuple(T_cam_lidar.shape)}")
         if folds < 1:
             raise ValueError(f"folds must be >= 1, got {folds}")
+        if partition not in ("interleaved", "columns"):
+            raise ValueError(f'partition must be "interleaved" or "columns", got {partition!r}')
         columns = []
         poses = T
         for i, fold in ((i, k) for i in range(len(self.frames)) for k in range(folds)):
             T = self.mounts[i] @ poses
             frame = self.frames[i]
             pts, rbins = self._active[i]
-            if folds > 1:
+            if folds > 1 and partition == "interleaved":
                 pts, rbins = pts[:, fold::folds], rbins[fold::folds]
+            elif folds > 1:
+                strip = (self._column_positions()[i] * folds).long() == fold
+                pts, rbins = pts[:, strip], rbins[strip]
             h, w = frame.image_size
             if self._lenses[i] is None:
                 # K and the pixel -> grid_sample normalisation folded into one matrix: q = M (R p + t),

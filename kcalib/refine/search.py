@@ -15,8 +15,10 @@
    keeps the start's value, and the rotation is searched again around it. The result then replaces the start only
    when its score at the finest level beats the start's by more than one standard error of the paired gains over
    frames, or, with one or two frames, four over disjoint point subsets of them (8 in all). A result that passes
-   from one or two frames is still refused when its LiDAR depth edges fit the image edges worse than the start's
-   (:func:`~kcalib.refine.edge_alignment`, mean over frames): an independent cue against NMI's false maxima.
+   from one or two frames is still refused when it does not also score above the start on the left and on the
+   right half of the images (halves share no structure; a false maximum aligns one side at the other's expense),
+   or when its LiDAR depth edges fit the image edges worse than the start's (:func:`~kcalib.refine.edge_alignment`,
+   mean over frames): independent evidence against NMI's false maxima.
 """
 
 from __future__ import annotations
@@ -205,6 +207,13 @@ def _significantly_better(new: torch.Tensor, old: torch.Tensor, errors: float) -
     return float(gain.mean()) > 0 and float(gain.mean()) > errors * float(gain.std()) / math.sqrt(len(gain))
 
 
+def _gains_on_both_sides(objective: RigObjective, T: torch.Tensor, T_start: torch.Tensor, blur_px: float) -> bool:
+    """Whether ``T`` scores above ``T_start`` on the left and on the right half of the images (means over frames)."""
+    halves = objective.scores(torch.stack([T, T_start]), blur_px, folds=2, partition="columns")  # (2, F * 2)
+    gain = (halves[0] - halves[1]).view(-1, 2).mean(0)
+    return bool((gain > 0).all())
+
+
 def calibrate_rig(
     frames: Sequence[Frame],
     T_init: torch.Tensor,
@@ -222,6 +231,7 @@ def calibrate_rig(
     keep_unobservable: bool | None = None,
     check: bool = True,
     edge_veto: bool | None = None,
+    both_sides: bool | None = None,
     mounts: torch.Tensor | None = None,
     seed: int = 0,
 ) -> RigCalibration:
@@ -253,6 +263,10 @@ def calibrate_rig(
             the start by :func:`kcalib.refine.edge_alignment`; ``None`` (default): only with fewer than 3 frames,
             where NMI's false maxima can outscore the truth (with 5 development frames from the paper's range NMI
             was right and the veto refused a good result in 1 of 8 runs: 0.13 -> 0.35 deg).
+        both_sides: keep the start unless the search result also scores above it on the left and on the right half
+            of the images (means over frames): the halves share no structure, and a false maximum of one frame aligns
+            one side at the other's expense; ``None`` (default): only with fewer than 3 frames (on single development
+            frames it refused the three 6-8 deg results from +-2 deg / +-10 cm starts and no improvement).
         mounts: ``(F, 4, 4)`` for the cameras of one rig around one LiDAR (:func:`kcalib.refine.camera_rig`):
             frame ``i`` is seen through ``mounts[i] @ T``, and ``T_init`` and the result are the reference camera's
             extrinsic; ``None``: frames of one camera.
@@ -352,6 +366,13 @@ def calibrate_rig(
         accepted = _significantly_better(
             final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds), errors
         )
+    if both_sides is None:
+        both_sides = len(frames) < 3
+    one_sided = False
+    if accepted and both_sides:
+        with torch.no_grad():
+            one_sided = not _gains_on_both_sides(final, T, T_start, last_blur)
+        accepted = not one_sided
     frozen: list[str] = []
     if keep_unobservable is None:
         keep_unobservable = len(frames) < 3
@@ -384,6 +405,9 @@ def calibrate_rig(
                 accepted = _significantly_better(
                     final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds), errors
                 )
+                if accepted and both_sides:
+                    one_sided = not _gains_on_both_sides(final, T, T_start, last_blur)
+                    accepted = not one_sided
     vetoed = False
     edge_scores: tuple[float, float] | None = None
     if edge_veto is None:
@@ -401,6 +425,8 @@ def calibrate_rig(
         accepted = not vetoed
     result_T = T if accepted else T_start
     winner = f"{best_name} -> search" if accepted else "start"
+    if one_sided:
+        winner += " (the search result scores below the start on one half of the image)"
     if vetoed:
         winner += " (the search result's depth edges fit the image worse than the start's)"
     if accepted and frozen:

@@ -54,6 +54,28 @@ def test_occlusion_test_drops_the_hidden_point():
     assert RigObjective([f], torch.eye(4)).visible[0][:-1].float().mean() > 0.95
 
 
+def test_column_folds_split_the_points_by_where_they_land_in_the_image():
+    K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+    g = torch.Generator().manual_seed(0)
+    pts = torch.rand(4000, 4, generator=g) * torch.tensor([4.0, 2.0, 0.0, 1.0]) + torch.tensor([-2.0, -1.0, 6.0, 0.0])
+    stripes = lambda x: (torch.sin(3.0 * x) > 0).float()  # noqa: E731
+    pts[:, 3] = stripes(pts[:, 0])  # a wall painted in stripes; the left half of the image shows them
+    columns = torch.arange(128.0)
+    gray = torch.where(columns < 64, stripes((columns - 63.5) * 6.0 / 100.0), torch.full_like(columns, 0.5))
+    image = gray.expand(3, 64, 128).clone()
+    objective = RigObjective([Frame(image, pts, K, torch.eye(4))], torch.eye(4), occlusion_window=0)
+    left = objective._column_positions()[0] < 0.5
+    assert 0.4 < float(left.float().mean()) < 0.6
+    halves = objective.scores(torch.eye(4), 0.0, folds=2, partition="columns")
+    interleaved = objective.scores(torch.eye(4), 0.0, folds=2)
+    assert halves.shape == interleaved.shape == (2,)
+    # Each half is the NMI of its own points alone: the textured left half scores far above the flat right half,
+    # where interleaved folds both sample the whole image alike.
+    assert float(halves[0] - halves[1]) > 0.1 and abs(float(interleaved[0] - interleaved[1])) < 0.05
+    with pytest.raises(ValueError, match="partition"):
+        objective.scores(torch.eye(4), 0.0, folds=2, partition="rows")
+
+
 def test_few_points_in_the_image_do_not_score_as_aligned(frame):
     objective = RigObjective([frame], frame.T_cam_lidar)
     truth = float(objective.scores(frame.T_cam_lidar, 2.0))

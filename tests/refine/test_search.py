@@ -48,3 +48,31 @@ def test_calibrate_rig_keeps_the_start_when_the_depth_edges_disagree(frame, monk
     assert "depth edges" in result.winner and result.edge_scores[0] < result.edge_scores[1]
     unchecked = calibrate_rig([frame], start, edge_veto=False, **quick)
     assert unchecked.accepted and unchecked.edge_scores is None
+
+
+def test_calibrate_rig_keeps_the_start_when_one_half_of_the_image_disagrees(frame, monkeypatch):
+    import kcalib.refine.search as search
+
+    T = frame.T_cam_lidar
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    calls = []
+    # A stand-in for the halves' verdict: the NMI winner must be refused and the reason reported.
+    monkeypatch.setattr(search, "_gains_on_both_sides", lambda *args: calls.append(args) or False)
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    result = calibrate_rig([frame], start, **quick)
+    assert calls and not result.accepted and torch.equal(result.T_cam_lidar, start)
+    assert "one half of the image" in result.winner
+    unchecked = calibrate_rig([frame], start, both_sides=False, **quick)
+    assert unchecked.accepted
+
+
+def test_the_halves_test_refuses_a_pose_that_gains_on_one_side_only(frame):
+    from kcalib.refine import RigObjective
+    from kcalib.refine.search import _gains_on_both_sides
+    from tests.refine.conftest import rotated
+
+    T = frame.T_cam_lidar
+    objective = RigObjective([frame], T)
+    start = rotated(T, 1, 1.0)  # a yaw error: the truth is better on both sides
+    assert _gains_on_both_sides(objective, T, start, 1.0)
+    assert not _gains_on_both_sides(objective, start, T, 1.0)
