@@ -8,7 +8,8 @@ removed the cause of the bias would bring every frame's peak near 0; a peak at +
     python examples/z_bias.py --data ../shared/data/kitti_object/training --ids 000001 000002 000003 000004 000005
 
 With ``--edges`` it also prints, per frame, where the depth-edge cue (:func:`kcalib.refine.edge_alignment`, an
-independent measure of fit) peaks along Z: if both cues agreed on every frame, the scan itself would be displaced.
+independent measure of fit) peaks along Z, alone and added to NMI (each scaled to 0..1 over the sweep): if both cues
+agreed on every frame, the scan itself would be displaced.
 
 With ``--motion`` it also tries a model of the scan being taken while the car drives: each point moved along the
 LiDAR's forward axis by ``skew * azimuth`` (a Velodyne turning at ``omega`` rad/s on a car at ``v`` m/s gives
@@ -44,11 +45,15 @@ def z_peak(frame: Frame, blur_px: float, offsets: torch.Tensor) -> float:
     return float(offsets[int(scores.argmax())])
 
 
-def edge_z_peak(frame: Frame, offsets: torch.Tensor) -> float:
+def edge_z_peaks(frame: Frame, blur_px: float, offsets: torch.Tensor) -> tuple[float, float]:
+    """Z peak of the depth-edge cue, and of it plus NMI (each scaled to 0..1 over the sweep)."""
     xi = torch.zeros(len(offsets), 6)
     xi[:, 2] = offsets
-    scores = edge_alignment(prepare_frame(frame), perturb(frame.T_cam_lidar, xi))
-    return float(offsets[int(scores.argmax())])
+    poses = perturb(frame.T_cam_lidar, xi)
+    edges = edge_alignment(prepare_frame(frame), poses)
+    nmi = RigObjective([frame], frame.T_cam_lidar).scores(poses, blur_px)[:, 0]
+    unit = lambda v: (v - v.min()) / (v.max() - v.min()).clamp_min(1e-12)  # noqa: E731
+    return float(offsets[int(edges.argmax())]), float(offsets[int((unit(edges) + unit(nmi)).argmax())])
 
 
 def with_motion_skew(frame: Frame, skew: float) -> Frame:
@@ -92,9 +97,11 @@ def main() -> None:
             peaks.append(100 * z_peak(Frame(f.image, f.points[keep], f.K, f.T_cam_lidar, f.name), args.blur, offsets))
         print(f"{name:>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {sum(map(abs, peaks)) / len(peaks):11.1f}")
     if args.edges:
-        peaks = [100 * edge_z_peak(f, offsets) for f in frames]
-        mean = sum(map(abs, peaks)) / len(peaks)
-        print(f"{'depth edges':>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {mean:11.1f}")
+        both = [edge_z_peaks(f, args.blur, offsets) for f in frames]
+        for k, name in enumerate(("depth edges", "NMI + edges")):
+            peaks = [100 * b[k] for b in both]
+            mean = sum(map(abs, peaks)) / len(peaks)
+            print(f"{name:>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {mean:11.1f}")
     if args.motion:
         fits = [best_skew(f, args.blur, offsets, torch.linspace(-0.5, 0.5, 21)) for f in frames]
         print(f"{'best skew':>12} " + " ".join(f"{s:8.2f}" for s, _ in fits) + "  m/rad")

@@ -233,6 +233,7 @@ def test_calibrate_takes_a_kitti_calib_folder_and_init_from_a_kitti_file(tmp_pat
         assert torch.allclose(torch.tensor(record["T_cam_lidar"]["matrix_row_major"]), truth, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_check_names_the_axis_of_a_one_degree_error(tmp_path, capsys):
     split = SHARED_DATA / "kitti_object" / "training"
     if not split.is_dir():
@@ -277,6 +278,7 @@ def test_user_errors_are_one_line(tmp_path, model_path, capsys):
     assert "model checkpoint not found" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_refine_and_eval_refine_on_real_frames(tmp_path, model_path, capsys):
     split = SHARED_DATA / "kitti_object" / "training"
     if not split.is_dir():

@@ -128,8 +128,8 @@ def test_z_bias_example_prints_a_peak_per_frame_and_selection():
     )
     assert done.returncode == 0, done.stderr[-2000:]
     rows = [line.split() for line in done.stdout.splitlines()[2:]]
-    assert len(rows) == 8 and rows[0][:2] == ["all", "13"]  # 000001's NMI puts Z 13 cm off its calibration
-    assert rows[-1][:3] == ["depth", "edges", "16"]  # and the depth edges 16 cm
+    assert len(rows) == 9 and rows[0][:2] == ["all", "13"]  # 000001's NMI puts Z 13 cm off its calibration
+    assert rows[-2][:3] == ["depth", "edges", "16"] and rows[-1][:4] == ["NMI", "+", "edges", "14"]  # edges 16 cm
 
 
 @pytest.mark.slow
