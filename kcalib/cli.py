@@ -374,6 +374,12 @@ def _print_rig(result, count: int, checkpoint) -> None:
     source = f"start and network {checkpoint} on every frame" if checkpoint else "start only (no network)"
     print(f"one extrinsic from {count} frame(s), candidates: {source}")
     print(f"winner: {result.winner}; score {result.start_score:.5f} -> {result.score:.5f} in {result.seconds:.1f} s")
+    if result.disagreeing_frames and count >= 3:
+        print(
+            f"{len(result.disagreeing_frames)} of {count} frames score the search result below the start: "
+            + ", ".join(result.disagreeing_frames)
+            + " (a moving object, a time offset or a false maximum there; look at their overlays)"
+        )
     if result.check is not None:
         print(result.check.summary())
         if not result.reliable:

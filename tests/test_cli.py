@@ -480,3 +480,15 @@ def test_calibrate_data_starts_from_the_frames_calibration(tmp_path):
     record = json.loads((tmp_path / "T_cam_lidar.json").read_text())
     assert record["T_cam_lidar"]["parent_frame"] == "camera_2_rectified"
     assert record["rig_calibration"]["frames"] == ["training/000001", "training/000002"]
+
+
+def test_calibrate_names_the_frames_that_disagree_with_the_result(capsys):
+    from kcalib.cli import _print_rig
+    from kcalib.refine import RigCalibration
+
+    gains = {"a": 0.004, "b": -0.001, "c": 0.002}
+    result = RigCalibration(torch.eye(4), 1.1, 1.09, {"start": 1.1}, "start -> search", True, 1.0, frame_gains=gains)
+    _print_rig(result, 3, None)
+    assert "1 of 3 frames score the search result below the start: b (" in capsys.readouterr().out
+    _print_rig(RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start", False, 1.0, frame_gains={"a": -0.1}), 1, None)
+    assert "below the start" not in capsys.readouterr().out  # one frame has nothing to disagree with

@@ -87,6 +87,9 @@ class RigCalibration:
         edge_scores: :func:`kcalib.refine.edge_alignment` (mean over frames) of the search result and of the start,
             when the result passed the NMI test and was checked against the depth edges; the result is kept only if
             the first is not lower.
+        frame_gains: ``frame name -> score of the search result minus the start's`` at the finest level, whether
+            or not the result was kept; a frame with a negative gain disagrees with the others (a moving object,
+            a time offset, a false maximum of that frame).
     """
 
     T_cam_lidar: torch.Tensor
@@ -100,6 +103,12 @@ class RigCalibration:
     history: list[float] = field(default_factory=list)
     kept_axes: list[str] = field(default_factory=list)
     edge_scores: tuple[float, float] | None = None
+    frame_gains: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def disagreeing_frames(self) -> list[str]:
+        """The frames that score the search result below the start (see ``frame_gains``)."""
+        return [name for name, gain in self.frame_gains.items() if gain < 0]
 
     @property
     def reliable(self) -> bool:
@@ -127,6 +136,7 @@ class RigCalibration:
             "uncertainty_cm_deg": self.uncertainty,
             "kept_at_start_not_observable": self.kept_axes,
             "edge_scores_result_start": self.edge_scores,
+            "frame_gains": self.frame_gains,
             "verdicts": {k: a.verdict for k, a in self.check.axes.items()} if self.check else None,
         }
 
@@ -437,6 +447,7 @@ def calibrate_rig(
         around.set_reference(result_T)
     health = landscape(around, result_T, blur_px=last_blur) if check else None
     score = float((new_scores if accepted else old_scores).mean())
+    gains = {(f.name or f"frame {i}"): float(g) for i, (f, g) in enumerate(zip(frames, new_scores - old_scores))}
     return RigCalibration(
         result_T.to(T_init.dtype),
         score,
@@ -449,4 +460,5 @@ def calibrate_rig(
         history,
         frozen if accepted else [],
         edge_scores,
+        gains,
     )

@@ -18,6 +18,10 @@ def test_calibrate_rig_reduces_a_small_error_and_never_returns_a_worse_score(fra
         assert float(result.T_cam_lidar[index, 3]) == pytest.approx(float(start[index, 3]), abs=1e-6)
     assert float(after.translation) < 0.15
     assert result.accepted and result.winner.startswith("start -> search") and result.score > result.start_score
+    # The one frame's gain is the score's; it agrees with the result, so nothing is reported as disagreeing.
+    (gain,) = result.frame_gains.values()
+    assert gain == pytest.approx(result.score - result.start_score, abs=1e-6) and result.disagreeing_frames == []
+    assert result.to_dict()["frame_gains"] == result.frame_gains
 
 
 def test_calibrate_rig_ranks_the_network_and_keeps_a_start_nothing_beats(kitti):
@@ -25,6 +29,8 @@ def test_calibrate_rig_ranks_the_network_and_keeps_a_start_nothing_beats(kitti):
     quick = (SearchStage(2.0, 0.02, 0.002, generations=2, population=8, coarse=False),)
     result = calibrate_rig(kitti, T, model=WrongNetwork(), stages=quick, check=True)
     assert list(result.candidates)[0] == "start" and len(result.candidates) == 4
+    assert list(result.frame_gains) == [f.name for f in kitti]
+    assert result.disagreeing_frames == [n for n, g in result.frame_gains.items() if g < 0]
     assert result.score >= result.start_score
     if not result.accepted:
         assert torch.equal(result.T_cam_lidar, T) and result.winner == "start"
