@@ -447,7 +447,9 @@ def calibrate_rig(
         around.set_reference(result_T)
     health = landscape(around, result_T, blur_px=last_blur) if check else None
     score = float((new_scores if accepted else old_scores).mean())
-    gains = {(f.name or f"frame {i}"): float(g) for i, (f, g) in enumerate(zip(frames, new_scores - old_scores))}
+    gains = {
+        (f.name or f"frame {i}"): float(g) for i, (f, g) in enumerate(zip(frames, new_scores - old_scores, strict=True))
+    }
     return RigCalibration(
         result_T.to(T_init.dtype),
         score,
