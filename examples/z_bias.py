@@ -81,7 +81,7 @@ def main() -> None:
     parser.add_argument("--data", required=True)
     parser.add_argument("--ids", nargs="+", required=True)
     parser.add_argument("--blur", type=float, default=1.0)
-    parser.add_argument("--edges", action="store_true", help="also the depth-edge cue's Z peak per frame")
+    parser.add_argument("--edges", action="store_true", help="also the Z peaks of the edges and NMI + edges")
     parser.add_argument("--motion", action="store_true", help="also fit a motion skew per frame (-0.5..0.5 m/rad)")
     args = parser.parse_args()
     source = open_frames(args.data, ids=args.ids)

@@ -276,7 +276,8 @@ def calibrate_rig(
         both_sides: keep the start unless the search result also scores above it on the left and on the right half
             of the images (means over frames): the halves share no structure, and a false maximum of one frame aligns
             one side at the other's expense; ``None`` (default): only with fewer than 3 frames (on single development
-            frames it refused the three 6-8 deg results from +-2 deg / +-10 cm starts and no improvement).
+            frames from +-2 deg / +-10 cm it refused two of the three 6-8 deg results and no improvement; with 5
+            frames it changed nothing).
         mounts: ``(F, 4, 4)`` for the cameras of one rig around one LiDAR (:func:`kcalib.refine.camera_rig`):
             frame ``i`` is seen through ``mounts[i] @ T``, and ``T_init`` and the result are the reference camera's
             extrinsic; ``None``: frames of one camera.
@@ -370,19 +371,22 @@ def calibrate_rig(
     # nothing from +-2 deg / +-10 cm or at the truth. Point folds of one image share its structure, so their spread
     # understates the noise: a stricter bar (4; on single development frames it halved the moves away from the truth).
     errors = 1.0 if folds == 1 else 4.0
+    if both_sides is None:
+        both_sides = len(frames) < 3
+
+    def acceptance(T: torch.Tensor) -> tuple[bool, bool]:
+        """Whether ``T`` beats the start (the NMI test, then the halves test), and whether the halves refused it."""
+        with torch.no_grad():
+            better = _significantly_better(
+                final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds), errors
+            )
+            one_sided = better and both_sides and not _gains_on_both_sides(final, T, T_start, last_blur)
+        return better and not one_sided, one_sided
+
     with torch.no_grad():
         new_scores = final.scores(T, last_blur)
         old_scores = final.scores(T_start, last_blur)
-        accepted = _significantly_better(
-            final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds), errors
-        )
-    if both_sides is None:
-        both_sides = len(frames) < 3
-    one_sided = False
-    if accepted and both_sides:
-        with torch.no_grad():
-            one_sided = not _gains_on_both_sides(final, T, T_start, last_blur)
-        accepted = not one_sided
+    accepted, one_sided = acceptance(T)
     frozen: list[str] = []
     if keep_unobservable is None:
         keep_unobservable = len(frames) < 3
@@ -412,12 +416,7 @@ def calibrate_rig(
             final.set_reference(T)
             with torch.no_grad():
                 new_scores = final.scores(T, last_blur)
-                accepted = _significantly_better(
-                    final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds), errors
-                )
-                if accepted and both_sides:
-                    one_sided = not _gains_on_both_sides(final, T, T_start, last_blur)
-                    accepted = not one_sided
+            accepted, one_sided = acceptance(T)
     vetoed = False
     edge_scores: tuple[float, float] | None = None
     if edge_veto is None:
