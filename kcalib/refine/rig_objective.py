@@ -175,31 +175,49 @@ class RigObjective:
         A point is hidden when a return at least ``relative_depth`` (fraction of its depth) nearer lands within the
         ``occlusion_window x occlusion_window`` pixels around it at ``T_cam_lidar`` (``(4, 4)``, LiDAR -> camera).
         Points outside the image there stay, since another pose may bring them in.
+
+        ``T_cam_lidar`` may also be ``(C, 4, 4)``, one reference per pose: :meth:`scores` then takes ``C`` poses
+        and judges pose ``c`` with the occlusion seen from reference ``c`` (several searches in one batch).
         """
         T = T_cam_lidar.detach().float()
+        T = T[None] if T.dim() == 2 else T
+        if T.dim() != 3 or T.shape[1:] != (4, 4) or len(T) == 0:
+            raise ValueError(f"T_cam_lidar must have shape (4, 4) or (C, 4, 4), got {tuple(T_cam_lidar.shape)}")
+        masks = []
         for i, (frame, pts) in enumerate(zip(self.frames, self.points, strict=True)):
             h, w = frame.image_size
-            uv, z, inside = self._project(i, pts, T[None])
-            u, v, z, inside = uv[0, :, 0].round().long(), uv[0, :, 1].round().long(), z[0], inside[0]
+            uv, z, inside = self._project(i, pts, T)
+            visible = torch.ones_like(inside)
             if self.occlusion_window:
-                pix = v.clamp(0, h - 1) * w + u.clamp(0, w - 1)
-                nearest = torch.full((h * w,), math.inf).scatter_reduce(0, pix[inside], z[inside], "amin")
                 r = self.occlusion_window // 2
-                nearest = -F.max_pool2d(-nearest.view(1, 1, h, w), 2 * r + 1, 1, r).view(-1)
-                self.visible[i] = ~inside | (z <= nearest[pix] * (1 + relative_depth))
+                for c in range(len(T)):
+                    u, v = uv[c, :, 0].round().long(), uv[c, :, 1].round().long()
+                    pix = v.clamp(0, h - 1) * w + u.clamp(0, w - 1)
+                    seen = inside[c]
+                    nearest = torch.full((h * w,), math.inf).scatter_reduce(0, pix[seen], z[c, seen], "amin")
+                    # The minimum over the window, one axis after the other (the same as the square window, faster).
+                    negated = F.max_pool2d(-nearest.view(1, 1, h, w), (1, 2 * r + 1), 1, (0, r))
+                    nearest = -F.max_pool2d(negated, (2 * r + 1, 1), 1, (r, 0)).view(-1)
+                    visible[c] = ~seen | (z[c] <= nearest[pix] * (1 + relative_depth))
+            self.visible[i] = visible.any(0)
+            masks.append(visible[:, self.visible[i]].contiguous())
         self._active = [
             (p[v].T.contiguous(), r[v].contiguous())
             for p, r, v in zip(self.points, self.rbins, self.visible, strict=True)
         ]
+        # With one reference every active point is visible; with several, each pose keeps its own reference's points.
+        self._masks = masks if len(T) > 1 else None
         self._reference = T
         self._columns: list[torch.Tensor] | None = None  # computed when a column partition is first asked for
 
     def _column_positions(self) -> list[torch.Tensor]:
         """Where each active point lands across its image at the reference pose, ``[0, 1)`` per frame."""
+        if self._masks is not None:
+            raise ValueError("a column partition needs one reference pose (set_reference with a (4, 4) pose)")
         if self._columns is None:
             self._columns = []
             for i, (pts, _) in enumerate(self._active):
-                uv, _, _ = self._project(i, pts.T, self._reference[None])
+                uv, _, _ = self._project(i, pts.T, self._reference)
                 self._columns.append((uv[0, :, 0] / self.frames[i].image_size[1]).clamp(0.0, 1.0 - 1e-6))
         return self._columns
 
@@ -267,14 +285,21 @@ class RigObjective:
             raise ValueError(f"folds must be >= 1, got {folds}")
         if partition not in ("interleaved", "columns"):
             raise ValueError(f'partition must be "interleaved" or "columns", got {partition!r}')
+        if self._masks is not None and len(T) != len(self._reference):
+            raise ValueError(
+                f"T_cam_lidar must hold one pose per reference ({len(self._reference)}) after set_reference with "
+                f"several poses, got {len(T)}"
+            )
         columns = []
         poses = T
         for i, fold in ((i, k) for i in range(len(self.frames)) for k in range(folds)):
             T = self.mounts[i] @ poses
             frame = self.frames[i]
             pts, rbins = self._active[i]
+            seen = None if self._masks is None else self._masks[i]
             if folds > 1 and partition == "interleaved":
                 pts, rbins = pts[:, fold::folds], rbins[fold::folds]
+                seen = None if seen is None else seen[:, fold::folds]
             elif folds > 1:
                 strip = (self._column_positions()[i] * folds).long() == fold
                 pts, rbins = pts[:, strip], rbins[strip]
@@ -294,6 +319,8 @@ class RigObjective:
                 gx, gy = (uv[..., 0] + 0.5) * (2.0 / w) - 1.0, (uv[..., 1] + 0.5) * (2.0 / h) - 1.0
                 valid = valid & (z > 0.5)
             inside = valid & (gx.abs() < 1.0 - 1.0 / w) & (gy.abs() < 1.0 - 1.0 / h)
+            if seen is not None:
+                inside = inside & seen
             grid = torch.stack([gx, gy], -1)[None]  # (1, P, N, 2): one image for every pose, not P copies of it
             gray = self.gray(i, blur_px)
             g = F.grid_sample(gray[None, None], grid, align_corners=False)[0, 0]

@@ -186,10 +186,12 @@ def _cross_entropy_stage(
 
 
 def _ascend(objective, T_start, xi, blurs, steps, lr, bound, translation_scale=1.0):
-    """Adam ascent of the mean score over ``exp(xi) @ T_start`` from ``xi``, one pyramid level after another.
+    """Adam ascent of each pose's mean score over ``exp(xi) @ T_start`` from ``xi (C, 6)``, all in one batch.
 
-    Translation steps are ``translation_scale`` times the rotation steps (metres against radians): a 25 cm start error
-    must be walked off in tens of steps.
+    One pyramid level after another. Translation steps are ``translation_scale`` times the rotation steps (metres
+    against radians): a 25 cm start error must be walked off in tens of steps. Adam's steps are per element, so each
+    pose follows the path it would follow alone. Returns the final ``xi (C, 6)`` and each one's score ``(C,)`` at the
+    last level.
     """
     scale = torch.tensor([translation_scale] * 3 + [1.0] * 3, dtype=torch.float64)
     u = (xi / scale).clone().requires_grad_(True)
@@ -197,8 +199,8 @@ def _ascend(objective, T_start, xi, blurs, steps, lr, bound, translation_scale=1
         optimizer = torch.optim.Adam([u], lr=lr)
         for _ in range(steps):
             with torch.enable_grad():
-                T = (Se3.exp((u * scale)[None]).matrix()[0] @ T_start.double()).float()
-                loss = -objective.scores(T, blur).mean()
+                T = (Se3.exp(u * scale).matrix() @ T_start.double()).float()
+                loss = -objective.scores(T, blur).mean(1).sum()
                 optimizer.zero_grad()
                 loss.backward()
             optimizer.step()
@@ -207,8 +209,8 @@ def _ascend(objective, T_start, xi, blurs, steps, lr, bound, translation_scale=1
         lr *= 0.5
     xi = (u * scale).detach()
     with torch.no_grad():
-        value = float(objective.scores(perturb(T_start, xi[None])[0], blurs[-1]).mean())
-    return xi, value
+        values = objective.scores(perturb(T_start, xi), blurs[-1]).mean(1)
+    return xi, values
 
 
 def _significantly_better(new: torch.Tensor, old: torch.Tensor, errors: float) -> bool:
@@ -330,16 +332,12 @@ def calibrate_rig(
         (n for n in pool if n not in ("start", "network median")), key=lambda n: -float(initial[list(pool).index(n)])
     )
     kept = [n for n in ("start", "network median") if n in pool] + others
-    screened = {}
-    for name in kept[:max_candidates]:
-        T = pool[name]
-        xi = _log(T_start, T).clamp(-bound, bound)
-        wide.set_reference(perturb(T_start, xi[None])[0])
-        if ascent_steps:
-            screened[name] = _ascend(wide, T_start, xi, ascent_blurs, ascent_steps, ascent_lr, bound)
-        else:
-            with torch.no_grad():
-                screened[name] = (xi, float(wide.scores(perturb(T_start, xi[None])[0], ascent_blurs[-1]).mean()))
+    names = kept[:max_candidates]
+    starts = torch.stack([_log(T_start, pool[name]).clamp(-bound, bound) for name in names])
+    # Every candidate is ascended with the occlusion seen from its own start, all of them in one batch.
+    wide.set_reference(perturb(T_start, starts))
+    ascended, reached = _ascend(wide, T_start, starts, ascent_blurs, ascent_steps, ascent_lr, bound)
+    screened = {name: (ascended[k], float(reached[k])) for k, name in enumerate(names)}
     ranking = dict(sorted(((name, value) for name, (_, value) in screened.items()), key=lambda kv: -kv[1]))
     best_name = next(iter(ranking))
     xi = screened[best_name][0]

@@ -54,6 +54,26 @@ def test_occlusion_test_drops_the_hidden_point():
     assert RigObjective([f], torch.eye(4)).visible[0][:-1].float().mean() > 0.95
 
 
+def test_several_references_judge_each_pose_with_its_own_occlusion(frame):
+    from kcalib.refine.landscape import perturb
+
+    xi = torch.tensor([[0.0] * 6, [0.2, -0.1, 0.25, 0.02, -0.03, 0.01], [-0.2, 0.1, -0.1, -0.04, 0.02, 0.0]])
+    poses = perturb(frame.T_cam_lidar, xi)
+    objective = RigObjective([frame, frame], frame.T_cam_lidar)
+    alone = []
+    for pose in poses:
+        objective.set_reference(pose)
+        alone.append(objective.scores(pose, 2.0))
+    hidden = [int((~objective.visible[0]).sum())]
+    objective.set_reference(poses)
+    assert torch.allclose(objective.scores(poses, 2.0), torch.stack(alone), atol=1e-6)
+    assert hidden[0] > 0 and int((~objective.visible[0]).sum()) <= hidden[0]  # the union of the references' points
+    with pytest.raises(ValueError, match=r"one pose per reference \(3\)"):
+        objective.scores(poses[:2])
+    with pytest.raises(ValueError, match="column partition needs one reference"):
+        objective.scores(poses, folds=2, partition="columns")
+
+
 def test_column_folds_split_the_points_by_where_they_land_in_the_image():
     K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
     g = torch.Generator().manual_seed(0)
