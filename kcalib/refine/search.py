@@ -11,10 +11,11 @@
 2. **Local search, coarse to fine**: a cross-entropy method in se(3) (sample a population of corrections around
    the current mean, keep the best quarter, refit the mean and spread), batched over poses, bounded to the start's
    range.
-3. **Never worse**: with one or two frames, a translation axis they cannot see (the check's ``not observable``)
-   keeps the start's value, and the rotation is searched again around it. The result then replaces the start only
-   when its score at the finest level beats the start's by more than one standard error of the paired gains over
-   frames, or, with one or two frames, four over disjoint point subsets of them (8 in all). A result that passes
+3. **Never worse**: with one or two frames, the translation keeps the start's value (on real frames their
+   translation was no better than the start's on average, and every run it made worse came from it), and the
+   rotation is searched again around it. The result then replaces the start only when its score at the finest
+   level beats the start's by more than one standard error of the paired gains over frames, or, with one or two
+   frames, four over disjoint point subsets of them (8 in all). A result that passes
    from one or two frames is still refused when it does not also score above the start on the left and on the
    right half of the images (halves share no structure; a false maximum aligns one side at the other's expense),
    or when its LiDAR depth edges fit the image edges worse than the start's (:func:`~kcalib.refine.edge_alignment`,
@@ -241,6 +242,7 @@ def calibrate_rig(
     max_rot_deg: float = 12.0,
     max_trans_m: float = 0.3,
     keep_unobservable: bool | None = None,
+    keep_translation: bool | None = None,
     check: bool = True,
     edge_veto: bool | None = None,
     both_sides: bool | None = None,
@@ -270,6 +272,12 @@ def calibrate_rig(
             value, and the rotation is searched again with them held; ``None`` (default): only with fewer than 3
             frames, where the acceptance test has no independent frames to go by (on 5 KITTI frames the search's
             forward translation beat the start's on average although its bootstrap spread was 8 cm).
+        keep_translation: the translation keeps the start's value on every axis, and the rotation is searched again
+            with it held; ``None`` (default): only with fewer than 3 frames. On single development frames from +-2
+            deg / +-10 cm every run whose translation ended farther from the truth than the start had moved it (e.g.
+            Z 0.5 -> 12 cm), and one or two frames' translation gained nothing on average (three development pairs
+            from +-2 deg / +-10 cm: 4.09-5.74 cm against 4.64 at the start, never worse in 62-88% of runs; held,
+            100%). Takes precedence over ``keep_unobservable``.
         check: run the health check (:func:`kcalib.refine.landscape`) around the result.
         edge_veto: keep the start when the search result, although NMI prefers it, fits the image edges worse than
             the start by :func:`kcalib.refine.edge_alignment`; ``None`` (default): only with fewer than 3 frames,
@@ -388,33 +396,37 @@ def calibrate_rig(
     frozen: list[str] = []
     if keep_unobservable is None:
         keep_unobservable = len(frames) < 3
-    if accepted and keep_unobservable:
+    if keep_translation is None:
+        keep_translation = len(frames) < 3
+    if accepted and keep_translation:
+        frozen = ["tx", "ty", "tz"]
+    elif accepted and keep_unobservable:
         # An axis the frames cannot see stays where the start put it: the search would only have moved it by noise.
         probe = landscape(fine, T, blur_px=last_blur, pair_steps=0, bootstrap=100, seed=seed)
         frozen = [a for a in ("tx", "ty", "tz") if probe.axes[a].verdict.startswith("not observable")]
-        if frozen:
-            free = torch.ones(6, dtype=torch.float64)
-            T = T.clone()
-            for axis in frozen:
-                index = ("tx", "ty", "tz").index(axis)
-                T[index, 3] = T_start[index, 3]
-                free[index] = 0.0
-            fine.set_reference(T)
-            xi, _ = _cross_entropy_stage(
-                fine,
-                T,
-                torch.zeros(6, dtype=torch.float64),
-                stages[-1],
-                2 * bound,
-                generator,
-                free=free,
-                poses=_decoupled,
-            )
-            T = _decoupled(T, xi[None])[0]
-            final.set_reference(T)
-            with torch.no_grad():
-                new_scores = final.scores(T, last_blur)
-            accepted, one_sided = acceptance(T)
+    if frozen:
+        free = torch.ones(6, dtype=torch.float64)
+        T = T.clone()
+        for axis in frozen:
+            index = ("tx", "ty", "tz").index(axis)
+            T[index, 3] = T_start[index, 3]
+            free[index] = 0.0
+        fine.set_reference(T)
+        xi, _ = _cross_entropy_stage(
+            fine,
+            T,
+            torch.zeros(6, dtype=torch.float64),
+            stages[-1],
+            2 * bound,
+            generator,
+            free=free,
+            poses=_decoupled,
+        )
+        T = _decoupled(T, xi[None])[0]
+        final.set_reference(T)
+        with torch.no_grad():
+            new_scores = final.scores(T, last_blur)
+        accepted, one_sided = acceptance(T)
     vetoed = False
     edge_scores: tuple[float, float] | None = None
     if edge_veto is None:
@@ -437,7 +449,8 @@ def calibrate_rig(
     if vetoed:
         winner += " (the search result's depth edges fit the image worse than the start's)"
     if accepted and frozen:
-        winner += f" ({', '.join(frozen)} kept at the start: not observable)"
+        why = "fewer than 3 frames" if keep_translation else "not observable"
+        winner += f" ({', '.join(frozen)} kept at the start: {why})"
     seconds = time.perf_counter() - start_time
     around = fine if accepted else wide  # the local point set was chosen around the search result
     if check:

@@ -12,11 +12,9 @@ def test_calibrate_rig_reduces_a_small_error_and_never_returns_a_worse_score(fra
     result = calibrate_rig([frame], start, check=False)
     before, after = pose_errors(start[None], T[None]), pose_errors(result.T_cam_lidar[None], T[None])
     assert float(after.angle) < 0.5 * float(before.angle)
-    # One frame does not determine translation (5.5 -> 8.0 cm when it was searched): what it cannot see stays put.
-    for axis in result.kept_axes:
-        index = ("tx", "ty", "tz").index(axis)
-        assert float(result.T_cam_lidar[index, 3]) == pytest.approx(float(start[index, 3]), abs=1e-6)
-    assert float(after.translation) < 0.15
+    # One frame does not determine translation (5.5 -> 8.0 cm when it was searched): it stays at the start.
+    assert result.kept_axes == ["tx", "ty", "tz"] and "kept at the start: fewer than 3 frames" in result.winner
+    assert torch.equal(result.T_cam_lidar[:3, 3], start[:3, 3])
     assert result.accepted and result.winner.startswith("start -> search") and result.score > result.start_score
     # The one frame's gain is the score's; it agrees with the result, so nothing is reported as disagreeing.
     (gain,) = result.frame_gains.values()
