@@ -84,7 +84,8 @@ class RigCalibration:
         seconds: wall time of candidates, search and acceptance (not of the check).
         check: the health check around the result (:func:`kcalib.refine.landscape`), when asked for.
         history: best mean score after each stage.
-        kept_axes: translation axes left at the start's value because the frames cannot see them.
+        kept_axes: translation axes left at the start's value: all three with fewer than 3 frames
+            (``keep_translation``), else those the frames cannot see (``keep_unobservable``).
         edge_scores: :func:`kcalib.refine.edge_alignment` (mean over frames) of the search result and of the start,
             when the result passed the NMI test and was checked against the depth edges; the result is kept only if
             the first is not lower.
@@ -271,7 +272,8 @@ def calibrate_rig(
         keep_unobservable: translation axes the check around the result finds not observable keep the start's
             value, and the rotation is searched again with them held; ``None`` (default): only with fewer than 3
             frames, where the acceptance test has no independent frames to go by (on 5 KITTI frames the search's
-            forward translation beat the start's on average although its bootstrap spread was 8 cm).
+            forward translation beat the start's on average although its bootstrap spread was 8 cm). By default
+            ``keep_translation`` holds all three there; this applies when it is ``False``.
         keep_translation: the translation keeps the start's value on every axis, and the rotation is searched again
             with it held; ``None`` (default): only with fewer than 3 frames. On single development frames from +-2
             deg / +-10 cm every run whose translation ended farther from the truth than the start had moved it (e.g.

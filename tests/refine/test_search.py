@@ -70,6 +70,18 @@ def test_calibrate_rig_keeps_the_start_when_one_half_of_the_image_disagrees(fram
     assert unchecked.accepted
 
 
+def test_two_frames_hold_the_translation_unless_told_otherwise(frame):
+    T = frame.T_cam_lidar
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    held = calibrate_rig([frame, frame], start, **quick)
+    assert held.accepted and held.kept_axes == ["tx", "ty", "tz"] and "fewer than 3 frames" in held.winner
+    assert torch.equal(held.T_cam_lidar[:3, 3], start[:3, 3])
+    searched = calibrate_rig([frame, frame], start, keep_translation=False, keep_unobservable=False, **quick)
+    assert searched.accepted and searched.kept_axes == []
+    assert not torch.allclose(searched.T_cam_lidar[:3, 3], start[:3, 3], atol=1e-4)
+
+
 def test_the_halves_test_refuses_a_pose_that_gains_on_one_side_only(frame):
     from kcalib.refine import RigObjective
     from kcalib.refine.search import _gains_on_both_sides
