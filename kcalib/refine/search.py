@@ -15,11 +15,11 @@
    translation was no better than the start's on average, and every run it made worse came from it), and the
    rotation is searched again around it. The result then replaces the start only when its score at the finest
    level beats the start's by more than one standard error of the paired gains over frames, or, with one or two
-   frames, four over disjoint point subsets of them (8 in all). A result that passes
-   from one or two frames is still refused when it does not also score above the start on the left and on the
-   right half of the images (halves share no structure; a false maximum aligns one side at the other's expense),
-   or when its LiDAR depth edges fit the image edges worse than the start's (:func:`~kcalib.refine.edge_alignment`,
-   mean over frames): independent evidence against NMI's false maxima.
+   frames, four over disjoint point subsets of them (8 in all). A result that passes from one or two frames is
+   still refused when it does not also score above the start on the left and on the right half of the images
+   (halves share no structure; a false maximum aligns one side at the other's expense), or when its LiDAR depth
+   edges fit the image edges worse than the start's (:func:`~kcalib.refine.edge_alignment`, mean over frames):
+   independent evidence against NMI's false maxima.
 """
 
 from __future__ import annotations
@@ -192,8 +192,8 @@ def _ascend(objective, T_start, xi, blurs, steps, lr, bound, translation_scale=1
 
     One pyramid level after another. Translation steps are ``translation_scale`` times the rotation steps (metres
     against radians): a 25 cm start error must be walked off in tens of steps. Adam's steps are per element, so each
-    pose follows the path it would follow alone. Returns the final ``xi (C, 6)`` and each one's score ``(C,)`` at the
-    last level.
+    pose follows the path it would follow alone, up to float rounding (which the ascent amplifies). Returns the
+    final ``xi (C, 6)`` and each one's score ``(C,)`` at the last level.
     """
     scale = torch.tensor([translation_scale] * 3 + [1.0] * 3, dtype=torch.float64)
     u = (xi / scale).clone().requires_grad_(True)

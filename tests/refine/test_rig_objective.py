@@ -60,14 +60,19 @@ def test_several_references_judge_each_pose_with_its_own_occlusion(frame):
     xi = torch.tensor([[0.0] * 6, [0.2, -0.1, 0.25, 0.02, -0.03, 0.01], [-0.2, 0.1, -0.1, -0.04, 0.02, 0.0]])
     poses = perturb(frame.T_cam_lidar, xi)
     objective = RigObjective([frame, frame], frame.T_cam_lidar)
-    alone = []
+    alone, hidden = [], []
     for pose in poses:
         objective.set_reference(pose)
         alone.append(objective.scores(pose, 2.0))
-    hidden = [int((~objective.visible[0]).sum())]
+        hidden.append(int((~objective.visible[0]).sum()))
+    alone = torch.stack(alone)
+    objective.set_reference(poses[0])
+    # The references see different points: scored from one of them, the other poses score differently.
+    assert float((objective.scores(poses, 2.0) - alone).abs().max()) > 1e-4
     objective.set_reference(poses)
-    assert torch.allclose(objective.scores(poses, 2.0), torch.stack(alone), atol=1e-6)
-    assert hidden[0] > 0 and int((~objective.visible[0]).sum()) <= hidden[0]  # the union of the references' points
+    assert torch.allclose(objective.scores(poses, 2.0), alone, atol=1e-6)
+    # The kept points are the union of the references' visible points: fewer are hidden than from any one.
+    assert 0 < int((~objective.visible[0]).sum()) < min(hidden)
     with pytest.raises(ValueError, match=r"one pose per reference \(3\)"):
         objective.scores(poses[:2])
     with pytest.raises(ValueError, match="column partition needs one reference"):
