@@ -60,6 +60,8 @@ class SearchStage:
     coarse: bool
 
 
+TRANSLATION_AXES = ("tx", "ty", "tz")
+
 DEFAULT_STAGES = (
     SearchStage(4.0, 1.0, 0.05, 12, 48, coarse=False),
     SearchStage(2.0, 0.4, 0.03, 10, 32, coarse=False),
@@ -136,7 +138,7 @@ class RigCalibration:
             "seconds": self.seconds,
             "reliable": self.reliable,
             "uncertainty_cm_deg": self.uncertainty,
-            "kept_at_start_not_observable": self.kept_axes,
+            "translation_axes_kept_at_start": self.kept_axes,
             "edge_scores_result_start": self.edge_scores,
             "frame_gains": self.frame_gains,
             "verdicts": {k: a.verdict for k, a in self.check.axes.items()} if self.check else None,
@@ -226,6 +228,142 @@ def _gains_on_both_sides(objective: RigObjective, T: torch.Tensor, T_start: torc
     halves = objective.scores(torch.stack([T, T_start]), blur_px, folds=2, partition="columns")  # (2, F * 2)
     gain = (halves[0] - halves[1]).view(-1, 2).mean(0)
     return bool((gain > 0).all())
+
+
+def _candidate_pool(
+    frames: Sequence[Frame],
+    T_start: torch.Tensor,
+    model: Calibrator | None,
+    candidates: Mapping[str, torch.Tensor] | None,
+    mounts: torch.Tensor,
+) -> dict[str, torch.Tensor]:
+    """Collect the candidates ``name -> (4, 4)`` (reference camera's extrinsics).
+
+    The start, the network's estimate on every frame, the given ones, and the median of the network's estimates.
+    """
+    pool: dict[str, torch.Tensor] = {"start": T_start}
+    if model is not None:
+        with torch.no_grad():
+            for i, f in enumerate(frames):
+                T_net = model.calibrate(f.image, f.points, f.camera, mounts[i] @ T_start)  # type: ignore[attr-defined]
+                # Back to the reference camera's extrinsic (the identity for frames of one camera).
+                pool[f"network on {f.name or f'frame {i}'}"] = torch.linalg.inv(mounts[i]) @ T_net.detach().float()
+    for name, T in (candidates or {}).items():
+        check_transform(T, f"candidates[{name!r}]")
+        pool[name] = T.detach().float()
+    networks = [_log(T_start, T) for name, T in pool.items() if name.startswith("network on")]
+    if len(networks) >= 2:  # the per-frame estimates scatter; their median is often nearer than any one of them
+        pool["network median"] = perturb(T_start, torch.stack(networks).median(0).values[None])[0]
+    return pool
+
+
+def _screen_candidates(
+    objective: RigObjective,
+    T_start: torch.Tensor,
+    pool: Mapping[str, torch.Tensor],
+    bound: torch.Tensor,
+    blurs: Sequence[float],
+    steps: int,
+    lr: float,
+    max_candidates: int,
+) -> tuple[dict[str, float], torch.Tensor]:
+    """Ascend the start, the network median and the best-scoring others (``max_candidates`` in all) in one batch.
+
+    Returns ``name -> score reached`` (best first) and the best one's ascended ``xi (6,)`` around ``T_start``.
+    """
+    with torch.no_grad():
+        initial = objective.scores(torch.stack(list(pool.values())), blurs[0]).mean(1)
+    others = sorted(
+        (n for n in pool if n not in ("start", "network median")), key=lambda n: -float(initial[list(pool).index(n)])
+    )
+    names = ([n for n in ("start", "network median") if n in pool] + others)[:max_candidates]
+    starts = torch.stack([_log(T_start, pool[name]).clamp(-bound, bound) for name in names])
+    # Every candidate is ascended with the occlusion seen from its own start.
+    objective.set_reference(perturb(T_start, starts))
+    ascended, reached = _ascend(objective, T_start, starts, blurs, steps, lr, bound)
+    order = sorted(range(len(names)), key=lambda k: -float(reached[k]))
+    return {names[k]: float(reached[k]) for k in order}, ascended[order[0]]
+
+
+def _local_search(
+    fine: RigObjective,
+    coarse: RigObjective,
+    T_start: torch.Tensor,
+    xi: torch.Tensor,
+    stages: Sequence[SearchStage],
+    bound: torch.Tensor,
+    generator: torch.Generator,
+) -> tuple[torch.Tensor, list[float]]:
+    """Run the cross-entropy stages from ``xi``; return the final ``xi (6,)`` and the best mean score after each."""
+    history = []
+    for stage in stages:
+        objective = coarse if stage.coarse else fine
+        objective.set_reference(perturb(T_start, xi[None])[0])
+        xi, value = _cross_entropy_stage(objective, T_start, xi, stage, bound, generator)
+        history.append(value)
+    return xi, history
+
+
+@dataclass
+class _NeverWorse:
+    """The test a search result must pass to replace the start (see the module docstring, step 3).
+
+    ``objective`` scores both poses with the occlusion seen from the result (set by the caller); ``folds`` point
+    subsets per frame are the samples of the paired gains, ``errors`` the standard errors their mean must exceed.
+    """
+
+    objective: RigObjective
+    T_start: torch.Tensor
+    blur_px: float
+    folds: int
+    errors: float
+    both_sides: bool
+
+    def __call__(self, T: torch.Tensor) -> tuple[bool, bool]:
+        """Whether ``T`` beats the start (the NMI test, then the halves test), and whether the halves refused it."""
+        with torch.no_grad():
+            better = _significantly_better(
+                self.objective.scores(T, self.blur_px, self.folds),
+                self.objective.scores(self.T_start, self.blur_px, self.folds),
+                self.errors,
+            )
+            one_sided = (
+                better and self.both_sides and not _gains_on_both_sides(self.objective, T, self.T_start, self.blur_px)
+            )
+        return better and not one_sided, one_sided
+
+
+def _hold_translation(
+    fine: RigObjective,
+    T: torch.Tensor,
+    T_start: torch.Tensor,
+    axes: Sequence[str],
+    stage: SearchStage,
+    bound: torch.Tensor,
+    generator: torch.Generator,
+) -> torch.Tensor:
+    """``T`` with the translation ``axes`` set back to the start's, and the rest searched again around it."""
+    free = torch.ones(6, dtype=torch.float64)
+    T = T.clone()
+    for axis in axes:
+        index = TRANSLATION_AXES.index(axis)
+        T[index, 3] = T_start[index, 3]
+        free[index] = 0.0
+    fine.set_reference(T)
+    xi, _ = _cross_entropy_stage(
+        fine, T, torch.zeros(6, dtype=torch.float64), stage, 2 * bound, generator, free=free, poses=_decoupled
+    )
+    return _decoupled(T, xi[None])[0]
+
+
+def _edge_scores(frames: Sequence[Frame], mounts: torch.Tensor, poses: Sequence[torch.Tensor]) -> tuple[float, ...]:
+    """:func:`~kcalib.refine.edge_alignment` of each pose, mean over the frames."""
+    prepared = [prepare_frame(f) for f in frames]
+    with torch.no_grad():
+        return tuple(
+            float(torch.stack([edge_alignment(p, m @ pose) for p, m in zip(prepared, mounts, strict=True)]).mean())
+            for pose in poses
+        )
 
 
 def calibrate_rig(
@@ -320,37 +458,12 @@ def calibrate_rig(
     start_time = time.perf_counter()
     generator = torch.Generator().manual_seed(seed)
     T_start = T_init.detach().float()
-    pool: dict[str, torch.Tensor] = {"start": T_start}
-    if model is not None:
-        with torch.no_grad():
-            for i, f in enumerate(frames):
-                T_net = model.calibrate(f.image, f.points, f.camera, mounts[i] @ T_start)  # type: ignore[attr-defined]
-                # Back to the reference camera's extrinsic (the identity for frames of one camera).
-                pool[f"network on {f.name or f'frame {i}'}"] = torch.linalg.inv(mounts[i]) @ T_net.detach().float()
-    for name, T in (candidates or {}).items():
-        check_transform(T, f"candidates[{name!r}]")
-        pool[name] = T.detach().float()
-
     bound = torch.tensor([max_trans_m] * 3 + [math.radians(max_rot_deg)] * 3, dtype=torch.float64)
-    networks = [_log(T_start, T) for name, T in pool.items() if name.startswith("network on")]
-    if len(networks) >= 2:  # the per-frame estimates scatter; their median is often nearer than any one of them
-        pool["network median"] = perturb(T_start, torch.stack(networks).median(0).values[None])[0]
+
+    pool = _candidate_pool(frames, T_start, model, candidates, mounts)
     wide = RigObjective(frames, T_start, max_points=max_points, seed=seed, mounts=mounts)
-    with torch.no_grad():
-        initial = wide.scores(torch.stack(list(pool.values())), ascent_blurs[0]).mean(1)
-    others = sorted(
-        (n for n in pool if n not in ("start", "network median")), key=lambda n: -float(initial[list(pool).index(n)])
-    )
-    kept = [n for n in ("start", "network median") if n in pool] + others
-    names = kept[:max_candidates]
-    starts = torch.stack([_log(T_start, pool[name]).clamp(-bound, bound) for name in names])
-    # Every candidate is ascended with the occlusion seen from its own start, all of them in one batch.
-    wide.set_reference(perturb(T_start, starts))
-    ascended, reached = _ascend(wide, T_start, starts, ascent_blurs, ascent_steps, ascent_lr, bound)
-    screened = {name: (ascended[k], float(reached[k])) for k, name in enumerate(names)}
-    ranking = dict(sorted(((name, value) for name, (_, value) in screened.items()), key=lambda kv: -kv[1]))
+    ranking, xi = _screen_candidates(wide, T_start, pool, bound, ascent_blurs, ascent_steps, ascent_lr, max_candidates)
     best_name = next(iter(ranking))
-    xi = screened[best_name][0]
     # The local search stays within a few degrees of the winner: only points that can reach the image from there.
     fine = RigObjective(
         frames, perturb(T_start, xi[None])[0], max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts
@@ -360,88 +473,54 @@ def calibrate_rig(
         if any(st.coarse for st in stages)
         else fine
     )
-
-    history = []
-    for stage in stages:
-        objective = coarse if stage.coarse else fine
-        objective.set_reference(perturb(T_start, xi[None])[0])
-        xi, value = _cross_entropy_stage(objective, T_start, xi, stage, bound, generator)
-        history.append(value)
+    xi, history = _local_search(fine, coarse, T_start, xi, stages, bound, generator)
     T = perturb(T_start, xi[None])[0]
 
+    few = len(frames) < 3  # the acceptance test then has no independent frames to go by
+    keep_translation = few if keep_translation is None else keep_translation
+    keep_unobservable = few if keep_unobservable is None else keep_unobservable
+    edge_veto = few if edge_veto is None else edge_veto
+    both_sides = few if both_sides is None else both_sides
     last_blur = stages[-1].blur_px
+    # With 1-2 frames, disjoint point subsets are the samples. Independent frames: a gain above 1 standard error
+    # (on the 5 development frames from the paper's range, 2 kept a 10-degree start in 2 of 8 runs, 1.36 deg / 5.03
+    # cm; 1 kept none, 0.13 deg / 2.58 cm, and changed nothing from +-2 deg / +-10 cm or at the truth). Point folds
+    # of one image share its structure, so their spread understates the noise: a stricter bar (4; on single
+    # development frames it halved the moves away from the truth).
     # Judged on the points around the start (wide margin), so the start is not scored on the winner's point set.
     final = wide
+    accepts = _NeverWorse(
+        wide,
+        T_start,
+        last_blur,
+        folds=8 // len(frames) if few else 1,
+        errors=4.0 if few else 1.0,
+        both_sides=both_sides,
+    )
     final.set_reference(T)
-    folds = 1 if len(frames) >= 3 else 8 // len(frames)  # with 1-2 frames, disjoint point subsets are the samples
-    # Independent frames: a gain above 1 standard error. On the 5 development frames from the paper's range, 2 standard
-    # errors kept a 10-degree start in 2 of 8 runs (1.36 deg / 5.03 cm); 1 kept none (0.13 deg / 2.58 cm), and changed
-    # nothing from +-2 deg / +-10 cm or at the truth. Point folds of one image share its structure, so their spread
-    # understates the noise: a stricter bar (4; on single development frames it halved the moves away from the truth).
-    errors = 1.0 if folds == 1 else 4.0
-    if both_sides is None:
-        both_sides = len(frames) < 3
-
-    def acceptance(T: torch.Tensor) -> tuple[bool, bool]:
-        """Whether ``T`` beats the start (the NMI test, then the halves test), and whether the halves refused it."""
-        with torch.no_grad():
-            better = _significantly_better(
-                final.scores(T, last_blur, folds), final.scores(T_start, last_blur, folds), errors
-            )
-            one_sided = better and both_sides and not _gains_on_both_sides(final, T, T_start, last_blur)
-        return better and not one_sided, one_sided
-
     with torch.no_grad():
         new_scores = final.scores(T, last_blur)
         old_scores = final.scores(T_start, last_blur)
-    accepted, one_sided = acceptance(T)
+    accepted, one_sided = accepts(T)
     frozen: list[str] = []
-    if keep_unobservable is None:
-        keep_unobservable = len(frames) < 3
-    if keep_translation is None:
-        keep_translation = len(frames) < 3
     if accepted and keep_translation:
-        frozen = ["tx", "ty", "tz"]
+        frozen = list(TRANSLATION_AXES)
     elif accepted and keep_unobservable:
         # An axis the frames cannot see stays where the start put it: the search would only have moved it by noise.
         probe = landscape(fine, T, blur_px=last_blur, pair_steps=0, bootstrap=100, seed=seed)
-        frozen = [a for a in ("tx", "ty", "tz") if probe.axes[a].verdict.startswith("not observable")]
+        frozen = [a for a in TRANSLATION_AXES if probe.axes[a].verdict.startswith("not observable")]
     if frozen:
-        free = torch.ones(6, dtype=torch.float64)
-        T = T.clone()
-        for axis in frozen:
-            index = ("tx", "ty", "tz").index(axis)
-            T[index, 3] = T_start[index, 3]
-            free[index] = 0.0
-        fine.set_reference(T)
-        xi, _ = _cross_entropy_stage(
-            fine,
-            T,
-            torch.zeros(6, dtype=torch.float64),
-            stages[-1],
-            2 * bound,
-            generator,
-            free=free,
-            poses=_decoupled,
-        )
-        T = _decoupled(T, xi[None])[0]
+        T = _hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
         final.set_reference(T)
         with torch.no_grad():
             new_scores = final.scores(T, last_blur)
-        accepted, one_sided = acceptance(T)
+        accepted, one_sided = accepts(T)
     vetoed = False
     edge_scores: tuple[float, float] | None = None
-    if edge_veto is None:
-        edge_veto = len(frames) < 3
     if accepted and edge_veto:
         # NMI's false maxima on few frames can outscore the truth (on 2 development frames, poses 10-12 deg off
         # scored above it while depth edges preferred the truth); a second, independent cue must not disagree.
-        prepared = [prepare_frame(f) for f in frames]
-        with torch.no_grad():
-            edge_scores = tuple(
-                float(torch.stack([edge_alignment(o, m @ pose) for o, m in zip(prepared, mounts, strict=True)]).mean())
-                for pose in (T, T_start)
-            )
+        edge_scores = _edge_scores(frames, mounts, (T, T_start))  # type: ignore[assignment]
         vetoed = edge_scores[0] < edge_scores[1]
         accepted = not vetoed
     result_T = T if accepted else T_start
