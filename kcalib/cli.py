@@ -190,12 +190,15 @@ def _add_output_options(p: argparse.ArgumentParser, default: str | None = None, 
 
 
 def _add_frame_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", help="a KITTI object split or a folder (see kcalib.data.FolderFrames)")
+    p.add_argument(
+        "--data",
+        help="a KITTI object split or raw drive, a nuScenes keyframe, or a folder (see kcalib.data.open_frames)",
+    )
     p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all)")
 
 
 def _add_truth_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", help="a KITTI object split or a folder")
+    p.add_argument("--data", help="a KITTI object split or raw drive, a nuScenes keyframe, or a folder")
     p.add_argument("--calib", help="with --bag: the calibration (K and/or the true extrinsic)")
     p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all; the largest calibration group is used)")
 
@@ -210,7 +213,11 @@ def _add_bag_options(p: argparse.ArgumentParser) -> None:
         help="sensor_msgs/CameraInfo topic for K (default: --calib's K, else the CameraInfo beside the image topic)",
     )
     g.add_argument("--tolerance-ms", type=float, default=20.0, help="largest image/scan stamp difference of a pair")
-    g.add_argument("--max-frames", type=int, help="keep at most this many pairs, spread over the bag")
+    g.add_argument(
+        "--max-frames",
+        type=int,
+        help="keep at most this many frames of --data or pairs of --bag, spread evenly from first to last",
+    )
 
 
 def _open_bag(args: argparse.Namespace, calib: str | None, init: str | None):
@@ -245,13 +252,12 @@ def _calibrate_frames(args: argparse.Namespace):
     if args.data:
         if args.bag or args.image or args.points:
             raise ValueError("give --data, --bag or --image/--points, one of them")
-        from kcalib.data import open_frames, read_extrinsic
+        from kcalib.data import read_extrinsic
 
-        source = open_frames(args.data, ids=args.ids)
-        frames = [source[i] for i in range(len(source))]
+        frames, camera_frame = _frames_of(args)
         _require_one_calibration(frames, args.camera_rig)
         T_init = read_extrinsic(args.init) if args.init else frames[0].T_cam_lidar
-        camera = frames[0].name if args.camera_rig else getattr(source, "camera_frame", "camera")
+        camera = frames[0].name if args.camera_rig else camera_frame
         names = {"parent": camera, "child": "lidar", "K": frames[0].K}
         return frames, T_init, names, None
     if args.camera_rig:
@@ -400,7 +406,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
         frames, _ = _open_bag(args, args.calib, None)
         T = frames[0].T_cam_lidar
     else:
-        frames = _frames_of(args.data, args.ids)
+        frames, _ = _frames_of(args)
         _require_one_calibration(frames, args.camera_rig)
         T = read_extrinsic(args.calib) if args.calib else frames[0].T_cam_lidar
     mounts = _camera_mounts(frames) if args.camera_rig else None
@@ -433,13 +439,17 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
-def _frames_of(data: str | None, ids) -> list:
+def _frames_of(args: argparse.Namespace) -> tuple[list, str]:
+    """Open the frames of ``--data`` (``--ids``, ``--max-frames``); return them and their camera frame's name."""
     from kcalib.data import open_frames
 
-    if not data:
+    if not args.data:
         raise ValueError("give --data (a folder of frames) or --bag with its topics")
-    source = open_frames(data, ids=ids)
-    return [source[i] for i in range(len(source))]
+    source = open_frames(args.data, ids=args.ids, max_frames=args.max_frames)
+    frames = [source[i] for i in range(len(source))]
+    if args.max_frames is not None:
+        print(f"{len(frames)} frames of {len(source.source)} in {args.data}, spread evenly (--max-frames)")
+    return frames, getattr(source, "camera_frame", "camera")
 
 
 def _print_refinement(result) -> None:
@@ -452,18 +462,15 @@ def _print_refinement(result) -> None:
 
 
 def _cmd_refine(args: argparse.Namespace) -> int:
-    from kcalib.data import open_frames, read_extrinsic, write_calibration_files
+    from kcalib.data import read_extrinsic, write_calibration_files
     from kcalib.refine import calibrate_and_refine, refine
 
     if args.bag:
         frames, report = _open_bag(args, args.calib, args.init)
         camera_frame, lidar_frame = report.camera_frame or "camera", report.lidar_frame or "lidar"
     else:
-        if not args.data:
-            raise ValueError("give --data (a folder of frames) or --bag with its topics")
-        source = open_frames(args.data, ids=args.ids)
-        frames = [source[i] for i in range(len(source))]
-        camera_frame, lidar_frame = getattr(source, "camera_frame", "camera"), "lidar"
+        frames, camera_frame = _frames_of(args)
+        lidar_frame = "lidar"
     T_init = read_extrinsic(args.init) if args.init else frames[0].T_cam_lidar
     kwargs = {"objective": args.objective, "restarts": args.restarts, "steps_per_scale": args.steps}
     if args.model:
@@ -492,7 +499,7 @@ def _truth_frames(args: argparse.Namespace, group: bool = True) -> list:
     else:
         if args.calib:
             raise ValueError("--calib is for --bag; a --data folder brings its own calibration")
-        frames = _frames_of(args.data, args.ids)
+        frames, _ = _frames_of(args)
     return max(group_by_calibration(frames), key=len) if group else frames
 
 
@@ -722,6 +729,7 @@ def build_parser() -> argparse.ArgumentParser:
   kcalib calibrate --image images/ --points scans/ --calib calib.yaml --init T_init.json --out results
   kcalib calibrate --image images/ --points scans/ --calib calib.yaml --per-frame --out per-frame
   kcalib calibrate --data ../shared/data/nuscenes_keyframe --camera-rig --out rig   # six cameras, one LiDAR
+  kcalib calibrate --data 2011_09_26/2011_09_26_drive_0005_sync --max-frames 20 --out drive5   # KITTI raw drive
   kcalib calibrate --bag run.bag --image-topic /camera/image_raw --points-topic /velodyne_points \\
       --init T_init.yaml --max-frames 20 --out result          # K from the bag's /camera/camera_info
 
@@ -734,8 +742,8 @@ per frame.
     p.add_argument("--points", help="scan (.bin/.npy/.pcd/.ply), or a folder of scans (matched by name)")
     p.add_argument(
         "--data",
-        help="instead of --image/--points/--calib: a KITTI object split, a folder of frames or a nuScenes keyframe, "
-        "whose calibration is the start",
+        help="instead of --image/--points/--calib: a KITTI object split or raw drive, a folder of frames or a "
+        "nuScenes keyframe, whose calibration is the start",
     )
     p.add_argument("--ids", nargs="*", help="with --data: KITTI frame ids or nuScenes camera names (default: all)")
     _add_camera_rig_option(p, "with --data, one extrinsic (the first camera's; --init) is searched")

@@ -492,3 +492,18 @@ def test_calibrate_names_the_frames_that_disagree_with_the_result(capsys):
     assert "1 of 3 frames score the search result below the start: b (" in capsys.readouterr().out
     _print_rig(RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start", False, 1.0, frame_gains={"a": -0.1}), 1, None)
     assert "below the start" not in capsys.readouterr().out  # one frame has nothing to disagree with
+
+
+def test_data_frames_spread_by_max_frames(capsys):
+    import argparse
+
+    from kcalib.cli import _frames_of
+
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip("../shared/data is not here")
+    args = argparse.Namespace(data=str(split), ids=["000001", "000002", "000003", "000004", "000005"], max_frames=3)
+    frames, camera_frame = _frames_of(args)
+    assert [f.name for f in frames] == ["training/000001", "training/000003", "training/000005"]
+    assert camera_frame == "camera_2_rectified"
+    assert "3 frames of 5 in" in capsys.readouterr().out

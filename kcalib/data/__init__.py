@@ -11,10 +11,11 @@ from kcalib.data.calibration_io import (
 from kcalib.data.dataset import CalibrationDataset, collate_calibration, load_perturbations, save_perturbations
 from kcalib.data.export import calibration_record, write_calibration, write_calibration_files
 from kcalib.data.folder import FolderFrames, open_frames, open_image_scan_pairs, pair_by_stem, read_pcd, read_scan
-from kcalib.data.frame import Frame, kitti_cam2_extrinsic
+from kcalib.data.frame import Frame, FrameSelection, evenly_spaced, kitti_cam2_extrinsic
 from kcalib.data.kitti import (
     KittiObjectFrames,
     KittiRawFrames,
+    find_kitti_raw_drive,
     read_calib_file,
     read_image,
     read_object_calib,
@@ -34,6 +35,7 @@ __all__ = [
     "CalibrationDataset",
     "FolderFrames",
     "Frame",
+    "FrameSelection",
     "KittiObjectFrames",
     "KittiRawFrames",
     "NetworkInputs",
@@ -42,6 +44,8 @@ __all__ = [
     "SyntheticFrames",
     "calibration_record",
     "collate_calibration",
+    "evenly_spaced",
+    "find_kitti_raw_drive",
     "kitti_cam2_extrinsic",
     "load_perturbations",
     "open_bag",

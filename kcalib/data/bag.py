@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from kcalib.data.folder import INTENSITY_FIELDS
-from kcalib.data.frame import Frame
+from kcalib.data.frame import Frame, evenly_spaced
 from kcalib.geometry.camera import Camera
 
 logger = logging.getLogger("kcalib")
@@ -335,8 +335,7 @@ class BagFrames(Sequence[Frame]):
                     f"{1000 * tolerance_s:g} ms (closest: {gap:.1f} ms); raise the tolerance"
                 )
             self.report.median_offset_ms = float(np.median([scan_stamps[s] - image_stamps[i] for i, s in pairs])) / 1e6
-            if max_frames is not None and len(pairs) > max_frames:
-                pairs = [pairs[i] for i in np.unique(np.round(np.linspace(0, len(pairs) - 1, max_frames)).astype(int))]
+            pairs = [pairs[i] for i in evenly_spaced(len(pairs), max_frames)]
             self._pairs = [_Pair(i, s, int(scan_stamps[s])) for i, s in pairs]
             self.report.selected = len(self._pairs)
             self._keep_raw(reader, [c for c in connections if c.topic != camera_info_topic], progress)

@@ -10,8 +10,15 @@ import numpy as np
 import torch
 
 from kcalib.data.calibration_io import read_calibration_file, read_camera_and_extrinsic, read_extrinsic
-from kcalib.data.frame import Frame
-from kcalib.data.kitti import KittiObjectFrames, check_principal_point, read_image, read_velodyne_bin
+from kcalib.data.frame import Frame, FrameSelection, evenly_spaced
+from kcalib.data.kitti import (
+    KittiObjectFrames,
+    KittiRawFrames,
+    check_principal_point,
+    find_kitti_raw_drive,
+    read_image,
+    read_velodyne_bin,
+)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 SCAN_SUFFIXES = (".bin", ".npy", ".pcd", ".ply")
@@ -302,21 +309,38 @@ class FolderFrames(Sequence[Frame]):
         )
 
 
-def open_frames(root: str | Path, ids: Sequence[str] | None = None) -> Sequence[Frame]:
+def open_frames(root: str | Path, ids: Sequence[str] | None = None, max_frames: int | None = None) -> Sequence[Frame]:
     """Open a data folder as frames, whichever layout it has.
 
-    A KITTI object split (``velodyne/``), a nuScenes keyframe (``calibration.json``, one frame per camera), else a
-    :class:`FolderFrames` folder.
+    A KITTI object split (``velodyne/``), a KITTI raw drive (``velodyne_points/data``, or a recording day holding
+    one drive), a nuScenes keyframe (``calibration.json``, one frame per camera), else a :class:`FolderFrames`
+    folder.
 
     Args:
         root: the folder.
         ids: KITTI frame ids or nuScenes camera names to keep; ``None`` keeps all.
+        max_frames: keep at most this many of them, spread evenly from the first to the last (a drive's frames
+            follow each other at 10 Hz, so neighbours see nearly the same scene); ``None`` keeps all.
+
+    Example:
+        >>> frames = open_frames("2011_09_26/2011_09_26_drive_0005_sync", max_frames=20)  # doctest: +SKIP
+        >>> len(frames)  # doctest: +SKIP
+        20
     """
-    root = Path(root)
+    if max_frames is not None and max_frames < 1:
+        raise ValueError(f"max_frames must be >= 1, got {max_frames}")
+    source = _open_layout(Path(root), ids)
+    return source if max_frames is None else FrameSelection(source, evenly_spaced(len(source), max_frames))
+
+
+def _open_layout(root: Path, ids: Sequence[str] | None) -> Sequence[Frame]:
     if not root.exists():
         raise FileNotFoundError(f"data folder not found: {root}")
     if (root / "velodyne").is_dir():
         return KittiObjectFrames(root, ids=ids)
+    drive = find_kitti_raw_drive(root)
+    if drive is not None:
+        return KittiRawFrames(*drive, ids=ids)
     if (root / "calibration.json").is_file() and not any(root.glob("calib.*")):
         from kcalib.data.nuscenes import NuScenesKeyframe
 
@@ -324,7 +348,8 @@ def open_frames(root: str | Path, ids: Sequence[str] | None = None) -> Sequence[
     if ids:
         raise ValueError(
             f"{root}: frame ids select KITTI frames or nuScenes cameras, but this is not a KITTI split "
-            "(no velodyne/) nor a nuScenes keyframe (no calibration.json)"
+            "(no velodyne/), a KITTI raw drive (no velodyne_points/data) nor a nuScenes keyframe (no "
+            "calibration.json)"
         )
     return FolderFrames(root)
 

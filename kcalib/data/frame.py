@@ -1,7 +1,8 @@
-"""The frame type every loader and the simulator return, and the KITTI camera-2 extrinsic convention."""
+"""The frame type every loader and the simulator return, a selection of frames, and KITTI's camera-2 extrinsic."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -97,3 +98,41 @@ def kitti_cam2_extrinsic(
     velo = np.eye(4)
     velo[:3, :] = Tr_velo_to_cam[:3, :]
     return K, baseline @ rect @ velo
+
+
+def evenly_spaced(count: int, keep: int | None) -> list[int]:
+    """Return at most ``keep`` of the indices ``0 .. count - 1``, spread evenly from first to last (``None``: all).
+
+    Example:
+        >>> evenly_spaced(10, 4)
+        [0, 3, 6, 9]
+    """
+    if keep is None or count <= keep:
+        return list(range(count))
+    if keep < 1:
+        raise ValueError(f"keep must be >= 1, got {keep}")
+    return [int(i) for i in np.unique(np.round(np.linspace(0, count - 1, keep)).astype(int))]
+
+
+class FrameSelection(Sequence[Frame]):
+    """Some frames of another source, in the given order, read when asked for (the source's ``camera_frame`` too).
+
+    Args:
+        source: any sequence of frames (a loader).
+        indices: which of its frames, e.g. :func:`evenly_spaced`.
+    """
+
+    def __init__(self, source: Sequence[Frame], indices: Sequence[int]) -> None:
+        bad = [i for i in indices if not 0 <= i < len(source)]
+        if bad:
+            raise IndexError(f"indices {bad[:5]} are outside the source's {len(source)} frames")
+        self.source = source
+        self.indices = list(indices)
+        if hasattr(source, "camera_frame"):
+            self.camera_frame = source.camera_frame  # type: ignore[attr-defined]
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, index: int) -> Frame:  # type: ignore[override]
+        return self.source[self.indices[index]]

@@ -177,23 +177,50 @@ class KittiObjectFrames(Sequence[Frame]):
 class KittiRawFrames(Sequence[Frame]):
     """Frames of one KITTI raw drive (``<date>/<date>_drive_XXXX_sync/{image_02,velodyne_points}/data``).
 
+    The calibration files (``calib_cam_to_cam.txt``, ``calib_velo_to_cam.txt``) lie in the recording-day folder, as
+    KITTI ships them. The scans are as recorded: KITTI does not remove the motion of the car during a sweep (the
+    Velodyne turns counter-clockwise and the cameras fire when it faces forward, so at 10 m/s a point at the image's
+    border is about 11 cm off).
+
     Args:
         date_dir: the recording-day folder holding the calibration files.
         drive: the drive folder name, e.g. ``"2011_09_26_drive_0001_sync"`` (inside ``date_dir``).
+        ids: frame ids such as ``"0000000005"``; ``None`` takes every scan.
+
+    Example:
+        >>> frames = KittiRawFrames("2011_09_26", "2011_09_26_drive_0005_sync", ids=["0000000000"])  # doctest: +SKIP
+        >>> frames[0].name  # doctest: +SKIP
+        '2011_09_26_drive_0005_sync/0000000000'
     """
 
     camera_frame = "camera_2_rectified"
 
-    def __init__(self, date_dir: str | Path, drive: str) -> None:
+    def __init__(self, date_dir: str | Path, drive: str, ids: Sequence[str] | None = None) -> None:
         self.date_dir = Path(date_dir)
         self.K, self.T_cam_lidar, self.size = read_raw_calib(self.date_dir)
         self.drive_dir = self.date_dir / drive
         scans = self.drive_dir / "velodyne_points" / "data"
         if not scans.is_dir():
             raise FileNotFoundError(f"{self.drive_dir} has no velodyne_points/data folder")
-        self.ids = sorted(p.stem for p in scans.glob("*.bin"))
-        if not self.ids:
-            raise ValueError(f"{scans} holds no .bin scans")
+        available = sorted(p.stem for p in scans.glob("*.bin"))
+        if not available:
+            text = (
+                " (it holds .txt scans: an unsynced '_extract' drive; use the '_sync' one)"
+                if any(scans.glob("*.txt"))
+                else ""
+            )
+            raise ValueError(f"{scans} holds no .bin scans{text}")
+        if ids is None:
+            self.ids = available
+        else:
+            missing = sorted(set(ids) - set(available))
+            if missing:
+                raise ValueError(
+                    f"{scans}: no scan for frame id(s) {', '.join(missing[:5])}"
+                    + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+                    + f" (ids run from {available[0]} to {available[-1]})"
+                )
+            self.ids = list(ids)
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -206,6 +233,33 @@ class KittiRawFrames(Sequence[Frame]):
             raise ValueError(f"{image_path}: image is {tuple(image.shape[1:])} but S_rect_02 says {self.size}")
         points = read_velodyne_bin(self.drive_dir / "velodyne_points" / "data" / f"{frame_id}.bin")
         return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), name=f"{self.drive_dir.name}/{frame_id}")
+
+
+def find_kitti_raw_drive(root: str | Path) -> tuple[Path, str] | None:
+    """``(date_dir, drive)`` when ``root`` is a KITTI raw drive folder, or a recording day holding exactly one drive.
+
+    Returns ``None`` for any other folder.
+
+    Raises:
+        ValueError: if ``root`` is a recording day with several drives (which one is meant), or a drive folder whose
+            recording day (its parent) lacks the calibration files.
+    """
+    root = Path(root)
+    calib_name = "calib_cam_to_cam.txt"
+    if (root / "velodyne_points" / "data").is_dir():
+        if not (root.parent / calib_name).is_file():
+            raise ValueError(
+                f"{root} is a KITTI raw drive, but its recording-day folder {root.parent} has no {calib_name} "
+                "(KITTI ships calib_cam_to_cam.txt and calib_velo_to_cam.txt beside the drive folders)"
+            )
+        return root.parent, root.name
+    if (root / calib_name).is_file():
+        drives = sorted(d.name for d in root.iterdir() if (d / "velodyne_points" / "data").is_dir())
+        if len(drives) == 1:
+            return root, drives[0]
+        if len(drives) > 1:
+            raise ValueError(f"{root} holds {len(drives)} KITTI raw drives ({', '.join(drives)}); give one of them")
+    return None
 
 
 def write_kitti_object(frames: Sequence[Frame], root: str | Path, overwrite: bool = False) -> list[str]:

@@ -9,6 +9,8 @@ from kcalib.data import (
     CalibrationDataset,
     KittiObjectFrames,
     KittiRawFrames,
+    evenly_spaced,
+    open_frames,
     read_calib_file,
     read_object_calib,
     read_raw_calib,
@@ -139,3 +141,66 @@ def test_raw_layout_loader(tmp_path):
     shutil.copy(obj / "image_2" / "000000.png", drive / "image_02" / "data" / "0000000000.png")
     with pytest.raises(ValueError, match=r"image is \(370, 1224\) but S_rect_02 says \(375, 1242\)"):
         frames[0]
+
+
+def _raw_day(root, drives=("2011_09_26_drive_0001_sync",), frames=("000001", "000002", "000003")):
+    """A KITTI raw recording day: the real 2011_09_26 calibration, object frames of that day as a drive's frames."""
+    shared = require_shared_data()
+    date = root / "2011_09_26"
+    date.mkdir(parents=True)
+    for name in ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt"):
+        shutil.copy(shared / "kitti_raw_calib" / "2011_09_26" / name, date / name)
+    obj = shared / "kitti_object" / "training"
+    for drive in drives:
+        (date / drive / "velodyne_points" / "data").mkdir(parents=True)
+        (date / drive / "image_02" / "data").mkdir(parents=True)
+        for k, frame in enumerate(frames):
+            shutil.copy(obj / "velodyne" / f"{frame}.bin", date / drive / "velodyne_points" / "data" / f"{k:010d}.bin")
+            shutil.copy(obj / "image_2" / f"{frame}.png", date / drive / "image_02" / "data" / f"{k:010d}.png")
+    return date
+
+
+def test_open_frames_finds_a_kitti_raw_drive(tmp_path):
+    date = _raw_day(tmp_path)
+    drive = date / "2011_09_26_drive_0001_sync"
+    for root in (drive, date):  # the drive folder, or its recording day when that holds one drive
+        frames = open_frames(root)
+        assert isinstance(frames, KittiRawFrames) and len(frames) == 3
+    assert frames[1].name == "2011_09_26_drive_0001_sync/0000000001"
+    # The raw day's calibration is the object split's for the same day (KITTI publishes both).
+    object_calib = read_object_calib(require_shared_data() / "kitti_object" / "training" / "calib" / "000001.txt")
+    torch.testing.assert_close(frames[0].T_cam_lidar, object_calib[1], atol=1e-4, rtol=0)
+    chosen = open_frames(drive, ids=["0000000002"])
+    assert [f.name[-10:] for f in chosen] == ["0000000002"]
+    with pytest.raises(
+        ValueError, match=r"no scan for frame id\(s\) 0000000007 \(ids run from 0000000000 to 0000000002\)"
+    ):
+        open_frames(drive, ids=["0000000007"])
+
+
+def test_open_frames_keeps_frames_spread_over_the_drive(tmp_path):
+    drive = _raw_day(tmp_path) / "2011_09_26_drive_0001_sync"
+    spread = open_frames(drive, max_frames=2)
+    assert len(spread) == 2 and spread.camera_frame == "camera_2_rectified"
+    assert [f.name[-10:] for f in spread] == ["0000000000", "0000000002"]  # first and last, not the first two
+    assert len(open_frames(drive, max_frames=10)) == 3
+    with pytest.raises(ValueError, match="max_frames must be >= 1, got 0"):
+        open_frames(drive, max_frames=0)
+    assert evenly_spaced(10, 4) == [0, 3, 6, 9] and evenly_spaced(3, None) == [0, 1, 2]
+
+
+def test_kitti_raw_layout_errors_say_what_is_wrong(tmp_path):
+    date = _raw_day(tmp_path, drives=("2011_09_26_drive_0001_sync", "2011_09_26_drive_0002_sync"), frames=("000001",))
+    with pytest.raises(
+        ValueError, match="holds 2 KITTI raw drives .*drive_0001_sync, 2011_09_26_drive_0002_sync.*give one"
+    ):
+        open_frames(date)
+    lonely = tmp_path / "elsewhere" / "2011_09_26_drive_0001_sync"
+    shutil.copytree(date / "2011_09_26_drive_0001_sync", lonely)
+    with pytest.raises(ValueError, match="recording-day folder .* has no calib_cam_to_cam.txt"):
+        open_frames(lonely)
+    extract = date / "2011_09_26_drive_0003_extract" / "velodyne_points" / "data"
+    extract.mkdir(parents=True)
+    (extract / "0000000000.txt").write_text("1 2 3 0.5\n")
+    with pytest.raises(ValueError, match="unsynced '_extract' drive; use the '_sync' one"):
+        KittiRawFrames(date, "2011_09_26_drive_0003_extract")
