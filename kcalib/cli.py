@@ -449,6 +449,8 @@ def _frames_of(args: argparse.Namespace) -> tuple[list, str]:
     frames = [source[i] for i in range(len(source))]
     if args.max_frames is not None:
         print(f"{len(frames)} frames of {len(source.source)} in {args.data}, spread evenly (--max-frames)")
+    if getattr(source, "deskewed", False):
+        print("each scan moved to the instant its image was taken, with the drive's OXTS velocity and turn rate")
     return frames, getattr(source, "camera_frame", "camera")
 
 

@@ -115,7 +115,7 @@ def evenly_spaced(count: int, keep: int | None) -> list[int]:
 
 
 class FrameSelection(Sequence[Frame]):
-    """Some frames of another source, in the given order, read when asked for (the source's ``camera_frame`` too).
+    """Some frames of another source, in the given order, read when asked for; other attributes are the source's.
 
     Args:
         source: any sequence of frames (a loader).
@@ -128,8 +128,11 @@ class FrameSelection(Sequence[Frame]):
             raise IndexError(f"indices {bad[:5]} are outside the source's {len(source)} frames")
         self.source = source
         self.indices = list(indices)
-        if hasattr(source, "camera_frame"):
-            self.camera_frame = source.camera_frame  # type: ignore[attr-defined]
+
+    def __getattr__(self, name: str) -> object:  # the loader's camera_frame, deskewed, ...
+        if name == "source":
+            raise AttributeError(name)
+        return getattr(self.source, name)
 
     def __len__(self) -> int:
         return len(self.indices)

@@ -10,6 +10,7 @@ import torch
 from skimage import io
 
 from kcalib.data.frame import Frame, kitti_cam2_extrinsic
+from kcalib.geometry.motion import deskew_points, rigid_twist, sweep_time_offsets
 
 
 def read_calib_file(path: str | Path) -> dict[str, np.ndarray]:
@@ -81,6 +82,47 @@ def read_raw_calib(date_dir: str | Path) -> tuple[torch.Tensor, torch.Tensor, tu
     )
     width, height = (int(v) for v in _matrix(cam, "S_rect_02", (1, 2), cam_path)[0])
     return torch.from_numpy(K).float(), torch.from_numpy(T).float(), (height, width)
+
+
+def read_imu_to_velo(date_dir: str | Path) -> torch.Tensor:
+    """``T_velo_imu`` ``(4, 4)`` (IMU -> Velodyne) of a KITTI raw recording day, from ``calib_imu_to_velo.txt``."""
+    path = Path(date_dir) / "calib_imu_to_velo.txt"
+    calib = read_calib_file(path)
+    T = np.eye(4)
+    T[:3, :3] = _matrix(calib, "R", (3, 3), path)
+    T[:3, 3] = _matrix(calib, "T", (3, 1), path)[:, 0]
+    return torch.from_numpy(T).float()
+
+
+def read_oxts_twist(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
+    """Read the IMU's velocity and turn rate from one KITTI OXTS record, in its frame (x forward, y left, z up).
+
+    A record holds 30 numbers; KITTI gives the velocity in a level frame that turns with the heading (``vf``,
+    ``vl``, ``vu``: forward, left, up), which roll and pitch carry into the vehicle's frame, and the turn rate in the
+    vehicle's frame (``wx``, ``wy``, ``wz``).
+
+    Returns:
+        ``(velocity (3,) m/s, angular_velocity (3,) rad/s)``, float64.
+
+    Raises:
+        FileNotFoundError: if the record is missing.
+        ValueError: if it does not hold 30 numbers.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"OXTS record not found: {path}")
+    try:
+        values = np.array([float(v) for v in path.read_text().split()])
+    except ValueError as error:
+        raise ValueError(f"{path}: an OXTS record holds numbers only ({error})") from None
+    if len(values) != 30:
+        raise ValueError(f"{path}: an OXTS record holds 30 numbers, this one {len(values)}")
+    roll, pitch = values[3], values[4]
+    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    velocity = (Ry @ Rx).T @ values[8:11]  # level frame (yaw only) -> vehicle frame
+    return torch.from_numpy(velocity), torch.from_numpy(values[17:20].copy())
 
 
 def read_float32_scan(path: str | Path, columns: int = 4) -> torch.Tensor:
@@ -178,14 +220,19 @@ class KittiRawFrames(Sequence[Frame]):
     """Frames of one KITTI raw drive (``<date>/<date>_drive_XXXX_sync/{image_02,velodyne_points}/data``).
 
     The calibration files (``calib_cam_to_cam.txt``, ``calib_velo_to_cam.txt``) lie in the recording-day folder, as
-    KITTI ships them. The scans are as recorded: KITTI does not remove the motion of the car during a sweep (the
-    Velodyne turns counter-clockwise and the cameras fire when it faces forward, so at 10 m/s a point at the image's
-    border is about 11 cm off).
+    KITTI ships them. KITTI's scans are as measured, while the car moved: the Velodyne turns counter-clockwise once
+    per 0.1 s and the cameras fire when it faces forward, so at 10 m/s a point at the image's border is about 11 cm
+    off. With the drive's OXTS records (``oxts/data``) and the day's ``calib_imu_to_velo.txt``, each scan is brought
+    to the instant the camera fired (:func:`kcalib.geometry.deskew_points`, the car's velocity and turn rate held
+    over the sweep), as KITTI's documentation asks; :attr:`deskewed` says whether it was.
 
     Args:
         date_dir: the recording-day folder holding the calibration files.
         drive: the drive folder name, e.g. ``"2011_09_26_drive_0001_sync"`` (inside ``date_dir``).
         ids: frame ids such as ``"0000000005"``; ``None`` takes every scan.
+        deskew: remove the car's motion from the scans; ``None`` (default): when the OXTS records and the IMU
+            calibration are there. ``True`` without them is an error.
+        scan_period_s: the duration of one turn of the Velodyne.
 
     Example:
         >>> frames = KittiRawFrames("2011_09_26", "2011_09_26_drive_0005_sync", ids=["0000000000"])  # doctest: +SKIP
@@ -195,10 +242,26 @@ class KittiRawFrames(Sequence[Frame]):
 
     camera_frame = "camera_2_rectified"
 
-    def __init__(self, date_dir: str | Path, drive: str, ids: Sequence[str] | None = None) -> None:
+    def __init__(
+        self,
+        date_dir: str | Path,
+        drive: str,
+        ids: Sequence[str] | None = None,
+        deskew: bool | None = None,
+        scan_period_s: float = 0.1,
+    ) -> None:
         self.date_dir = Path(date_dir)
         self.K, self.T_cam_lidar, self.size = read_raw_calib(self.date_dir)
         self.drive_dir = self.date_dir / drive
+        self.scan_period_s = scan_period_s
+        motion_files = (self.date_dir / "calib_imu_to_velo.txt", self.drive_dir / "oxts" / "data")
+        have_motion = motion_files[0].is_file() and motion_files[1].is_dir()
+        if deskew and not have_motion:
+            raise FileNotFoundError(
+                f"deskew=True needs {motion_files[0]} and the OXTS records in {motion_files[1]}; one is missing"
+            )
+        self.deskewed = have_motion if deskew is None else deskew
+        self.T_velo_imu = read_imu_to_velo(self.date_dir) if self.deskewed else None
         scans = self.drive_dir / "velodyne_points" / "data"
         if not scans.is_dir():
             raise FileNotFoundError(f"{self.drive_dir} has no velodyne_points/data folder")
@@ -232,6 +295,10 @@ class KittiRawFrames(Sequence[Frame]):
         if tuple(image.shape[1:]) != self.size:
             raise ValueError(f"{image_path}: image is {tuple(image.shape[1:])} but S_rect_02 says {self.size}")
         points = read_velodyne_bin(self.drive_dir / "velodyne_points" / "data" / f"{frame_id}.bin")
+        if self.deskewed:
+            velocity, turn_rate = read_oxts_twist(self.drive_dir / "oxts" / "data" / f"{frame_id}.txt")
+            velocity, turn_rate = rigid_twist(velocity, turn_rate, self.T_velo_imu.double())
+            points = deskew_points(points, velocity, turn_rate, sweep_time_offsets(points, self.scan_period_s))
         return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), name=f"{self.drive_dir.name}/{frame_id}")
 
 

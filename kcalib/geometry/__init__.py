@@ -9,19 +9,23 @@ from kcalib.geometry.camera import (
     transform_points,
 )
 from kcalib.geometry.metrics import PoseErrors, geodesic_error, pose_errors
+from kcalib.geometry.motion import deskew_points, rigid_twist, sweep_time_offsets
 from kcalib.geometry.se3 import invert_transform, random_miscalibration, transform_to_vec, vec_to_transform
 
 __all__ = [
     "Camera",
     "PoseErrors",
     "backproject_depth",
+    "deskew_points",
     "geodesic_error",
     "invert_transform",
     "lidar_to_pixels",
     "pose_errors",
     "project_points",
     "random_miscalibration",
+    "rigid_twist",
     "scale_intrinsics",
+    "sweep_time_offsets",
     "transform_points",
     "transform_to_vec",
     "vec_to_transform",

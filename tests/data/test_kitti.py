@@ -143,19 +143,30 @@ def test_raw_layout_loader(tmp_path):
         frames[0]
 
 
-def _raw_day(root, drives=("2011_09_26_drive_0001_sync",), frames=("000001", "000002", "000003")):
-    """A KITTI raw recording day: the real 2011_09_26 calibration, object frames of that day as a drive's frames."""
+def _oxts_record(vf=0.0, pitch=0.0, wz=0.0):
+    values = [0.0] * 30
+    values[4], values[8], values[19] = pitch, vf, wz
+    return " ".join(f"{v:.6f}" for v in values) + "\n"
+
+
+def _raw_day(root, drives=("2011_09_26_drive_0001_sync",), frames=("000001", "000002", "000003"), oxts=None):
+    """A KITTI raw recording day: the real 2011_09_26 calibration, object frames of that day as a drive's frames,
+    and, when ``oxts`` (one record's text) is given, the IMU calibration and that record for every frame."""
     shared = require_shared_data()
     date = root / "2011_09_26"
     date.mkdir(parents=True)
-    for name in ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt"):
+    for name in ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt") + (("calib_imu_to_velo.txt",) if oxts else ()):
         shutil.copy(shared / "kitti_raw_calib" / "2011_09_26" / name, date / name)
     obj = shared / "kitti_object" / "training"
     for drive in drives:
         (date / drive / "velodyne_points" / "data").mkdir(parents=True)
         (date / drive / "image_02" / "data").mkdir(parents=True)
+        if oxts:
+            (date / drive / "oxts" / "data").mkdir(parents=True)
         for k, frame in enumerate(frames):
             shutil.copy(obj / "velodyne" / f"{frame}.bin", date / drive / "velodyne_points" / "data" / f"{k:010d}.bin")
+            if oxts:
+                (date / drive / "oxts" / "data" / f"{k:010d}.txt").write_text(oxts)
             shutil.copy(obj / "image_2" / f"{frame}.png", date / drive / "image_02" / "data" / f"{k:010d}.png")
     return date
 
@@ -204,3 +215,39 @@ def test_kitti_raw_layout_errors_say_what_is_wrong(tmp_path):
     (extract / "0000000000.txt").write_text("1 2 3 0.5\n")
     with pytest.raises(ValueError, match="unsynced '_extract' drive; use the '_sync' one"):
         KittiRawFrames(date, "2011_09_26_drive_0003_extract")
+
+
+def test_kitti_raw_scans_are_brought_to_the_camera_instant(tmp_path):
+    from kcalib.data import read_oxts_twist
+    from kcalib.geometry import sweep_time_offsets
+
+    date = _raw_day(tmp_path, frames=("000001",), oxts=_oxts_record(vf=10.0))
+    drive = "2011_09_26_drive_0001_sync"
+    moved, measured = KittiRawFrames(date, drive), KittiRawFrames(date, drive, deskew=False)
+    assert moved.deskewed and not measured.deskewed and open_frames(date / drive).deskewed
+    raw, fixed = measured[0].points, moved[0].points
+    offsets = sweep_time_offsets(raw)
+    # 10 m/s forward: a point measured dt after the camera fired lay 10 * dt further ahead at that instant.
+    torch.testing.assert_close(fixed[:, 0] - raw[:, 0], 10.0 * offsets, atol=2e-3, rtol=0)
+    assert float((fixed[:, 1:3] - raw[:, 1:3]).abs().max()) < 0.01 and torch.equal(fixed[:, 3], raw[:, 3])
+    right_ahead = (raw[:, 1] < -5) & (raw[:, 0] > 5)  # measured about 12 ms before the camera fired
+    assert float((fixed[right_ahead, 0] - raw[right_ahead, 0]).mean()) < -0.08
+
+    pitched = date / drive / "oxts" / "data" / "0000000000.txt"
+    pitched.write_text(_oxts_record(vf=10.0, pitch=0.1, wz=0.2))
+    velocity, turn_rate = read_oxts_twist(pitched)  # nose down 0.1 rad: the level velocity has an upward part
+    torch.testing.assert_close(velocity, torch.tensor([10 * np.cos(0.1), 0.0, 10 * np.sin(0.1)], dtype=torch.float64))
+    torch.testing.assert_close(turn_rate, torch.tensor([0.0, 0.0, 0.2], dtype=torch.float64))
+    pitched.write_text("1 2 3\n")
+    with pytest.raises(ValueError, match="holds 30 numbers, this one 3"):
+        moved[0]
+    pitched.unlink()
+    with pytest.raises(FileNotFoundError, match="OXTS record not found"):
+        moved[0]
+
+
+def test_kitti_raw_deskew_needs_the_motion_files(tmp_path):
+    date = _raw_day(tmp_path, frames=("000001",))
+    assert not KittiRawFrames(date, "2011_09_26_drive_0001_sync").deskewed  # nothing to deskew with: as measured
+    with pytest.raises(FileNotFoundError, match="deskew=True needs .*calib_imu_to_velo.txt and the OXTS records"):
+        KittiRawFrames(date, "2011_09_26_drive_0001_sync", deskew=True)
