@@ -12,9 +12,13 @@ independent measure of fit) peaks along Z, alone and added to NMI (each scaled t
 agreed on every frame, the scan itself would be displaced.
 
 With ``--motion`` it also tries a model of the scan being taken while the car drives: each point moved along the
-LiDAR's forward axis by ``skew * azimuth`` (a Velodyne turning at ``omega`` rad/s on a car at ``v`` m/s gives
-``skew = +-v / omega``; 10 m/s at 10 Hz is 0.16 m/rad), and prints, per frame, the skew NMI likes best and the Z
-peak there.
+LiDAR's forward axis by ``skew * azimuth``, and prints, per frame, the skew NMI likes best and the Z peak there.
+KITTI's Velodyne turns counter-clockwise and the cameras fire when it faces forward, so undoing the motion of a car
+driving forward at ``v`` m/s takes ``skew = +v / omega`` (10 m/s at 10 Hz: +0.16 m/rad; see
+:func:`kcalib.geometry.deskew_points`).
+
+With ``--focal`` it also sweeps the focal length (``fx`` and ``fy`` scaled by 0.97..1.03, the extrinsic at the
+calibration) and prints where each frame's NMI peaks: a radial scale, which a Z shift imitates on near points.
 """
 
 from __future__ import annotations
@@ -76,6 +80,18 @@ def best_skew(frame: Frame, blur_px: float, offsets: torch.Tensor, skews: torch.
     return best[1], best[2]
 
 
+def focal_peak(frame: Frame, blur_px: float, scales: torch.Tensor) -> float:
+    """The focal-length scale at which the frame's NMI (at its calibration) peaks."""
+    values = []
+    for scale in scales.tolist():
+        K = frame.K.clone()
+        K[0, 0] *= scale
+        K[1, 1] *= scale
+        scaled = Frame(frame.image, frame.points, K, frame.T_cam_lidar, frame.name)
+        values.append(float(RigObjective([scaled], frame.T_cam_lidar).scores(frame.T_cam_lidar[None], blur_px)[0, 0]))
+    return float(scales[int(torch.tensor(values).argmax())])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
@@ -83,6 +99,7 @@ def main() -> None:
     parser.add_argument("--blur", type=float, default=1.0)
     parser.add_argument("--edges", action="store_true", help="also the Z peaks of the edges and NMI + edges")
     parser.add_argument("--motion", action="store_true", help="also fit a motion skew per frame (-0.5..0.5 m/rad)")
+    parser.add_argument("--focal", action="store_true", help="also find each frame's best focal-length scale")
     args = parser.parse_args()
     source = open_frames(args.data, ids=args.ids)
     frames = [source[i] for i in range(len(source))]
@@ -108,6 +125,10 @@ def main() -> None:
         peaks = [100 * z for _, z in fits]
         mean = sum(map(abs, peaks)) / len(peaks)
         print(f"{'Z there':>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {mean:11.1f}")
+
+    if args.focal:
+        peaks = [focal_peak(f, args.blur, torch.linspace(0.97, 1.03, 31)) for f in frames]
+        print(f"{'focal x':>12} " + " ".join(f"{p:8.3f}" for p in peaks))
 
 
 if __name__ == "__main__":
