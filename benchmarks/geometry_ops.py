@@ -11,7 +11,8 @@ Velodyne delivers it) and a 1242x375 image with KITTI's camera-2 intrinsics, at 
   numpy z-buffer (CPU); and a ``Camera`` without distortion against the plain ``K`` (the fast path, ratio ~1);
 - transform: ``kornia.geometry.linalg.transform_points`` (homogeneous);
 - soft splat: the same formulas through plain autograd (``index_add`` per tap), forward + backward;
-- Chamfer 20k x 20k: chunked ``torch.cdist`` brute force, both directions, forward + backward.
+- Chamfer 20k x 20k: chunked ``torch.cdist`` brute force, both directions, forward + backward;
+- deskew a 120k-point sweep (15 m/s, turning at 0.4 rad/s): kornia's ``Se3.exp`` of one twist per point.
 """
 
 from __future__ import annotations
@@ -22,9 +23,10 @@ import json
 import numpy as np
 import torch
 from _common import camera, kitti_like_scan, timed_ms
+from kornia.geometry.liegroup import Se3
 from kornia.geometry.linalg import transform_points as kornia_transform_points
 
-from kcalib.geometry import Camera, lidar_to_pixels, transform_points
+from kcalib.geometry import Camera, deskew_points, lidar_to_pixels, sweep_time_offsets, transform_points
 from kcalib.losses import chamfer_distance
 from kcalib.render import depth_map, soft_depth_map
 from kcalib.render.splat import _axis_weights
@@ -229,6 +231,24 @@ def main() -> None:
         "chunked cdist",
         timed_ms(lambda: chamfer("cdist"), device, repeats),
         "auto = KD-tree on CPU, cdist on GPU",
+    )
+
+    scan = kitti_like_scan(1, device)[0]
+    velocity = torch.tensor([15.0, 0.2, 0.0], device=device)
+    turn_rate = torch.tensor([0.0, 0.01, 0.4], device=device)
+    offsets = sweep_time_offsets(scan)
+
+    def se3_per_point():
+        motion = Se3.exp(offsets.double()[:, None] * torch.cat([velocity, turn_rate]).double()).matrix().detach()
+        return (motion[:, :3, :3] @ scan[:, :3, None].double())[:, :, 0] + motion[:, :3, 3]
+
+    record(
+        "deskew 120k points",
+        1,
+        timed_ms(lambda: deskew_points(scan, velocity, turn_rate, offsets), device, args.repeats),
+        "kornia Se3.exp per point",
+        timed_ms(se3_per_point, device, max(3, args.repeats // 10)),
+        "float64 inside both",
     )
 
     print(f"device: {device}, torch {torch.__version__}, threads {torch.get_num_threads()}; medians in ms")

@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 
 import torch
-from kornia.geometry.liegroup import Se3
 
 from kcalib._checks import check_float_tensor, check_transform
 
@@ -91,12 +90,30 @@ def deskew_points(
     _check_twist(velocity, angular_velocity)
     if time_offsets.shape != (len(points),):
         raise ValueError(f"time_offsets must be ({len(points)},) like points, got {tuple(time_offsets.shape)}")
-    twist = torch.cat([velocity, angular_velocity]).to(torch.float64)
-    motion = Se3.exp(time_offsets.to(torch.float64)[:, None] * twist).matrix()  # (N, 4, 4)
-    if not (velocity.requires_grad or angular_velocity.requires_grad):
-        motion = motion.detach()  # kornia's Se3 makes its translation a Parameter
-    xyz = points[:, :3].to(torch.float64)
-    moved = (motion[:, :3, :3] @ xyz[:, :, None])[:, :, 0] + motion[:, :3, 3]
+    # Every point moves by exp(dt * xi) for one twist xi: the rotation axis is shared, so Rodrigues' formula and the
+    # SE(3) left Jacobian reduce to per-point scalars on fixed cross products (kornia's batched Se3.exp builds a
+    # 4x4 matrix per point: 54 ms against 8 ms on a 120k-point scan, benchmarks/geometry_ops.py on 2 cores).
+    dtype = torch.promote_types(points.dtype, torch.float64)
+    xyz = points[:, :3].to(dtype)
+    dt = time_offsets.to(dtype)[:, None]
+    v, w = velocity.to(dtype), angular_velocity.to(dtype)
+    rate = torch.linalg.vector_norm(w)
+    if float(rate.detach()) == 0.0:
+        moved = xyz + dt * v
+    else:
+        axis = w / rate
+        theta = dt * rate
+        small = theta.abs() < 1e-4
+        safe = torch.where(small, torch.ones_like(theta), theta)
+        sin, one_minus_cos = torch.sin(theta), 1 - torch.cos(theta)
+        # (1 - cos t) / t and (t - sin t) / t, with their series near 0 (where the division loses digits)
+        c1 = torch.where(small, theta / 2, one_minus_cos / safe)
+        c2 = torch.where(small, theta.square() / 6, (theta - sin) / safe)
+        k_p = torch.linalg.cross(axis.expand_as(xyz), xyz)
+        kk_p = torch.linalg.cross(axis.expand_as(xyz), k_p)
+        k_v = torch.linalg.cross(axis, v)
+        kk_v = torch.linalg.cross(axis, k_v)
+        moved = xyz + sin * k_p + one_minus_cos * kk_p + dt * (v + c1 * k_v + c2 * kk_v)
     return torch.cat([moved.to(points.dtype), points[:, 3:]], dim=1)
 
 

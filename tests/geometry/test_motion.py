@@ -80,3 +80,18 @@ def test_deskew_gradcheck_and_input_checks():
         deskew_points(torch.zeros(2, 3), torch.zeros(3), torch.zeros(3), torch.zeros(3))
     with pytest.raises(TypeError, match="angular_velocity must be a torch.Tensor"):
         rigid_twist(torch.zeros(3), [0.0, 0.0, 1.0], torch.eye(4))
+
+
+@pytest.mark.parametrize("turn_rate", [0.0, 1e-9, 0.3, 40.0])
+def test_deskew_matches_one_se3_exponential_per_point(turn_rate):
+    generator = torch.Generator().manual_seed(1)
+    pts = torch.randn(300, 4, generator=generator, dtype=torch.float64) * 20
+    v = torch.tensor([11.0, -0.4, 0.2], dtype=torch.float64)
+    w = torch.tensor([0.2, -0.1, 1.0], dtype=torch.float64)
+    w = w / w.norm() * turn_rate
+    dt = (torch.rand(300, generator=generator, dtype=torch.float64) - 0.5) * 0.1
+    reference = Se3.exp(dt[:, None] * torch.cat([v, w])).matrix().detach()
+    expected = (reference[:, :3, :3] @ pts[:, :3, None])[:, :, 0] + reference[:, :3, 3]
+    torch.testing.assert_close(deskew_points(pts, v, w, dt)[:, :3], expected, atol=1e-9, rtol=1e-9)
+    single = deskew_points(pts.float(), v.float(), w.float(), dt.float())
+    assert single.dtype == torch.float32 and float((single[:, :3].double() - expected).abs().max()) < 1e-4
