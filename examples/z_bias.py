@@ -17,6 +17,10 @@ KITTI's Velodyne turns counter-clockwise and the cameras fire when it faces forw
 driving forward at ``v`` m/s takes ``skew = +v / omega`` (10 m/s at 10 Hz: +0.16 m/rad; see
 :func:`kcalib.geometry.deskew_points`).
 
+With ``--sweep-speed V`` it also prints the Z peaks of the frames as a LiDAR driving forward at ``V`` m/s would have
+measured them (:func:`kcalib.geometry.deskew_points` run backwards): how far an unknown motion of the car during
+the sweep can move a frame's Z.
+
 With ``--focal`` it also sweeps the focal length (``fx`` and ``fy`` scaled by 0.97..1.03, the extrinsic at the
 calibration) and prints where each frame's NMI peaks: a radial scale, which a Z shift imitates on near points.
 """
@@ -24,10 +28,12 @@ calibration) and prints where each frame's NMI peaks: a radial scale, which a Z 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import torch
 
 from kcalib.data import Frame, open_frames
+from kcalib.geometry import deskew_points, sweep_time_offsets
 from kcalib.refine import RigObjective, edge_alignment, prepare_frame
 from kcalib.refine.landscape import perturb
 
@@ -100,6 +106,7 @@ def main() -> None:
     parser.add_argument("--edges", action="store_true", help="also the Z peaks of the edges and NMI + edges")
     parser.add_argument("--motion", action="store_true", help="also fit a motion skew per frame (-0.5..0.5 m/rad)")
     parser.add_argument("--focal", action="store_true", help="also find each frame's best focal-length scale")
+    parser.add_argument("--sweep-speed", type=float, help="also the Z peaks as measured while driving at this m/s")
     args = parser.parse_args()
     source = open_frames(args.data, ids=args.ids)
     frames = [source[i] for i in range(len(source))]
@@ -126,6 +133,14 @@ def main() -> None:
         mean = sum(map(abs, peaks)) / len(peaks)
         print(f"{'Z there':>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {mean:11.1f}")
 
+    if args.sweep_speed is not None:
+        forward = torch.tensor([args.sweep_speed, 0.0, 0.0])
+        peaks = []
+        for f in frames:
+            measured = deskew_points(f.points, -forward, torch.zeros(3), sweep_time_offsets(f.points))
+            peaks.append(100 * z_peak(replace(f, points=measured), args.blur, offsets))
+        mean = sum(map(abs, peaks)) / len(peaks)
+        print(f"{f'{args.sweep_speed:g} m/s':>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {mean:11.1f}")
     if args.focal:
         peaks = [focal_peak(f, args.blur, torch.linspace(0.97, 1.03, 31)) for f in frames]
         print(f"{'focal x':>12} " + " ".join(f"{p:8.3f}" for p in peaks))

@@ -213,10 +213,16 @@ def _add_bag_options(p: argparse.ArgumentParser) -> None:
         help="sensor_msgs/CameraInfo topic for K (default: --calib's K, else the CameraInfo beside the image topic)",
     )
     g.add_argument("--tolerance-ms", type=float, default=20.0, help="largest image/scan stamp difference of a pair")
-    g.add_argument(
+    p.add_argument(
         "--max-frames",
         type=int,
         help="keep at most this many frames of --data or pairs of --bag, spread evenly from first to last",
+    )
+    p.add_argument(
+        "--deskew",
+        action="store_true",
+        help="--data is a KITTI raw drive: bring each scan to the instant of its image with the drive's OXTS "
+        "velocities (not measured on a real drive here; see kcalib.data.KittiRawFrames)",
     )
 
 
@@ -445,11 +451,11 @@ def _frames_of(args: argparse.Namespace) -> tuple[list, str]:
 
     if not args.data:
         raise ValueError("give --data (a folder of frames) or --bag with its topics")
-    source = open_frames(args.data, ids=args.ids, max_frames=args.max_frames)
+    source = open_frames(args.data, ids=args.ids, max_frames=args.max_frames, deskew=args.deskew)
     frames = [source[i] for i in range(len(source))]
     if args.max_frames is not None:
         print(f"{len(frames)} frames of {len(source.source)} in {args.data}, spread evenly (--max-frames)")
-    if getattr(source, "deskewed", False):
+    if args.deskew:
         print("each scan moved to the instant its image was taken, with the drive's OXTS velocity and turn rate")
     return frames, getattr(source, "camera_frame", "camera")
 

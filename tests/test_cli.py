@@ -502,7 +502,9 @@ def test_data_frames_spread_by_max_frames(capsys):
     split = SHARED_DATA / "kitti_object" / "training"
     if not split.is_dir():
         pytest.skip("../shared/data is not here")
-    args = argparse.Namespace(data=str(split), ids=["000001", "000002", "000003", "000004", "000005"], max_frames=3)
+    args = argparse.Namespace(
+        data=str(split), ids=["000001", "000002", "000003", "000004", "000005"], max_frames=3, deskew=False
+    )
     frames, camera_frame = _frames_of(args)
     assert [f.name for f in frames] == ["training/000001", "training/000003", "training/000005"]
     assert camera_frame == "camera_2_rectified"

@@ -309,7 +309,9 @@ class FolderFrames(Sequence[Frame]):
         )
 
 
-def open_frames(root: str | Path, ids: Sequence[str] | None = None, max_frames: int | None = None) -> Sequence[Frame]:
+def open_frames(
+    root: str | Path, ids: Sequence[str] | None = None, max_frames: int | None = None, deskew: bool = False
+) -> Sequence[Frame]:
     """Open a data folder as frames, whichever layout it has.
 
     A KITTI object split (``velodyne/``), a KITTI raw drive (``velodyne_points/data``, or a recording day holding
@@ -321,6 +323,8 @@ def open_frames(root: str | Path, ids: Sequence[str] | None = None, max_frames: 
         ids: KITTI frame ids or nuScenes camera names to keep; ``None`` keeps all.
         max_frames: keep at most this many of them, spread evenly from the first to the last (a drive's frames
             follow each other at 10 Hz, so neighbours see nearly the same scene); ``None`` keeps all.
+        deskew: a KITTI raw drive's scans are brought to the instant of their image with its OXTS records
+            (:class:`KittiRawFrames`); any other layout is an error.
 
     Example:
         >>> frames = open_frames("2011_09_26/2011_09_26_drive_0005_sync", max_frames=20)  # doctest: +SKIP
@@ -329,18 +333,22 @@ def open_frames(root: str | Path, ids: Sequence[str] | None = None, max_frames: 
     """
     if max_frames is not None and max_frames < 1:
         raise ValueError(f"max_frames must be >= 1, got {max_frames}")
-    source = _open_layout(Path(root), ids)
+    source = _open_layout(Path(root), ids, deskew)
     return source if max_frames is None else FrameSelection(source, evenly_spaced(len(source), max_frames))
 
 
-def _open_layout(root: Path, ids: Sequence[str] | None) -> Sequence[Frame]:
+def _open_layout(root: Path, ids: Sequence[str] | None, deskew: bool) -> Sequence[Frame]:
     if not root.exists():
         raise FileNotFoundError(f"data folder not found: {root}")
+    drive = None if (root / "velodyne").is_dir() else find_kitti_raw_drive(root)
+    if drive is not None:
+        return KittiRawFrames(*drive, ids=ids, deskew=deskew)
+    if deskew:
+        raise ValueError(
+            f"{root}: deskewing needs a KITTI raw drive (velodyne_points/data and oxts/data); this is not one"
+        )
     if (root / "velodyne").is_dir():
         return KittiObjectFrames(root, ids=ids)
-    drive = find_kitti_raw_drive(root)
-    if drive is not None:
-        return KittiRawFrames(*drive, ids=ids)
     if (root / "calibration.json").is_file() and not any(root.glob("calib.*")):
         from kcalib.data.nuscenes import NuScenesKeyframe
 

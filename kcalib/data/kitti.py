@@ -222,16 +222,17 @@ class KittiRawFrames(Sequence[Frame]):
     The calibration files (``calib_cam_to_cam.txt``, ``calib_velo_to_cam.txt``) lie in the recording-day folder, as
     KITTI ships them. KITTI's scans are as measured, while the car moved: the Velodyne turns counter-clockwise once
     per 0.1 s and the cameras fire when it faces forward, so at 10 m/s a point at the image's border is about 11 cm
-    off. With the drive's OXTS records (``oxts/data``) and the day's ``calib_imu_to_velo.txt``, each scan is brought
-    to the instant the camera fired (:func:`kcalib.geometry.deskew_points`, the car's velocity and turn rate held
-    over the sweep), as KITTI's documentation asks; :attr:`deskewed` says whether it was.
+    off. With ``deskew=True``, the drive's OXTS records (``oxts/data``) and the day's ``calib_imu_to_velo.txt``
+    bring each scan to the instant the camera fired (:func:`kcalib.geometry.deskew_points`, the car's velocity and
+    turn rate held over the sweep), as KITTI's documentation asks. It is not the default: it has not been measured on
+    a real drive here, and on KITTI object frames (same scans, speeds unknown) NMI prefers the opposite, more of a
+    forward-driving sweep's shear (``docs/experiments.md``). :attr:`deskewed` says whether it was done.
 
     Args:
         date_dir: the recording-day folder holding the calibration files.
         drive: the drive folder name, e.g. ``"2011_09_26_drive_0001_sync"`` (inside ``date_dir``).
         ids: frame ids such as ``"0000000005"``; ``None`` takes every scan.
-        deskew: remove the car's motion from the scans; ``None`` (default): when the OXTS records and the IMU
-            calibration are there. ``True`` without them is an error.
+        deskew: remove the car's motion from the scans (needs the OXTS records and the IMU calibration).
         scan_period_s: the duration of one turn of the Velodyne.
 
     Example:
@@ -247,7 +248,7 @@ class KittiRawFrames(Sequence[Frame]):
         date_dir: str | Path,
         drive: str,
         ids: Sequence[str] | None = None,
-        deskew: bool | None = None,
+        deskew: bool = False,
         scan_period_s: float = 0.1,
     ) -> None:
         self.date_dir = Path(date_dir)
@@ -260,8 +261,8 @@ class KittiRawFrames(Sequence[Frame]):
             raise FileNotFoundError(
                 f"deskew=True needs {motion_files[0]} and the OXTS records in {motion_files[1]}; one is missing"
             )
-        self.deskewed = have_motion if deskew is None else deskew
-        self.T_velo_imu = read_imu_to_velo(self.date_dir) if self.deskewed else None
+        self.deskewed = deskew
+        self.T_velo_imu = read_imu_to_velo(self.date_dir) if deskew else None
         scans = self.drive_dir / "velodyne_points" / "data"
         if not scans.is_dir():
             raise FileNotFoundError(f"{self.drive_dir} has no velodyne_points/data folder")

@@ -223,8 +223,9 @@ def test_kitti_raw_scans_are_brought_to_the_camera_instant(tmp_path):
 
     date = _raw_day(tmp_path, frames=("000001",), oxts=_oxts_record(vf=10.0))
     drive = "2011_09_26_drive_0001_sync"
-    moved, measured = KittiRawFrames(date, drive), KittiRawFrames(date, drive, deskew=False)
-    assert moved.deskewed and not measured.deskewed and open_frames(date / drive).deskewed
+    moved, measured = KittiRawFrames(date, drive, deskew=True), KittiRawFrames(date, drive)
+    assert moved.deskewed and not measured.deskewed  # as measured unless asked
+    assert open_frames(date / drive, deskew=True).deskewed and not open_frames(date / drive).deskewed
     raw, fixed = measured[0].points, moved[0].points
     offsets = sweep_time_offsets(raw)
     # 10 m/s forward: a point measured dt after the camera fired lay 10 * dt further ahead at that instant.
@@ -248,6 +249,7 @@ def test_kitti_raw_scans_are_brought_to_the_camera_instant(tmp_path):
 
 def test_kitti_raw_deskew_needs_the_motion_files(tmp_path):
     date = _raw_day(tmp_path, frames=("000001",))
-    assert not KittiRawFrames(date, "2011_09_26_drive_0001_sync").deskewed  # nothing to deskew with: as measured
     with pytest.raises(FileNotFoundError, match="deskew=True needs .*calib_imu_to_velo.txt and the OXTS records"):
         KittiRawFrames(date, "2011_09_26_drive_0001_sync", deskew=True)
+    with pytest.raises(ValueError, match="deskewing needs a KITTI raw drive"):
+        open_frames(require_shared_data() / "kitti_object" / "training", deskew=True)
