@@ -198,6 +198,12 @@ def test_open_frames_keeps_frames_spread_over_the_drive(tmp_path):
     with pytest.raises(ValueError, match="max_frames must be >= 1, got 0"):
         open_frames(drive, max_frames=0)
     assert evenly_spaced(10, 4) == [0, 3, 6, 9] and evenly_spaced(3, None) == [0, 1, 2]
+    from kcalib.data import FrameSelection
+
+    with pytest.raises(IndexError, match=r"indices \[3\] are outside the source's 3 frames"):
+        FrameSelection(open_frames(drive), [0, 3])
+    with pytest.raises(ValueError, match="keep must be >= 1, got 0"):
+        evenly_spaced(5, 0)
 
 
 def test_kitti_raw_layout_errors_say_what_is_wrong(tmp_path):
