@@ -13,13 +13,13 @@ agreed on every frame, the scan itself would be displaced.
 
 With ``--motion`` it also tries a model of the scan being taken while the car drives: each point moved along the
 LiDAR's forward axis by ``skew * azimuth``, and prints, per frame, the skew NMI likes best and the Z peak there.
-KITTI's Velodyne turns counter-clockwise and the cameras fire when it faces forward, so undoing the motion of a car
-driving forward at ``v`` m/s takes ``skew = +v / omega`` (10 m/s at 10 Hz: +0.16 m/rad; see
-:func:`kcalib.geometry.deskew_points`).
+With a clockwise sweep (Velodyne's, and what these frames prefer; KITTI's readme says counter-clockwise) and the
+cameras firing when it faces forward, undoing the motion of a car driving forward at ``v`` m/s takes
+``skew = -v / omega`` (10 m/s at 10 Hz: -0.16 m/rad).
 
-With ``--sweep-speed V`` it also prints the Z peaks of the frames as a LiDAR driving forward at ``V`` m/s would have
-measured them (:func:`kcalib.geometry.deskew_points` run backwards): how far an unknown motion of the car during
-the sweep can move a frame's Z.
+With ``--deskew-speed V`` it also prints the Z peaks of the frames deskewed as if the car had driven forward at
+``V`` m/s (:func:`kcalib.geometry.deskew_points`, clockwise): how far an unknown motion of the car during the sweep
+can move a frame's Z.
 
 With ``--focal`` it also sweeps the focal length (``fx`` and ``fy`` scaled by 0.97..1.03, the extrinsic at the
 calibration) and prints where each frame's NMI peaks: a radial scale, which a Z shift imitates on near points.
@@ -106,7 +106,7 @@ def main() -> None:
     parser.add_argument("--edges", action="store_true", help="also the Z peaks of the edges and NMI + edges")
     parser.add_argument("--motion", action="store_true", help="also fit a motion skew per frame (-0.5..0.5 m/rad)")
     parser.add_argument("--focal", action="store_true", help="also find each frame's best focal-length scale")
-    parser.add_argument("--sweep-speed", type=float, help="also the Z peaks as measured while driving at this m/s")
+    parser.add_argument("--deskew-speed", type=float, help="also the Z peaks deskewed for driving forward at this m/s")
     args = parser.parse_args()
     source = open_frames(args.data, ids=args.ids)
     frames = [source[i] for i in range(len(source))]
@@ -133,14 +133,14 @@ def main() -> None:
         mean = sum(map(abs, peaks)) / len(peaks)
         print(f"{'Z there':>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {mean:11.1f}")
 
-    if args.sweep_speed is not None:
-        forward = torch.tensor([args.sweep_speed, 0.0, 0.0])
+    if args.deskew_speed is not None:
+        forward = torch.tensor([args.deskew_speed, 0.0, 0.0])
         peaks = []
         for f in frames:
-            measured = deskew_points(f.points, -forward, torch.zeros(3), sweep_time_offsets(f.points))
-            peaks.append(100 * z_peak(replace(f, points=measured), args.blur, offsets))
+            deskewed = deskew_points(f.points, forward, torch.zeros(3), sweep_time_offsets(f.points))
+            peaks.append(100 * z_peak(replace(f, points=deskewed), args.blur, offsets))
         mean = sum(map(abs, peaks)) / len(peaks)
-        print(f"{f'{args.sweep_speed:g} m/s':>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {mean:11.1f}")
+        print(f"{f'{args.deskew_speed:g} m/s':>12} " + " ".join(f"{p:8.0f}" for p in peaks) + f"  {mean:11.1f}")
     if args.focal:
         peaks = [focal_peak(f, args.blur, torch.linspace(0.97, 1.03, 31)) for f in frames]
         print(f"{'focal x':>12} " + " ".join(f"{p:8.3f}" for p in peaks))

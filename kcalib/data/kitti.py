@@ -220,19 +220,22 @@ class KittiRawFrames(Sequence[Frame]):
     """Frames of one KITTI raw drive (``<date>/<date>_drive_XXXX_sync/{image_02,velodyne_points}/data``).
 
     The calibration files (``calib_cam_to_cam.txt``, ``calib_velo_to_cam.txt``) lie in the recording-day folder, as
-    KITTI ships them. KITTI's scans are as measured, while the car moved: the Velodyne turns counter-clockwise once
-    per 0.1 s and the cameras fire when it faces forward, so at 10 m/s a point at the image's border is about 11 cm
-    off. With ``deskew=True``, the drive's OXTS records (``oxts/data``) and the day's ``calib_imu_to_velo.txt``
-    bring each scan to the instant the camera fired (:func:`kcalib.geometry.deskew_points`, the car's velocity and
-    turn rate held over the sweep), as KITTI's documentation asks. It is not the default: it has not been measured on
-    a real drive here, and on KITTI object frames (same scans, speeds unknown) NMI prefers the opposite, more of a
-    forward-driving sweep's shear (``docs/experiments.md``). :attr:`deskewed` says whether it was done.
+    KITTI ships them. KITTI's scans are as measured, while the car moved: the Velodyne turns once per 0.1 s and the
+    cameras fire when it faces forward, so at 10 m/s a point at the image's border is about 11 cm off. With
+    ``deskew=True``, the drive's OXTS records (``oxts/data``) and the day's ``calib_imu_to_velo.txt`` bring each scan
+    to the instant the camera fired (:func:`kcalib.geometry.deskew_points`, the car's velocity and turn rate held
+    over the sweep), as KITTI's documentation asks. The sweep is taken as clockwise seen from above, as Velodyne
+    sensors turn and as KISS-ICP times KITTI raw points, although KITTI's readme says counter-clockwise: on KITTI
+    object frames (the same scans, speeds unknown) NMI prefers the shear of a clockwise sweep on 6 of 8 frames
+    (``docs/experiments.md``). Off by default: not measured on a real drive here. :attr:`deskewed` says whether it
+    was done.
 
     Args:
         date_dir: the recording-day folder holding the calibration files.
         drive: the drive folder name, e.g. ``"2011_09_26_drive_0001_sync"`` (inside ``date_dir``).
         ids: frame ids such as ``"0000000005"``; ``None`` takes every scan.
         deskew: remove the car's motion from the scans (needs the OXTS records and the IMU calibration).
+        counter_clockwise: the Velodyne's direction of rotation seen from above, for the deskew.
         scan_period_s: the duration of one turn of the Velodyne.
 
     Example:
@@ -250,11 +253,13 @@ class KittiRawFrames(Sequence[Frame]):
         ids: Sequence[str] | None = None,
         deskew: bool = False,
         scan_period_s: float = 0.1,
+        counter_clockwise: bool = False,
     ) -> None:
         self.date_dir = Path(date_dir)
         self.K, self.T_cam_lidar, self.size = read_raw_calib(self.date_dir)
         self.drive_dir = self.date_dir / drive
         self.scan_period_s = scan_period_s
+        self.counter_clockwise = counter_clockwise
         motion_files = (self.date_dir / "calib_imu_to_velo.txt", self.drive_dir / "oxts" / "data")
         have_motion = motion_files[0].is_file() and motion_files[1].is_dir()
         if deskew and not have_motion:
@@ -299,7 +304,9 @@ class KittiRawFrames(Sequence[Frame]):
         if self.deskewed:
             velocity, turn_rate = read_oxts_twist(self.drive_dir / "oxts" / "data" / f"{frame_id}.txt")
             velocity, turn_rate = rigid_twist(velocity, turn_rate, self.T_velo_imu.double())
-            points = deskew_points(points, velocity, turn_rate, sweep_time_offsets(points, self.scan_period_s))
+            points = deskew_points(
+                points, velocity, turn_rate, sweep_time_offsets(points, self.scan_period_s, self.counter_clockwise)
+            )
         return Frame(image, points, self.K.clone(), self.T_cam_lidar.clone(), name=f"{self.drive_dir.name}/{frame_id}")
 
 

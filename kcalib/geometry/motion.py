@@ -20,7 +20,7 @@ from kcalib._checks import check_float_tensor, check_transform
 
 
 def sweep_time_offsets(
-    points: torch.Tensor, period_s: float = 0.1, counter_clockwise: bool = True, reference_azimuth: float = 0.0
+    points: torch.Tensor, period_s: float = 0.1, counter_clockwise: bool = False, reference_azimuth: float = 0.0
 ) -> torch.Tensor:
     """Time of each point's measurement relative to the instant the beam faced ``reference_azimuth``.
 
@@ -31,7 +31,8 @@ def sweep_time_offsets(
     Args:
         points: ``(N, 3+)`` points in the LiDAR frame.
         period_s: duration of one turn, seconds.
-        counter_clockwise: the direction of rotation seen from above (KITTI's HDL-64E: counter-clockwise).
+        counter_clockwise: the direction of rotation seen from above: Velodyne sensors turn clockwise (KITTI's
+            HDL-64E too, by its data: see :class:`kcalib.data.KittiRawFrames`), Ouster sensors counter-clockwise.
         reference_azimuth: azimuth (radians) of the beam at the reference instant (KITTI: 0, facing forward).
 
     Returns:
@@ -39,18 +40,18 @@ def sweep_time_offsets(
 
     Example:
         >>> pts = torch.tensor([[10.0, 0.0, 0.0], [0.0, 10.0, 0.0], [0.0, -10.0, 0.0]])  # ahead, left, right
-        >>> sweep_time_offsets(pts)
-        tensor([ 0.0000,  0.0250, -0.0250])
+        >>> sweep_time_offsets(pts)  # clockwise: the left was measured before the reference, the right after
+        tensor([ 0.0000, -0.0250,  0.0250])
     """
     check_float_tensor(points, "points")
     if points.dim() != 2 or points.shape[1] < 3:
         raise ValueError(f"points must be (N, 3+), got {tuple(points.shape)}")
     if not period_s > 0:
         raise ValueError(f"period_s must be > 0, got {period_s}")
-    azimuth = torch.atan2(points[:, 1], points[:, 0]) - reference_azimuth
-    ahead = torch.remainder(azimuth + math.pi, 2 * math.pi) - math.pi  # in [-pi, pi)
+    turned = torch.atan2(points[:, 1], points[:, 0]) - reference_azimuth  # counter-clockwise from the reference
     if not counter_clockwise:
-        ahead = -ahead
+        turned = -turned
+    ahead = torch.remainder(turned + math.pi, 2 * math.pi) - math.pi  # in [-pi, pi)
     return ahead / (2 * math.pi) * period_s
 
 
@@ -80,9 +81,9 @@ def deskew_points(
         ``(N, 3+)`` points, same dtype.
 
     Example:
-        >>> pts = torch.tensor([[0.0, -10.0, 0.0, 0.5]])  # to the right, measured 25 ms before the camera fired
+        >>> pts = torch.tensor([[0.0, -10.0, 0.0, 0.5]])  # to the right, measured 25 ms after the camera fired
         >>> deskew_points(pts, torch.tensor([10.0, 0.0, 0.0]), torch.zeros(3), sweep_time_offsets(pts))
-        tensor([[ -0.2500, -10.0000,   0.0000,   0.5000]])
+        tensor([[  0.2500, -10.0000,   0.0000,   0.5000]])
     """
     check_float_tensor(points, "points")
     if points.dim() != 2 or points.shape[1] < 3:

@@ -237,8 +237,8 @@ def test_kitti_raw_scans_are_brought_to_the_camera_instant(tmp_path):
     # 10 m/s forward: a point measured dt after the camera fired lay 10 * dt further ahead at that instant.
     torch.testing.assert_close(fixed[:, 0] - raw[:, 0], 10.0 * offsets, atol=2e-3, rtol=0)
     assert float((fixed[:, 1:3] - raw[:, 1:3]).abs().max()) < 0.01 and torch.equal(fixed[:, 3], raw[:, 3])
-    right_ahead = (raw[:, 1] < -5) & (raw[:, 0] > 5)  # measured about 12 ms before the camera fired
-    assert float((fixed[right_ahead, 0] - raw[right_ahead, 0]).mean()) < -0.08
+    right_ahead = (raw[:, 1] < -5) & (raw[:, 0] > 5)  # clockwise: measured about 12 ms after the camera fired
+    assert float((fixed[right_ahead, 0] - raw[right_ahead, 0]).mean()) > 0.08
 
     pitched = date / drive / "oxts" / "data" / "0000000000.txt"
     pitched.write_text(_oxts_record(vf=10.0, pitch=0.1, wz=0.2))

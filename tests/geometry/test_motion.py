@@ -40,9 +40,10 @@ def test_deskew_brings_a_moving_sweep_to_the_reference_instant():
 
 def test_sweep_offsets_and_intensity():
     pts = torch.tensor([[10.0, 0.0, 0.0, 0.1], [0.0, 10.0, 1.0, 0.2], [-10.0, -1e-3, 0.0, 0.3]])
-    offsets = sweep_time_offsets(pts, period_s=0.2)  # ahead, left, just right of the seam behind (measured first)
+    # ahead, left, just right of the seam behind (measured first counter-clockwise, last clockwise)
+    offsets = sweep_time_offsets(pts, period_s=0.2, counter_clockwise=True)
     torch.testing.assert_close(offsets, torch.tensor([0.0, 0.05, -0.1 + 1e-4 * 0.2 / (2 * math.pi)]), atol=1e-6, rtol=0)
-    torch.testing.assert_close(sweep_time_offsets(pts, counter_clockwise=False)[:2], torch.tensor([0.0, -0.025]))
+    torch.testing.assert_close(sweep_time_offsets(pts)[:2], torch.tensor([0.0, -0.025]))  # clockwise by default
     # A reference azimuth of 90 degrees (the beam faces left when the camera fires) moves the left point to 0.
     assert abs(float(sweep_time_offsets(pts, reference_azimuth=math.pi / 2)[1])) < 1e-7
     moved = deskew_points(pts, torch.tensor([5.0, 0.0, 0.0]), torch.zeros(3), offsets)
