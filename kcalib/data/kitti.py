@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 from skimage import io
 
 from kcalib.data.frame import Frame, kitti_cam2_extrinsic
@@ -85,7 +86,13 @@ def read_raw_calib(date_dir: str | Path) -> tuple[torch.Tensor, torch.Tensor, tu
 
 
 def read_imu_to_velo(date_dir: str | Path) -> torch.Tensor:
-    """``T_velo_imu`` ``(4, 4)`` (IMU -> Velodyne) of a KITTI raw recording day, from ``calib_imu_to_velo.txt``."""
+    """Read ``T_velo_imu`` ``(4, 4)`` (maps IMU points into the Velodyne frame) from a day's ``calib_imu_to_velo.txt``.
+
+    Example:
+        >>> T = read_imu_to_velo("../shared/data/kitti_raw_calib/2011_09_26")  # doctest: +SKIP
+        >>> T[:3, 3]  # the IMU sits 0.81 m behind, 0.32 m left of and 0.80 m below the Velodyne  # doctest: +SKIP
+        tensor([-0.8087,  0.3196, -0.7997])
+    """
     path = Path(date_dir) / "calib_imu_to_velo.txt"
     calib = read_calib_file(path)
     T = np.eye(4)
@@ -107,6 +114,11 @@ def read_oxts_twist(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
     Raises:
         FileNotFoundError: if the record is missing.
         ValueError: if it does not hold 30 numbers.
+
+    Example:
+        >>> v, w = read_oxts_twist("2011_09_26_drive_0005_sync/oxts/data/0000000000.txt")  # doctest: +SKIP
+        >>> v  # about 10 m/s forward  # doctest: +SKIP
+        tensor([10.0112,  0.0411, -0.0633], dtype=torch.float64)
     """
     path = Path(path)
     if not path.is_file():
@@ -117,11 +129,9 @@ def read_oxts_twist(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
         raise ValueError(f"{path}: an OXTS record holds numbers only ({error})") from None
     if len(values) != 30:
         raise ValueError(f"{path}: an OXTS record holds 30 numbers, this one {len(values)}")
-    roll, pitch = values[3], values[4]
-    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
-    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    velocity = (Ry @ Rx).T @ values[8:11]  # level frame (yaw only) -> vehicle frame
+    # The vehicle's attitude in the level frame is Ry(pitch) @ Rx(roll) (KITTI's R = Rz(yaw) Ry(pitch) Rx(roll)).
+    attitude = Rotation.from_euler("xy", values[3:5]).as_matrix()
+    velocity = attitude.T @ values[8:11]
     return torch.from_numpy(velocity), torch.from_numpy(values[17:20].copy())
 
 
@@ -260,14 +270,15 @@ class KittiRawFrames(Sequence[Frame]):
         self.drive_dir = self.date_dir / drive
         self.scan_period_s = scan_period_s
         self.counter_clockwise = counter_clockwise
-        motion_files = (self.date_dir / "calib_imu_to_velo.txt", self.drive_dir / "oxts" / "data")
-        have_motion = motion_files[0].is_file() and motion_files[1].is_dir()
-        if deskew and not have_motion:
-            raise FileNotFoundError(
-                f"deskew=True needs {motion_files[0]} and the OXTS records in {motion_files[1]}; one is missing"
-            )
         self.deskewed = deskew
-        self.T_velo_imu = read_imu_to_velo(self.date_dir) if deskew else None
+        self.T_velo_imu = None
+        if deskew:
+            imu_calib, records = self.date_dir / "calib_imu_to_velo.txt", self.drive_dir / "oxts" / "data"
+            if not (imu_calib.is_file() and records.is_dir()):
+                raise FileNotFoundError(
+                    f"deskew=True needs {imu_calib} and the OXTS records in {records}; one is missing"
+                )
+            self.T_velo_imu = read_imu_to_velo(self.date_dir).double()
         scans = self.drive_dir / "velodyne_points" / "data"
         if not scans.is_dir():
             raise FileNotFoundError(f"{self.drive_dir} has no velodyne_points/data folder")
@@ -303,7 +314,7 @@ class KittiRawFrames(Sequence[Frame]):
         points = read_velodyne_bin(self.drive_dir / "velodyne_points" / "data" / f"{frame_id}.bin")
         if self.deskewed:
             velocity, turn_rate = read_oxts_twist(self.drive_dir / "oxts" / "data" / f"{frame_id}.txt")
-            velocity, turn_rate = rigid_twist(velocity, turn_rate, self.T_velo_imu.double())
+            velocity, turn_rate = rigid_twist(velocity, turn_rate, self.T_velo_imu)
             points = deskew_points(
                 points, velocity, turn_rate, sweep_time_offsets(points, self.scan_period_s, self.counter_clockwise)
             )
@@ -314,6 +325,10 @@ def find_kitti_raw_drive(root: str | Path) -> tuple[Path, str] | None:
     """``(date_dir, drive)`` when ``root`` is a KITTI raw drive folder, or a recording day holding exactly one drive.
 
     Returns ``None`` for any other folder.
+
+    Example:
+        >>> find_kitti_raw_drive("2011_09_26")  # a day holding one drive  # doctest: +SKIP
+        (PosixPath('2011_09_26'), '2011_09_26_drive_0005_sync')
 
     Raises:
         ValueError: if ``root`` is a recording day with several drives (which one is meant), or a drive folder whose
