@@ -23,11 +23,19 @@ can move a frame's Z.
 
 With ``--focal`` it also sweeps the focal length (``fx`` and ``fy`` scaled by 0.97..1.03, the extrinsic at the
 calibration) and prints where each frame's NMI peaks: a radial scale, which a Z shift imitates on near points.
+
+With ``--subsets`` it also asks whether Z comes right as frames are added: each frame's NMI is scored on a grid of Z
+(1 cm) and pitch (rx, 0.1 deg), and for every subset of ``k`` frames (400 drawn at random where there are more) the
+mean of their scores, which is :class:`~kcalib.refine.RigObjective`'s rig score along that slice, peaks at some Z.
+It prints, per ``k``, the mean absolute and the mean signed peak, with the pitch at the calibration and free. Noise
+shrinks as frames are added; a bias shared by the frames stays.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
+import random
 from dataclasses import replace
 
 import torch
@@ -98,6 +106,37 @@ def focal_peak(frame: Frame, blur_px: float, scales: torch.Tensor) -> float:
     return float(scales[int(torch.tensor(values).argmax())])
 
 
+def z_pitch_scores(frame: Frame, blur_px: float, offsets: torch.Tensor, pitches: torch.Tensor) -> torch.Tensor:
+    """``(len(offsets), len(pitches))`` NMI of the frame on a grid of Z (metres) and rx (radians) at its calibration."""
+    z, rx = torch.meshgrid(offsets, pitches, indexing="ij")
+    xi = torch.zeros(z.numel(), 6)
+    xi[:, 2], xi[:, 3] = z.flatten(), rx.flatten()
+    objective = RigObjective([frame], frame.T_cam_lidar)
+    with torch.no_grad():
+        scores = torch.cat([objective.scores(perturb(frame.T_cam_lidar, x), blur_px)[:, 0] for x in xi.split(256)])
+    return scores.view(len(offsets), len(pitches))
+
+
+def subset_peaks(scores: torch.Tensor, offsets: torch.Tensor, k: int, most: int = 400, seed: int = 0):
+    """Z peaks of the mean score of frame subsets of size ``k``: ``(pitch at 0, pitch free)`` lists, in metres.
+
+    ``scores`` ``(F, Z, P)`` from :func:`z_pitch_scores` with the middle pitch at 0; every subset, or ``most`` drawn
+    at random where there are more.
+    """
+    frames = range(len(scores))
+    subsets = list(itertools.combinations(frames, k))
+    if len(subsets) > most:
+        rng = random.Random(seed)
+        subsets = [tuple(rng.sample(frames, k)) for _ in range(most)]
+    middle = scores.shape[2] // 2
+    fixed, free = [], []
+    for subset in subsets:
+        mean = scores[list(subset)].mean(0)
+        fixed.append(float(offsets[int(mean[:, middle].argmax())]))
+        free.append(float(offsets[int(mean.max(1).values.argmax())]))
+    return fixed, free
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
@@ -107,6 +146,7 @@ def main() -> None:
     parser.add_argument("--motion", action="store_true", help="also fit a motion skew per frame (-0.5..0.5 m/rad)")
     parser.add_argument("--focal", action="store_true", help="also find each frame's best focal-length scale")
     parser.add_argument("--deskew-speed", type=float, help="also the Z peaks deskewed for driving forward at this m/s")
+    parser.add_argument("--subsets", action="store_true", help="also the Z peak of the frames' mean score, per count")
     args = parser.parse_args()
     source = open_frames(args.data, ids=args.ids)
     frames = [source[i] for i in range(len(source))]
@@ -144,6 +184,19 @@ def main() -> None:
     if args.focal:
         peaks = [focal_peak(f, args.blur, torch.linspace(0.97, 1.03, 31)) for f in frames]
         print(f"{'focal x':>12} " + " ".join(f"{p:8.3f}" for p in peaks))
+    if args.subsets:
+        pitches = torch.deg2rad(torch.linspace(-0.4, 0.4, 9))
+        scores = torch.stack([z_pitch_scores(f, args.blur, offsets, pitches) for f in frames])
+        print("Z peak (cm) of the mean score of k frames: mean |peak| and mean peak over the subsets")
+        print(f"{'k':>3} {'subsets':>8} {'pitch 0: |Z|':>13} {'Z':>6} {'pitch free: |Z|':>16} {'Z':>6}")
+        for k in range(1, len(frames) + 1):
+            fixed, free = subset_peaks(scores, offsets, k)
+            mean_abs = lambda v: 100 * sum(map(abs, v)) / len(v)  # noqa: E731
+            mean = lambda v: 100 * sum(v) / len(v)  # noqa: E731
+            print(
+                f"{k:3d} {len(fixed):8d} {mean_abs(fixed):13.1f} {mean(fixed):+6.1f} {mean_abs(free):16.1f} "
+                f"{mean(free):+6.1f}"
+            )
 
 
 if __name__ == "__main__":

@@ -132,6 +132,29 @@ def test_z_bias_example_prints_a_peak_per_frame_and_selection():
     assert rows[-2][:3] == ["depth", "edges", "16"] and rows[-1][:4] == ["NMI", "+", "edges", "14"]  # edges 16 cm
 
 
+def test_z_bias_example_subsets_average_the_frames_scores():
+    from tests.conftest import SHARED_DATA
+
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip(f"real KITTI sample data not found under {SHARED_DATA}")
+    script = str(ROOT / "examples" / "z_bias.py")
+    done = subprocess.run(
+        [sys.executable, script, "--data", str(split), "--ids", "000001", "000002", "--subsets"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = done.stdout.splitlines()
+    peaks = [float(v) for v in next(line for line in lines if line.split()[0] == "all").split()[1:3]]
+    table = [line.split() for line in lines[lines.index(next(x for x in lines if x.startswith("  k "))) + 1 :]]
+    assert [row[:2] for row in table] == [["1", "2"], ["2", "1"]]
+    # One frame at a time, the pitch at the calibration: the same peaks as the sweep of all points (13, -7 cm).
+    assert float(table[0][2]) == pytest.approx(sum(map(abs, peaks)) / 2) and float(table[0][3]) == sum(peaks) / 2
+    assert abs(float(table[1][2])) <= 30 and float(table[1][4]) != float(table[0][4])  # both frames move the peak
+
+
 @pytest.mark.slow
 def test_camera_rig_example_sees_translation_with_cameras_around():
     done = subprocess.run(
