@@ -1,6 +1,6 @@
 """Training-free calibration of a rig from several frames: objectives, search, refinement and the health check."""
 
-from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, landscape
+from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, frames_needed, landscape
 from kcalib.refine.objectives import OBJECTIVES, edge_alignment, prepare_frame, score
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
 from kcalib.refine.rig_objective import RigObjective, camera_rig, reflectance_bins
@@ -16,6 +16,7 @@ __all__ = [
     "SearchStage",
     "calibrate_rig",
     "camera_rig",
+    "frames_needed",
     "landscape",
     "reflectance_bins",
     "OBJECTIVES",

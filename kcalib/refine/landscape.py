@@ -8,7 +8,8 @@ axis gets its peak offset, the width of its peak, an uncertainty from a bootstra
 - ``ok``: the peak lies within the tolerance of the given extrinsic, or within two bootstrap standard deviations;
 - ``off by about ...``: the peak is elsewhere, by that much (the sign is the correction to apply along the axis);
 - ``not observable from these frames``: the score hardly changes along the axis, or the frames disagree about where
-  its peak is (bootstrap spread above the limit). A calibration is never called good along such an axis.
+  its peak is (bootstrap spread above the limit). A calibration is never called good along such an axis. Where the
+  frames disagree, ``frames_needed`` says about how many frames like them would bring the spread under the limit.
 
 The pairs ``(tx, ry)``, ``(ty, rx)`` and ``(tz, rx)`` (a sideways shift against yaw, a vertical shift against pitch,
 a forward shift against pitch) are scored on 2-D grids, because a ridge along a pair cannot be seen one axis at a
@@ -66,6 +67,7 @@ class AxisCheck:
     gain: float  # score at the peak minus the score at the given extrinsic
     at_sweep_end: bool
     verdict: str
+    frames_needed: int | None = None  # see frames_needed(); None where the axis is observable or only 1 frame was given
 
 
 @dataclass
@@ -102,9 +104,9 @@ class Landscape:
         else:
             lines = ["no axis is off, but not every axis is observable from these frames"]
         for a in self.axes.values():
-            lines.append(
-                f"{a.axis}: peak {a.peak:+.2f} {a.unit} (+-{a.uncertainty:.2f}, width {a.width:.2f}) -> {a.verdict}"
-            )
+            more = f" (about {a.frames_needed} frames like these would make it observable)" if a.frames_needed else ""
+            peak = f"peak {a.peak:+.2f} {a.unit} (+-{a.uncertainty:.2f}, width {a.width:.2f})"
+            lines.append(f"{a.axis}: {peak} -> {a.verdict}{more}")
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
@@ -152,6 +154,27 @@ def _width(offsets: torch.Tensor, values: torch.Tensor) -> float:
     half = values.min() + 0.5 * (values.max() - values.min())
     above = offsets[values >= half]
     return float(above.max() - above.min()) if len(above) else 0.0
+
+
+def frames_needed(uncertainty: float, limit: float, frames: int) -> int | None:
+    """About how many frames would bring an axis' bootstrap spread over frames from ``uncertainty`` under ``limit``.
+
+    If the frames' peaks scatter as noise, the spread of their mean's peak falls as ``1 / sqrt(frames)``, so
+    ``frames * (uncertainty / limit) ** 2`` frames like them reach the limit. Measured on the 7 KITTI frames of one rig,
+    the rig score's Z error fell that way (11 cm for one frame, 3 cm for 7; ``examples/z_bias.py --subsets``), and the
+    Z spread gives the same answer from 5 of them as from all 7 (23 and 24 frames).
+
+    Returns:
+        The number of frames, or ``None`` when the spread is already within the limit or ``frames < 2`` (one frame
+        has no spread over frames).
+
+    Example:
+        >>> frames_needed(8.55, 4.0, 5)
+        23
+    """
+    if frames < 2 or uncertainty <= limit:
+        return None
+    return math.ceil(frames * (uncertainty / limit) ** 2)
 
 
 def _verdict(axis: str, peak: float, uncertainty: float, contrast: float, at_end: bool, tol: CheckTolerances) -> str:
@@ -239,6 +262,8 @@ def landscape(
             uncertainty = float(torch.tensor(peaks).std()) if len(peaks) > 1 else _width(shown, mean) / 4
             contrast = float(mean.max() - mean.min())
             gain = float(mean.max() - mean[len(offsets) // 2])
+            limit = tol.observable_cm if axis[0] == "t" else tol.observable_deg
+            needed = frames_needed(uncertainty, limit, n_frames) if contrast >= tol.min_contrast else None
             axes[axis] = AxisCheck(
                 axis,
                 unit,
@@ -253,6 +278,7 @@ def landscape(
                 gain,
                 at_end,
                 _verdict(axis, peak, uncertainty, contrast, at_end, tol),
+                needed,
             )
         pairs = {}
         if pair_steps:

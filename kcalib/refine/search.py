@@ -142,6 +142,9 @@ class RigCalibration:
             "edge_scores_result_start": self.edge_scores,
             "frame_gains": self.frame_gains,
             "verdicts": {k: a.verdict for k, a in self.check.axes.items()} if self.check else None,
+            "frames_needed": {k: a.frames_needed for k, a in self.check.axes.items() if a.frames_needed}
+            if self.check
+            else None,
         }
 
 

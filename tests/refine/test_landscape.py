@@ -1,6 +1,6 @@
 import pytest
 
-from kcalib.refine import RigObjective, landscape
+from kcalib.refine import RigObjective, frames_needed, landscape
 from tests.refine.conftest import rotated
 
 
@@ -11,6 +11,10 @@ def test_landscape_judges_each_axis_on_real_frames(kitti):
     for axis in ("rx", "ry", "rz"):
         assert check.axes[axis].verdict == "ok", check.summary()
     assert abs(check.axes["tx"].peak) < 3.0 and abs(check.axes["ty"].peak) < 3.0
+    # Z: the three frames' peaks disagree (spread above the 4 cm limit); the check says how many frames would do.
+    tz = check.axes["tz"]
+    assert tz.verdict.startswith("not observable") and tz.frames_needed == frames_needed(tz.uncertainty, 4.0, 3) > 3
+    assert f"about {tz.frames_needed} frames" in check.summary() and check.axes["rx"].frames_needed is None
     moved = rotated(T, 1, 1.0)  # 1 deg about the camera's vertical axis (yaw)
     check = landscape(RigObjective(kitti, moved), moved, pair_steps=0)
     assert check.worst_axis == "ry" and -1.3 < check.axes["ry"].peak < -0.7, check.summary()
@@ -18,3 +22,9 @@ def test_landscape_judges_each_axis_on_real_frames(kitti):
     assert record["worst_axis"] == "ry" and len(record["axes"]["tz"]["per_frame"]) == 3
     with pytest.raises(ValueError, match="trans_step_m"):
         landscape(RigObjective(kitti, T), T, trans_step_m=0.0)
+
+
+def test_frames_needed_scales_with_the_spread_squared():
+    assert frames_needed(8.0, 4.0, 5) == 20 and frames_needed(4.1, 4.0, 5) == 6
+    assert frames_needed(3.9, 4.0, 5) is None  # already observable
+    assert frames_needed(8.0, 4.0, 1) is None  # one frame has no spread over frames
