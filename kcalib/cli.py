@@ -395,9 +395,11 @@ def _print_rig(result, count: int, checkpoint) -> None:
     if result.check is not None:
         print(result.check.summary())
         if not result.reliable:
+            needed = max((a.frames_needed or 0 for a in result.check.axes.values()), default=0)
+            more = f"about {needed} frames like these in all, " if needed else ""
             print(
                 "warning: not every axis is observable from these frames; the result is unreliable along them "
-                "(add frames with near structure on both sides of the image)"
+                f"(add frames: {more}with near structure on both sides of the image)"
             )
 
 

@@ -471,7 +471,7 @@ def test_calibrate_a_camera_rig_writes_every_cameras_extrinsic(tmp_path):
 
 
 @pytest.mark.slow
-def test_calibrate_data_starts_from_the_frames_calibration(tmp_path):
+def test_calibrate_data_starts_from_the_frames_calibration(tmp_path, capsys):
     split = SHARED_DATA / "kitti_object" / "training"
     if not split.is_dir():
         pytest.skip("../shared/data is not here")
@@ -480,6 +480,10 @@ def test_calibrate_data_starts_from_the_frames_calibration(tmp_path):
     record = json.loads((tmp_path / "T_cam_lidar.json").read_text())
     assert record["T_cam_lidar"]["parent_frame"] == "camera_2_rectified"
     assert record["rig_calibration"]["frames"] == ["training/000001", "training/000002"]
+    # The two frames' Z peaks disagree (+13 and -7 cm): the user is told how many frames would settle it.
+    needed = record["rig_calibration"]["frames_needed"]
+    assert set(needed) == {"tz"} and needed["tz"] > 2
+    assert f"(add frames: about {needed['tz']} frames like these in all, with" in capsys.readouterr().out
 
 
 def test_calibrate_names_the_frames_that_disagree_with_the_result(capsys):
