@@ -159,6 +159,9 @@ def _width(offsets: torch.Tensor, values: torch.Tensor) -> float:
 def frames_needed(uncertainty: float, limit: float, frames: int) -> int | None:
     """About how many frames would bring an axis' bootstrap spread over frames from ``uncertainty`` under ``limit``.
 
+    ``uncertainty`` and ``limit`` share one unit (cm for a translation axis, deg for a rotation axis); ``frames`` is
+    the number of frames the spread was measured on.
+
     If the frames' peaks scatter as noise, the spread of their mean's peak falls as ``1 / sqrt(frames)``, so
     ``frames * (uncertainty / limit) ** 2`` frames like them reach the limit. Measured on the 7 KITTI frames of one rig,
     the rig score's Z error fell that way (11 cm for one frame, 3 cm for 7; ``examples/z_bias.py --subsets``), and the
@@ -177,9 +180,14 @@ def frames_needed(uncertainty: float, limit: float, frames: int) -> int | None:
     return math.ceil(frames * (uncertainty / limit) ** 2)
 
 
+def _limits(axis: str, tol: CheckTolerances) -> tuple[float, float]:
+    """``(ok, observable)`` limits of an axis in its unit (cm or deg)."""
+    return (tol.ok_cm, tol.observable_cm) if axis[0] == "t" else (tol.ok_deg, tol.observable_deg)
+
+
 def _verdict(axis: str, peak: float, uncertainty: float, contrast: float, at_end: bool, tol: CheckTolerances) -> str:
     unit = UNITS[axis[0]][0]
-    ok, observable = (tol.ok_cm, tol.observable_cm) if axis[0] == "t" else (tol.ok_deg, tol.observable_deg)
+    ok, observable = _limits(axis, tol)
     if contrast < tol.min_contrast or uncertainty > observable:
         return "not observable from these frames"
     if at_end:
@@ -262,8 +270,8 @@ def landscape(
             uncertainty = float(torch.tensor(peaks).std()) if len(peaks) > 1 else _width(shown, mean) / 4
             contrast = float(mean.max() - mean.min())
             gain = float(mean.max() - mean[len(offsets) // 2])
-            limit = tol.observable_cm if axis[0] == "t" else tol.observable_deg
-            needed = frames_needed(uncertainty, limit, n_frames) if contrast >= tol.min_contrast else None
+            observable = _limits(axis, tol)[1]
+            needed = frames_needed(uncertainty, observable, n_frames) if contrast >= tol.min_contrast else None
             axes[axis] = AxisCheck(
                 axis,
                 unit,
