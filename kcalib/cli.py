@@ -604,6 +604,7 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
         "objective": args.objective,
         "seconds_per_refinement": report.seconds_per_refinement,
         **report.summary,
+        "runs": report.runs,
     }
     path.write_text(json.dumps(payload, indent=2))
     print(f"wrote {path}")

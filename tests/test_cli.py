@@ -339,10 +339,13 @@ def test_refine_and_eval_refine_on_real_frames(tmp_path, model_path, capsys):
     ]
     assert main(args) == 0
     out = capsys.readouterr().out
-    assert "calibrate_rig" in out and "never-worse" in out and "winners:" in out
+    assert "calibrate_rig" in out and "never-worse" in out and "winners:" in out and "multi-frame misses" in out
     metrics = json.loads((tmp_path / "rig" / "refine_metrics.json").read_text())
     assert metrics["frames"] == 2 and metrics["single_frame"]["samples"] == 2
     assert 0.0 <= metrics["multi_frame"]["never_worse"] <= 1.0 and sum(metrics["winners"].values()) == 1
+    (run,) = metrics["runs"]
+    assert run["winner"].split(" on ")[0] in metrics["winners"]
+    assert set(run) >= {"start", "result", "result_score", "truth_score", "miss", "T_cam_lidar"}
 
 
 def test_shipped_checkpoints_match_their_presets():

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
@@ -12,7 +12,12 @@ from kcalib.eval.metrics import concat_errors, summarize_errors
 from kcalib.geometry import pose_errors, random_miscalibration
 from kcalib.refine.objectives import prepare_frame
 from kcalib.refine.refine import refine, score_frames
-from kcalib.refine.search import calibrate_rig
+from kcalib.refine.rig_objective import RigObjective
+from kcalib.refine.search import DEFAULT_STAGES, RigCalibration, calibrate_rig
+
+MISS_CAUSES = ("objective", "search", "start kept")
+"""Why a multi-frame run missed (see :func:`miss_cause`)."""
+SUCCESS_DEG, SUCCESS_M = 1.0, 0.05  # a run within both is a success (the table's ``success_1deg_5cm``)
 
 
 def group_by_calibration(frames: Sequence[Frame], atol: float = 1e-4) -> list[list[Frame]]:
@@ -33,11 +38,48 @@ def group_by_calibration(frames: Sequence[Frame], atol: float = 1e-4) -> list[li
 
 @dataclass
 class RefineReport:
-    """Summaries (see :func:`kcalib.eval.summarize_errors`) of the input, the optional network, and refinements."""
+    """Summaries (see :func:`kcalib.eval.summarize_errors`) of the input, the optional network, and refinements.
+
+    ``runs`` holds one record per multi-frame run of :func:`evaluate_rig` (start and result errors, the winner, the
+    scores of the result and of the truth, why a miss happened, and the result's ``T_cam_lidar``); empty for :func:`evaluate_refinement`.
+    """
 
     summary: dict
     seconds_per_refinement: float
     samples: int
+    runs: list[dict] = field(default_factory=list)
+
+
+def miss_cause(result: RigCalibration, result_score: float, truth_score: float) -> str:
+    """Whose fault a run that missed the truth is, from the rig score at the result and at the truth.
+
+    Args:
+        result: the run's :func:`kcalib.refine.calibrate_rig` result.
+        result_score, truth_score: the mean score over the frames at the result and at the truth, on one point set
+            and at one blur.
+
+    Returns:
+        ``"objective"`` when the result scores at least as high as the truth (no search could have done better on
+        this score), ``"search"`` when the truth scores higher and the search result was kept, ``"start kept"`` when
+        the truth scores higher and the acceptance test returned the start.
+
+    Example:
+        >>> import torch
+        >>> run = RigCalibration(torch.eye(4), 1.02, 1.01, {}, "start -> search", True, 1.0)
+        >>> miss_cause(run, 1.020, 1.018), miss_cause(run, 1.018, 1.020)
+        ('objective', 'search')
+    """
+    if result_score >= truth_score:
+        return "objective"
+    return "search" if result.accepted else "start kept"
+
+
+def _scores_at(frames: Sequence[Frame], poses: torch.Tensor, mounts: torch.Tensor | None, blur_px: float) -> list:
+    """Mean rig score over the frames at each of ``poses`` ``(P, 4, 4)``, the first pose's point set for all."""
+    objective = RigObjective(frames, poses[0], mounts=mounts)
+    objective.set_reference(poses)
+    with torch.no_grad():
+        return objective.scores(poses, blur_px).mean(-1).tolist()
 
 
 def evaluate_refinement(
@@ -108,7 +150,9 @@ def evaluate_rig(
     Each of ``samples`` perturbations (drawn from ``seed`` as the paper draws them) is calibrated with all frames
     together and, optionally, with each frame alone. Besides the error summaries, ``summary[key]["never_worse"]``
     is the fraction of runs whose result is no farther from the truth than the start in both rotation angle and
-    translation norm, and ``summary["winners"]`` counts which candidate each multi-frame run kept.
+    translation norm, ``summary["winners"]`` counts which candidate each multi-frame run kept, and
+    ``summary["misses"]`` counts the multi-frame runs outside 1 deg / 5 cm by cause (:func:`miss_cause`, scored at
+    the search's finest blur); ``report.runs`` has every multi-frame run.
 
     Args:
         frames: frames sharing one ``T_cam_lidar`` (the ground truth of the measurement).
@@ -129,6 +173,9 @@ def evaluate_rig(
         rows["single_frame"] = []
     never_worse: dict[str, list[torch.Tensor]] = {"multi_frame": [], "single_frame": []}
     winners: dict[str, int] = {}
+    misses = dict.fromkeys(MISS_CAUSES, 0)
+    records: list[dict] = []
+    blur_px = search_kwargs.get("stages", DEFAULT_STAGES)[-1].blur_px  # type: ignore[index]
     seconds = 0.0
     for i in range(samples):
         T_init = T_rand[i] @ T_gt
@@ -138,6 +185,24 @@ def evaluate_rig(
         seconds += result.seconds
         winner = result.winner.split(" on ")[0]
         winners[winner] = winners.get(winner, 0) + 1
+        end = pose_errors(result.T_cam_lidar[None], T_gt[None])
+        result_score, truth_score = _scores_at(frames, torch.stack([T_gt, result.T_cam_lidar]), mounts, blur_px)[::-1]
+        missed = not (float(end.angle) <= SUCCESS_DEG and float(end.translation) <= SUCCESS_M)
+        cause = miss_cause(result, result_score, truth_score) if missed else None
+        if cause is not None:
+            misses[cause] += 1
+        records.append(
+            {
+                "seed": seed + i,
+                "start": _error_record(start),
+                "result": _error_record(end),
+                "winner": result.winner,
+                "T_cam_lidar": result.T_cam_lidar.tolist(),
+                "result_score": result_score,
+                "truth_score": truth_score,
+                "miss": cause,
+            }
+        )
         runs = {"multi_frame": [result.T_cam_lidar]}
         if single_frame:
             runs["single_frame"] = [
@@ -163,7 +228,15 @@ def evaluate_rig(
         if flags:
             summary[key]["never_worse"] = float(torch.cat(flags).double().mean())
     summary["winners"] = winners
-    return RefineReport(summary, seconds / max(samples, 1), samples)
+    summary["misses"] = misses
+    return RefineReport(summary, seconds / max(samples, 1), samples, records)
+
+
+def _error_record(errors) -> dict[str, float]:
+    """One pose's errors as plain numbers: rotation in degrees, translation in centimetres."""
+    rotation = {k: float(getattr(errors, k)) for k in ("roll", "pitch", "yaw", "angle")}
+    translation = {f"{k}_cm": 100 * float(getattr(errors, k)) for k in ("x", "y", "z", "translation")}
+    return {**rotation, **translation}
 
 
 def format_refine_table(report: RefineReport) -> str:
@@ -179,7 +252,7 @@ def format_refine_table(report: RefineReport) -> str:
         " " * 13 + " success: <= 1 deg and <= 5 cm)",
     ]
     for label, s in report.summary.items():
-        if label == "winners":
+        if label in ("winners", "misses"):
             continue
         never = f"{s['never_worse']:7.0%}" if "never_worse" in s else ""
         values = (
@@ -197,5 +270,12 @@ def format_refine_table(report: RefineReport) -> str:
         )
     if "winners" in report.summary:
         lines.append("winners: " + ", ".join(f"{k} {v}" for k, v in report.summary["winners"].items()))
+    if "misses" in report.summary:
+        misses = report.summary["misses"]
+        lines.append(
+            f"multi-frame misses (> 1 deg or > 5 cm): {sum(misses.values())}; the objective's "
+            f"{misses['objective']} (the result scores at least as high as the truth), the search's "
+            f"{misses['search']}, the start kept {misses['start kept']}"
+        )
     lines.append(f"{report.seconds_per_refinement:.1f} s per multi-frame calibration")
     return "\n".join(lines)

@@ -33,6 +33,22 @@ def test_evaluate_rig_reports_errors_success_and_winners():
     assert 0.0 < start["mean_rotation_deg"] <= 1.0
     assert {"success_1deg_5cm", "never_worse", "z_m"} <= set(result) and 0.0 <= result["never_worse"] <= 1.0
     assert sum(report.summary["winners"].values()) == 1 and report.seconds_per_refinement > 0
+    (run,) = report.runs
+    assert run["start"]["angle"] == pytest.approx(float(start["angle_mean_deg"]), abs=1e-4)
+    assert run["result"]["z_cm"] == pytest.approx(100 * result["z_m"], abs=1e-4)
+    assert torch.tensor(run["T_cam_lidar"]).shape == (4, 4) and run["truth_score"] > 1.0
+    missed = not (run["result"]["angle"] <= 1.0 and run["result"]["translation_cm"] <= 5.0)
+    assert (run["miss"] is not None) == missed and sum(report.summary["misses"].values()) == int(missed)
+
+
+def test_miss_cause_blames_the_objective_only_when_the_result_outscores_the_truth():
+    from kcalib.eval.refinement import miss_cause
+    from kcalib.refine import RigCalibration
+
+    kept = RigCalibration(torch.eye(4), 1.01, 1.01, {}, "start", False, 1.0)
+    moved = RigCalibration(torch.eye(4), 1.02, 1.01, {}, "start -> search", True, 1.0)
+    assert miss_cause(moved, 1.02, 1.02) == "objective" and miss_cause(kept, 1.03, 1.02) == "objective"
+    assert miss_cause(moved, 1.01, 1.02) == "search" and miss_cause(kept, 1.01, 1.02) == "start kept"
 
 
 def test_refine_table_lists_every_row_with_success_and_winners():
@@ -49,8 +65,15 @@ def test_refine_table_lists_every_row_with_success_and_winners():
         "mean_translation_m": 0.0233,
         "success_1deg_5cm": 0.5,
     }
-    summary = {"initial": row, "multi_frame": {**row, "never_worse": 0.75}, "winners": {"start": 3, "search": 1}}
+    summary = {
+        "initial": row,
+        "multi_frame": {**row, "never_worse": 0.75},
+        "winners": {"start": 3, "search": 1},
+        "misses": {"objective": 2, "search": 1, "start kept": 0},
+    }
     lines = format_refine_table(RefineReport(summary, 4.25, 4)).splitlines()
     multi = next(line for line in lines if line.strip().startswith("multi_frame"))
     assert multi.split()[1:7] == ["0.10", "0.20", "0.30", "1.00", "2.00", "4.00"] and "75%" in multi
     assert "winners: start 3, search 1" in lines and lines[-1] == "4.2 s per multi-frame calibration"
+    misses = next(line for line in lines if line.startswith("multi-frame misses"))
+    assert ": 3;" in misses and "objective's 2" in misses and "search's 1" in misses and "start kept 0" in misses
