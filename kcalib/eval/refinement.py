@@ -40,8 +40,9 @@ def group_by_calibration(frames: Sequence[Frame], atol: float = 1e-4) -> list[li
 class RefineReport:
     """Summaries (see :func:`kcalib.eval.summarize_errors`) of the input, the optional network, and refinements.
 
-    ``runs`` holds one record per multi-frame run of :func:`evaluate_rig` (start and result errors, the winner, the
-    scores of the result and of the truth, why a miss happened, and the result's ``T_cam_lidar``); empty for :func:`evaluate_refinement`.
+    ``runs`` holds one record per multi-frame run of :func:`evaluate_rig`: start and result errors, the winner,
+    the scores of the result and of the truth, why a miss happened, and the result's ``T_cam_lidar``; it is empty
+    for :func:`evaluate_refinement`.
     """
 
     summary: dict
