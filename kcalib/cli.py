@@ -386,6 +386,14 @@ def _print_rig(result, count: int, checkpoint) -> None:
     source = f"start and network {checkpoint} on every frame" if checkpoint else "start only (no network)"
     print(f"one extrinsic from {count} frame(s), candidates: {source}")
     print(f"winner: {result.winner}; score {result.start_score:.5f} -> {result.score:.5f} in {result.seconds:.1f} s")
+    move = result.correction
+    if result.accepted and move:
+        translation = ", ".join(f"{axis} {move[axis]:+.2f}" for axis in ("tx", "ty", "tz"))
+        rotation = ", ".join(f"{axis} {move[axis]:+.3f}" for axis in ("rx", "ry", "rz"))
+        print(
+            f"moved from the start by {move['angle']:.2f} deg / {move['translation']:.2f} cm "
+            f"({translation} cm; {rotation} deg, camera axes as in the check)"
+        )
     if result.disagreeing_frames and count >= 3:
         print(
             f"{len(result.disagreeing_frames)} of {count} frames score the search result below the start: "

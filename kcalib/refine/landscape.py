@@ -14,6 +14,12 @@ axis gets its peak offset, the width of its peak, an uncertainty from a bootstra
 The pairs ``(tx, ry)``, ``(ty, rx)`` and ``(tz, rx)`` (a sideways shift against yaw, a vertical shift against pitch,
 a forward shift against pitch) are scored on 2-D grids, because a ridge along a pair cannot be seen one axis at a
 time.
+
+The uncertainty is the spread of the frames about the peak along one axis with the others held. It does not see an
+error that the frames share, nor one along a ridge. Started from +-2 deg / +-10 cm on the 5 KITTI development frames,
+the rig result was off along tx, rx and ry by a median 7, 5 and 8 times its uncertainty: tx +2.4 to +4.4 cm
+in 7 of 8 runs against +-0.3 to 0.9. That error lies along the tx-ry ridge, where the mean score peaks at tx +3 cm, ry -0.2 deg.
+Along tz the uncertainty (+-5 to 7 cm) was larger than the error. Read it as a lower bound.
 """
 
 from __future__ import annotations
@@ -62,7 +68,7 @@ class AxisCheck:
     peak: float
     per_frame_peaks: list[float]
     width: float  # width of the offsets scoring within half the range of the peak
-    uncertainty: float  # bootstrap standard deviation of the peak over frames (a quarter of the width for one frame)
+    uncertainty: float  # bootstrap std of the peak over frames, other axes held (one frame: a quarter of the width)
     contrast: float  # score range along the axis
     gain: float  # score at the peak minus the score at the given extrinsic
     at_sweep_end: bool

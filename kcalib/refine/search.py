@@ -34,6 +34,7 @@ from kornia.geometry.liegroup import Se3
 
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
+from kcalib.geometry.se3 import transform_to_vec
 from kcalib.models.calibrator import Calibrator
 from kcalib.refine.landscape import Landscape, landscape, perturb
 from kcalib.refine.objectives import edge_alignment, prepare_frame
@@ -94,6 +95,7 @@ class RigCalibration:
         frame_gains: ``frame name -> score of the search result minus the start's`` at the finest level, whether
             or not the result was kept; a frame with a negative gain disagrees with the others (a moving object,
             a time offset, a false maximum of that frame).
+        T_init: ``(4, 4)`` the start the search began from (``None`` when not recorded).
     """
 
     T_cam_lidar: torch.Tensor
@@ -108,6 +110,26 @@ class RigCalibration:
     kept_axes: list[str] = field(default_factory=list)
     edge_scores: tuple[float, float] | None = None
     frame_gains: dict[str, float] = field(default_factory=dict)
+    T_init: torch.Tensor | None = None
+
+    @property
+    def correction(self) -> dict[str, float]:
+        """How far the result lies from the start: ``tx, ty, tz`` in cm, ``rx, ry, rz`` in deg, camera axes.
+
+        The translation is the change of ``T_cam_lidar``'s translation, the rotation the rotation vector of
+        ``R R_init^T``; ``angle`` (deg) and ``translation`` (cm) are their sizes. Empty when the start was not
+        recorded.
+        """
+        if self.T_init is None:
+            return {}
+        T, T0 = self.T_cam_lidar.double(), self.T_init.double()
+        step = torch.eye(4, dtype=torch.float64)
+        step[:3, :3], step[:3, 3] = T[:3, :3] @ T0[:3, :3].T, T[:3, 3] - T0[:3, 3]
+        rvec, tvec = transform_to_vec(step)
+        shift, turn = 100 * tvec, torch.rad2deg(rvec)
+        out = dict(zip(("tx", "ty", "tz", "rx", "ry", "rz"), [float(v) for v in (*shift, *turn)], strict=True))
+        out["angle"], out["translation"] = float(turn.norm()), float(shift.norm())
+        return out
 
     @property
     def disagreeing_frames(self) -> list[str]:
@@ -123,7 +145,11 @@ class RigCalibration:
 
     @property
     def uncertainty(self) -> dict[str, float]:
-        """Per-axis uncertainty of the result (cm, deg) from the check's bootstrap over frames (empty without)."""
+        """Per-axis uncertainty of the result (cm, deg) from the check's bootstrap over frames (empty without).
+
+        A lower bound: it is blind to errors the frames share and to ridges between axes (see
+        :mod:`kcalib.refine.landscape`).
+        """
         return {} if self.check is None else {k: a.uncertainty for k, a in self.check.axes.items()}
 
     def to_dict(self) -> dict:
@@ -141,6 +167,7 @@ class RigCalibration:
             "translation_axes_kept_at_start": self.kept_axes,
             "edge_scores_result_start": self.edge_scores,
             "frame_gains": self.frame_gains,
+            "correction_from_start_cm_deg": self.correction,
             "verdicts": {k: a.verdict for k, a in self.check.axes.items()} if self.check else None,
             "frames_needed": {k: a.frames_needed for k, a in self.check.axes.items() if a.frames_needed}
             if self.check
@@ -557,4 +584,5 @@ def calibrate_rig(
         frozen if accepted else [],
         edge_scores,
         gains,
+        T_start.to(T_init.dtype),
     )

@@ -20,6 +20,27 @@ def test_calibrate_rig_reduces_a_small_error_and_never_returns_a_worse_score(fra
     (gain,) = result.frame_gains.values()
     assert gain == pytest.approx(result.score - result.start_score, abs=1e-6) and result.disagreeing_frames == []
     assert result.to_dict()["frame_gains"] == result.frame_gains
+    # The move from the start: no translation (held), the rotation the search made.
+    move = result.correction
+    assert move["translation"] == pytest.approx(0.0, abs=1e-3) and move["tx"] == pytest.approx(0.0, abs=1e-3)
+    moved = pose_errors(result.T_cam_lidar[None], start[None])
+    assert move["angle"] == pytest.approx(float(moved.angle), abs=1e-3)
+    assert result.to_dict()["correction_from_start_cm_deg"] == move
+
+
+def test_the_correction_is_the_move_from_the_start_along_the_checks_axes():
+    from kcalib.refine import RigCalibration
+
+    start = vec_to_transform(torch.tensor([0.1, 0.2, 0.3]), torch.tensor([0.5, -0.2, 1.0]))
+    shifted = vec_to_transform(torch.zeros(3), torch.tensor([0.02, -0.01, 0.05])) @ start
+    move = RigCalibration(shifted, 1.0, 1.0, {}, "start -> search", True, 1.0, T_init=start).correction
+    assert [round(move[a], 3) for a in ("tx", "ty", "tz", "rx", "ry", "rz")] == [2.0, -1.0, 5.0, 0.0, 0.0, 0.0]
+    assert move["translation"] == pytest.approx(100 * (0.02**2 + 0.01**2 + 0.05**2) ** 0.5, abs=1e-4)
+    turned = vec_to_transform(torch.tensor([0.0, 0.0, 0.01]), torch.zeros(3))
+    rotated = torch.cat([torch.cat([turned[:3, :3] @ start[:3, :3], start[:3, 3:]], 1), start[3:]])
+    move = RigCalibration(rotated, 1.0, 1.0, {}, "start -> search", True, 1.0, T_init=start).correction
+    assert move["rz"] == pytest.approx(0.5730, abs=1e-3) and move["angle"] == pytest.approx(0.5730, abs=1e-3)
+    assert RigCalibration(start, 1.0, 1.0, {}, "start", False, 1.0).correction == {}  # no start recorded
 
 
 def test_calibrate_rig_ranks_the_network_and_keeps_a_start_nothing_beats(kitti):
