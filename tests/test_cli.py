@@ -489,7 +489,7 @@ def test_calibrate_data_starts_from_the_frames_calibration(tmp_path, capsys):
     assert f"(add frames: about {needed['tz']} frames like these in all, with" in capsys.readouterr().out
 
 
-def test_calibrate_names_the_frames_that_disagree_with_the_result(capsys):
+def test_calibrate_names_the_frames_that_disagree_with_the_result_and_the_move(capsys):
     from kcalib.cli import _print_rig
     from kcalib.refine import RigCalibration
 
@@ -497,6 +497,11 @@ def test_calibrate_names_the_frames_that_disagree_with_the_result(capsys):
     result = RigCalibration(torch.eye(4), 1.1, 1.09, {"start": 1.1}, "start -> search", True, 1.0, frame_gains=gains)
     _print_rig(result, 3, None)
     assert "1 of 3 frames score the search result below the start: b (" in capsys.readouterr().out
+    start = torch.eye(4)
+    start[:3, 3] = torch.tensor([0.01, 0.0, -0.02])
+    moved = RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start -> search", True, 1.0, T_init=start)
+    _print_rig(moved, 3, None)
+    assert "moved from the start by 0.00 deg / 2.24 cm (tx -1.00, ty +0.00, tz +2.00 cm; rx" in capsys.readouterr().out
     _print_rig(RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start", False, 1.0, frame_gains={"a": -0.1}), 1, None)
     assert "below the start" not in capsys.readouterr().out  # one frame has nothing to disagree with
 
