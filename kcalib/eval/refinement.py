@@ -9,7 +9,7 @@ import torch
 
 from kcalib.data.frame import Frame
 from kcalib.eval.metrics import concat_errors, summarize_errors
-from kcalib.geometry import pose_errors, random_miscalibration
+from kcalib.geometry import PoseErrors, pose_errors, random_miscalibration
 from kcalib.refine.objectives import prepare_frame
 from kcalib.refine.refine import refine, score_frames
 from kcalib.refine.rig_objective import RigObjective
@@ -187,7 +187,7 @@ def evaluate_rig(
         winner = result.winner.split(" on ")[0]
         winners[winner] = winners.get(winner, 0) + 1
         end = pose_errors(result.T_cam_lidar[None], T_gt[None])
-        result_score, truth_score = _scores_at(frames, torch.stack([T_gt, result.T_cam_lidar]), mounts, blur_px)[::-1]
+        truth_score, result_score = _scores_at(frames, torch.stack([T_gt, result.T_cam_lidar]), mounts, blur_px)
         missed = not (float(end.angle) <= SUCCESS_DEG and float(end.translation) <= SUCCESS_M)
         cause = miss_cause(result, result_score, truth_score) if missed else None
         if cause is not None:
@@ -233,7 +233,7 @@ def evaluate_rig(
     return RefineReport(summary, seconds / max(samples, 1), samples, records)
 
 
-def _error_record(errors) -> dict[str, float]:
+def _error_record(errors: PoseErrors) -> dict[str, float]:
     """One pose's errors as plain numbers: rotation in degrees, translation in centimetres."""
     rotation = {k: float(getattr(errors, k)) for k in ("roll", "pitch", "yaw", "angle")}
     translation = {f"{k}_cm": 100 * float(getattr(errors, k)) for k in ("x", "y", "z", "translation")}
