@@ -392,7 +392,7 @@ def _print_rig(result, count: int, checkpoint) -> None:
         rotation = ", ".join(f"{axis} {move[axis]:+.3f}" for axis in ("rx", "ry", "rz"))
         print(
             f"moved from the start by {move['angle']:.2f} deg / {move['translation']:.2f} cm "
-            f"({translation} cm; {rotation} deg, camera axes as in the check)"
+            f"({translation} cm; {rotation} deg; camera axes: x right, y down, z forward)"
         )
     if result.disagreeing_frames and count >= 3:
         print(
