@@ -67,7 +67,7 @@ class AxisCheck:
     per_frame: list[list[float]]  # one curve per frame
     peak: float
     per_frame_peaks: list[float]
-    width: float  # width of the offsets scoring within half the range of the peak
+    width: float  # span of the offsets scoring above half the score's range (every bump, see _width)
     uncertainty: float  # bootstrap std of the peak over frames, other axes held (one frame: a quarter of the width)
     contrast: float  # score range along the axis
     gain: float  # score at the peak minus the score at the given extrinsic
@@ -157,6 +157,12 @@ def _peak(offsets: torch.Tensor, values: torch.Tensor) -> tuple[float, bool]:
 
 
 def _width(offsets: torch.Tensor, values: torch.Tensor) -> float:
+    """Span of the offsets scoring above half the score's range, a second bump included: multimodal is uncertain.
+
+    Only the run around the maximum (the usual half-height width) called 000005's Z, whose sweep rises to its end at
+    +20 cm beside a bump near the truth, "off by at least 20 cm" on that frame alone; the span calls it not
+    observable.
+    """
     half = values.min() + 0.5 * (values.max() - values.min())
     above = offsets[values >= half]
     return float(above.max() - above.min()) if len(above) else 0.0
