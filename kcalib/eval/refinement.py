@@ -235,7 +235,7 @@ def evaluate_rig(
 
 def _error_record(errors: PoseErrors) -> dict[str, float]:
     """One pose's errors as plain numbers: rotation in degrees, translation in centimetres."""
-    rotation = {k: float(getattr(errors, k)) for k in ("roll", "pitch", "yaw", "angle")}
+    rotation = {f"{k}_deg": float(getattr(errors, k)) for k in ("roll", "pitch", "yaw", "angle")}
     translation = {f"{k}_cm": 100 * float(getattr(errors, k)) for k in ("x", "y", "z", "translation")}
     return {**rotation, **translation}
 
