@@ -189,10 +189,10 @@ def main() -> None:
         scores = torch.stack([z_pitch_scores(f, args.blur, offsets, pitches) for f in frames])
         print("Z peak (cm) of the mean score of k frames: mean |peak| and mean peak over the subsets")
         print(f"{'k':>3} {'subsets':>8} {'pitch 0: |Z|':>13} {'Z':>6} {'pitch free: |Z|':>16} {'Z':>6}")
+        mean_abs = lambda v: 100 * sum(map(abs, v)) / len(v)  # noqa: E731
+        mean = lambda v: 100 * sum(v) / len(v)  # noqa: E731
         for k in range(1, len(frames) + 1):
             fixed, free = subset_peaks(scores, offsets, k)
-            mean_abs = lambda v: 100 * sum(map(abs, v)) / len(v)  # noqa: E731
-            mean = lambda v: 100 * sum(v) / len(v)  # noqa: E731
             print(
                 f"{k:3d} {len(fixed):8d} {mean_abs(fixed):13.1f} {mean(fixed):+6.1f} {mean_abs(free):16.1f} "
                 f"{mean(free):+6.1f}"

@@ -167,3 +167,24 @@ def test_camera_rig_example_sees_translation_with_cameras_around():
     rows = [line.split() for line in done.stdout.splitlines() if line.strip().startswith("multi_frame")]
     forward, around = (float(row[8]) for row in rows)  # the "trans" column, cm
     assert around < forward, done.stdout
+
+
+@pytest.mark.slow
+def test_check_uncertainty_example_compares_each_axis_error_with_its_uncertainty():
+    from tests.conftest import SHARED_DATA
+
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip(f"real KITTI sample data not found under {SHARED_DATA}")
+    script = str(ROOT / "examples" / "check_uncertainty.py")
+    args = ["--data", str(split), "--ids", "000001", "000002", "000003", "--samples", "1"]
+    done = subprocess.run([sys.executable, script, *args], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = done.stdout.splitlines()
+    run = lines[2].split()[1:]
+    pairs = [tuple(float(v) for v in cell.split("/")) for cell in run]
+    medians = [float(v) for v in lines[-2].split()]
+    assert len(pairs) == 6 and all(u > 0 for _, u in pairs)
+    # One run: the median ratio is that run's abs(error) / uncertainty on each axis (both printed to 0.01).
+    for (e, u), median in zip(pairs, medians, strict=True):
+        assert (abs(e) - 0.005) / (u + 0.005) - 0.01 <= median <= (abs(e) + 0.005) / max(u - 0.005, 1e-9) + 0.01

@@ -17,9 +17,10 @@ time.
 
 The uncertainty is the spread of the frames about the peak along one axis with the others held. It does not see an
 error that the frames share, nor one along a ridge. Started from +-2 deg / +-10 cm on the 5 KITTI development frames,
-the rig result was off along tx, rx and ry by a median 7, 5 and 8 times its uncertainty: tx +2.4 to +4.4 cm in 7
-of 8 runs against +-0.3 to 0.9. That error lies along the tx-ry ridge, where the mean score peaks at tx +3 cm, ry
--0.2 deg. Along tz the uncertainty (+-5 to 7 cm) was larger than the error. Read it as a lower bound.
+the rig result was off along tx, rx and ry by a median 7.6, 5.7 and 9.3 times its uncertainty: tx +2.4 to +4.4 cm
+in 7 of 8 runs against +-0.3 to 0.9. That error lies along the tx-ry ridge, where the mean score peaks at tx +3 cm,
+ry -0.2 deg. Along tz the uncertainty (+-5 to 7 cm) was larger than the error. Read it as a lower bound
+(``examples/check_uncertainty.py`` measures it on your frames).
 """
 
 from __future__ import annotations
