@@ -108,6 +108,8 @@ class Landscape:
             lines = ["every axis ok"]
         elif self.worst_axis:
             lines = [f"worst axis: {self.worst_axis}"]
+        elif all(a.verdict.startswith("not observable") for a in self.axes.values()):
+            lines = ["no axis is observable from these frames"]
         else:
             lines = ["no axis is off, but not every axis is observable from these frames"]
         for a in self.axes.values():

@@ -1,6 +1,8 @@
 import pytest
+import torch
 
 from kcalib.refine import RigObjective, frames_needed, landscape
+from kcalib.refine.landscape import AxisCheck, Landscape
 from tests.refine.conftest import rotated
 
 
@@ -28,3 +30,14 @@ def test_frames_needed_scales_with_the_spread_squared():
     assert frames_needed(8.0, 4.0, 5) == 20 and frames_needed(4.1, 4.0, 5) == 6
     assert frames_needed(3.9, 4.0, 5) is None  # already observable
     assert frames_needed(8.0, 4.0, 1) is None  # one frame has no spread over frames
+
+
+def test_summary_headline_says_when_no_axis_is_observable():
+    def axis(name, verdict):
+        return AxisCheck(name, "cm", [0.0], [1.0], [[1.0]], 0.0, [0.0], 1.0, 1.0, 0.0, 0.0, False, verdict)
+
+    hidden = "not observable from these frames"
+    none_seen = Landscape(torch.eye(4), ["a"], 1.0, {n: axis(n, hidden) for n in ("tx", "rx")})
+    assert none_seen.summary().splitlines()[0] == "no axis is observable from these frames"
+    some_seen = Landscape(torch.eye(4), ["a"], 1.0, {"tx": axis("tx", hidden), "rx": axis("rx", "ok")})
+    assert some_seen.summary().splitlines()[0].startswith("no axis is off, but not every axis")
