@@ -11,6 +11,13 @@ Both runs go through :func:`kcalib.refine.camera_rig` (the camera-to-camera pose
 ``mounts``, as ``kcalib calibrate --data D --camera-rig`` does; the errors are the first camera's extrinsic.
 
     python examples/camera_rig.py            # 8 starts per arrangement, about 2.5 minutes on 2 cores
+
+With ``--paper-range`` it asks instead what the rotation grid (:func:`kcalib.refine.rotation_grid`, on by default
+for cameras that look around) does from the paper's +-10 deg / +-0.25 m without a network: the "around" rigs of
+``--scenes`` simulated scenes (seeds ``--seed``, ``--seed + 100``, ...), each from the same starts with the grid off
+and on.
+
+    python examples/camera_rig.py --paper-range --scenes 5   # about 6 minutes on 2 cores
 """
 
 from __future__ import annotations
@@ -34,11 +41,42 @@ def turned(frame: Frame, degrees: float, name: str) -> Frame:
     return Frame(frame.image, points, frame.K, frame.T_cam_lidar @ turn, name)  # T' p' = T p
 
 
+def around_rig(seed: int) -> list[Frame]:
+    """Four simulated frames with their LiDAR frames turned by 0, 90, 180 and 270 deg (cameras looking around)."""
+    scenes = SyntheticFrames(4, seed=seed, config=SimulatorConfig.kitti_like((188, 621)))
+    return [turned(scenes[i], 90.0 * i, f"camera {i}") for i in range(4)]
+
+
+def compare_grid(samples: int, seed: int, scenes: int) -> None:
+    """Print the rig results with the rotation grid off and on, per scene and over all of them."""
+    totals: dict[str, list[float]] = {"off": [], "on": []}
+    for k in range(scenes):
+        frames = around_rig(seed + 100 * k)
+        mounts, _ = camera_rig(frames)
+        for label, grid in (("off", 0), ("on", None)):
+            report = evaluate_rig(frames, samples=samples, single_frame=False, mounts=mounts, grid_candidates=grid)
+            s = report.summary["multi_frame"]
+            success = s["success_1deg_5cm"]
+            totals[label].append(success)
+            print(
+                f"scene {seed + 100 * k}, grid {label:>3}: {s['mean_rotation_deg']:.2f} deg / "
+                f"{100 * s['mean_translation_m']:.2f} cm (Z {100 * s['z_m']:.2f}), success {success:.0%}, "
+                f"never worse {s['never_worse']:.0%}, {report.seconds_per_refinement:.1f} s"
+            )
+    for label, rates in totals.items():
+        print(f"all {scenes} scenes, grid {label}: success {sum(rates) / len(rates):.0%}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=8, help="seeded starts per arrangement")
     parser.add_argument("--seed", type=int, default=300, help="first simulated scene")
+    parser.add_argument("--paper-range", action="store_true", help="the rotation grid off and on, +-10 deg / +-0.25 m")
+    parser.add_argument("--scenes", type=int, default=1, help="with --paper-range: simulated rigs, 100 seeds apart")
     args = parser.parse_args()
+    if args.paper_range:
+        compare_grid(args.samples, args.seed, args.scenes)
+        return
     scenes = SyntheticFrames(4, seed=args.seed, config=SimulatorConfig.kitti_like((188, 621)))
     for arrangement, step in (("forward", 0.0), ("around", 90.0)):
         frames = [turned(scenes[i], step * i, f"camera {i}") for i in range(4)]

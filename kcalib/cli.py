@@ -338,7 +338,14 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from kcalib.refine import calibrate_rig
 
     model = None if args.no_network else model
-    result = calibrate_rig(frames, T_init, model=model, seed=args.seed, mounts=mounts if args.camera_rig else None)
+    result = calibrate_rig(
+        frames,
+        T_init,
+        model=model,
+        seed=args.seed,
+        mounts=mounts if args.camera_rig else None,
+        grid_candidates=args.grid_candidates,
+    )
     _print_rig(result, len(frames), None if args.no_network else checkpoint)
     record = {"rig_calibration": result.to_dict()}
     if bag_report is not None:
@@ -573,6 +580,7 @@ def _cmd_eval_refine(args: argparse.Namespace) -> int:
             single_frame=not args.no_single,
             model=model,
             mounts=mounts,
+            grid_candidates=args.grid_candidates,
         )
     else:
         initializer = None
@@ -640,6 +648,16 @@ def _cmd_cascade(args: argparse.Namespace) -> int:
 
 REFINE_OBJECTIVES = ("nmi", "edges", "soft_edges")  # kcalib.refine.OBJECTIVES, without importing torch to parse
 CHECK_AXES = ("tx", "ty", "tz", "rx", "ry", "rz")  # kcalib.refine.AXES, likewise
+
+
+def _add_grid_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--grid-candidates",
+        type=int,
+        metavar="N",
+        help="the N best poses of a 5-deg rotation grid about the start join the candidates (default: 3 when the "
+        "cameras look around, with --camera-rig two cameras 90 deg or more apart, else 0; kcalib.refine.rotation_grid)",
+    )
 
 
 def _add_refine_options(p: argparse.ArgumentParser, what: str) -> None:
@@ -779,6 +797,7 @@ per frame.
         help="the network's estimate for every frame on its own, instead of one extrinsic for the rig",
     )
     p.add_argument("--no-network", action="store_true", help="search from --init alone (no network candidates)")
+    _add_grid_option(p)
     p.add_argument("--seed", type=int, default=0, help="seed of the search")
     _add_output_options(p, "kcalib-calibration")
     _add_bag_options(p)
@@ -853,6 +872,7 @@ per frame.
     p.add_argument("--steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
     p.add_argument("--model", help="start from this CalibDNN's per-frame estimates")
     p.add_argument("--no-single", action="store_true", help="skip the single-frame refinements")
+    _add_grid_option(p)
     _add_camera_rig_option(p, "one unknown, the first camera's extrinsic")
     p.add_argument("--seed", type=int, default=0)
     _add_output_options(p)

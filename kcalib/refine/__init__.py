@@ -4,7 +4,14 @@ from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, frames_nee
 from kcalib.refine.objectives import OBJECTIVES, edge_alignment, prepare_frame, score
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
 from kcalib.refine.rig_objective import RigObjective, camera_rig, reflectance_bins
-from kcalib.refine.search import DEFAULT_STAGES, RigCalibration, SearchStage, calibrate_rig
+from kcalib.refine.search import (
+    DEFAULT_STAGES,
+    RigCalibration,
+    SearchStage,
+    calibrate_rig,
+    cameras_look_around,
+    rotation_grid,
+)
 
 __all__ = [
     "AXES",
@@ -16,9 +23,11 @@ __all__ = [
     "SearchStage",
     "calibrate_rig",
     "camera_rig",
+    "cameras_look_around",
     "frames_needed",
     "landscape",
     "reflectance_bins",
+    "rotation_grid",
     "OBJECTIVES",
     "PerFrameRefinement",
     "RefineResult",

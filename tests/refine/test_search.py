@@ -2,8 +2,8 @@ import pytest
 import torch
 
 from kcalib.geometry import pose_errors, vec_to_transform
-from kcalib.refine import SearchStage, calibrate_rig
-from tests.refine.conftest import WrongNetwork
+from kcalib.refine import RigObjective, SearchStage, calibrate_rig, cameras_look_around, rotation_grid
+from tests.refine.conftest import WrongNetwork, rotated
 
 
 def test_calibrate_rig_reduces_a_small_error_and_never_returns_a_worse_score(frame):
@@ -113,3 +113,39 @@ def test_the_halves_test_refuses_a_pose_that_gains_on_one_side_only(frame):
     start = rotated(T, 1, 1.0)  # a yaw error: the truth is better on both sides
     assert _gains_on_both_sides(objective, T, start, 1.0)
     assert not _gains_on_both_sides(objective, start, T, 1.0)
+
+
+def test_cameras_look_around_by_the_angle_between_their_optical_axes():
+    def turn(degrees):
+        return rotated(torch.eye(4), 1, degrees)  # about the camera's vertical axis
+
+    assert not cameras_look_around(torch.stack([torch.eye(4), turn(60.0)]))
+    assert cameras_look_around(torch.stack([torch.eye(4), turn(60.0), turn(120.0)]))  # 60 and 120 are not; 0 and 120
+    assert cameras_look_around(torch.stack([torch.eye(4), turn(60.0)]), min_deg=45.0)
+    assert not cameras_look_around(torch.eye(4)[None])
+
+
+def test_rotation_grid_finds_a_start_ten_degrees_off_in_rotation(frame):
+    T = frame.T_cam_lidar
+    start = T.clone()
+    start[:3, :3] = rotated(torch.eye(4), 1, 10.0)[:3, :3] @ T[:3, :3]  # yaw 10 deg off, translation right
+    # At 2 px the truth scores highest; at 8 px (calibrate_rig's first level) one small frame's best are 19-25 deg off.
+    grid = rotation_grid(RigObjective([frame], start, max_points=4000), start, top=3, blur_px=2.0)
+    assert list(grid) == ["rotation grid 0", "rotation grid 1", "rotation grid 2"]
+    best = pose_errors(grid["rotation grid 0"][None], T[None])
+    assert float(best.angle) < 0.5 and float(best.translation) < 1e-5
+    assert rotation_grid(RigObjective([frame], start), start, top=0) == {}
+    with pytest.raises(ValueError, match="step_deg"):
+        rotation_grid(RigObjective([frame], start), start, top=1, step_deg=5.0, extent_deg=2.0)
+
+
+def test_the_rotation_grid_joins_the_candidates_when_the_cameras_look_around(frame):
+    quick = (SearchStage(2.0, 0.5, 0.02, generations=2, population=8, coarse=False),)
+    T = frame.T_cam_lidar
+    around = torch.stack([torch.eye(4), rotated(torch.eye(4), 1, 180.0)])
+    result = calibrate_rig([frame, frame], T, stages=quick, check=False, mounts=around)
+    assert sum(name.startswith("rotation grid") for name in result.candidates) == 3  # ascended beyond the 4
+    one_camera = calibrate_rig([frame], T, stages=quick, check=False)
+    assert not any(name.startswith("rotation grid") for name in one_camera.candidates)
+    asked = calibrate_rig([frame], T, stages=quick, check=False, grid_candidates=2)
+    assert sum(name.startswith("rotation grid") for name in asked.candidates) == 2
