@@ -391,6 +391,9 @@ def _write_json(path: Path, payload: dict, force: bool) -> Path:
 
 def _print_rig(result, count: int, checkpoint) -> None:
     source = f"start and network {checkpoint} on every frame" if checkpoint else "start only (no network)"
+    grid = sum(name.startswith("rotation grid") for name in result.candidates)
+    if grid:
+        source += f", and the {grid} best of a rotation grid about the start"
     print(f"one extrinsic from {count} frame(s), candidates: {source}")
     print(f"winner: {result.winner}; score {result.start_score:.5f} -> {result.score:.5f} in {result.seconds:.1f} s")
     move = result.correction

@@ -455,7 +455,7 @@ def test_data_of_mixed_calibrations_needs_camera_rig(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_calibrate_a_camera_rig_writes_every_cameras_extrinsic(tmp_path):
+def test_calibrate_a_camera_rig_writes_every_cameras_extrinsic(tmp_path, capsys):
     from kcalib.data import open_frames, read_extrinsic
 
     keyframe = SHARED_DATA / "nuscenes_keyframe"
@@ -463,6 +463,8 @@ def test_calibrate_a_camera_rig_writes_every_cameras_extrinsic(tmp_path):
         pytest.skip("../shared/data is not here")
     args = ["calibrate", "--data", str(keyframe), "--ids", "CAM_FRONT", "CAM_BACK", "--camera-rig", "--no-network"]
     assert main([*args, "--out", str(tmp_path)]) == 0
+    # The two cameras look 180 deg apart, so a rotation grid joins the candidates.
+    assert "and the 3 best of a rotation grid about the start" in capsys.readouterr().out
     front, back = (read_extrinsic(tmp_path / name) for name in ("T_cam_lidar.json", "CAM_BACK_T_cam_lidar.json"))
     source = open_frames(keyframe, ids=["CAM_FRONT", "CAM_BACK"])
     truth_front, truth_back = source[0].T_cam_lidar, source[1].T_cam_lidar

@@ -170,6 +170,22 @@ def test_camera_rig_example_sees_translation_with_cameras_around():
 
 
 @pytest.mark.slow
+def test_camera_rig_example_compares_the_rotation_grid_from_the_paper_range():
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "camera_rig.py"), "--paper-range", "--samples", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = done.stdout.splitlines()
+    assert sum(line.startswith("scene 300, grid") for line in lines) == 2, done.stdout
+    totals = [line.split() for line in lines if line.startswith("all")]
+    rates = {words[4].rstrip(":"): float(words[-1].rstrip("%")) for words in totals}
+    assert rates["on"] > rates["off"], done.stdout  # seed 0 starts 10 deg off; only the grid brings it in
+
+
+@pytest.mark.slow
 def test_check_uncertainty_example_compares_each_axis_error_with_its_uncertainty():
     from tests.conftest import SHARED_DATA
 
