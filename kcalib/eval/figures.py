@@ -122,8 +122,15 @@ def _edge_crop(lidar: np.ndarray, image: np.ndarray, crop: tuple[int, int]) -> t
     and few strong image edges, a textured road the reverse.
     """
     near = torch.nn.functional.max_pool2d(torch.from_numpy(image.astype(np.float32))[None, None], 7, 1, 3)[0, 0]
-    window = (torch.from_numpy(lidar.astype(np.float32)) * near)[None, None]
-    counts = torch.nn.functional.avg_pool2d(window, crop, stride=8)[0, 0]
+    hits = torch.from_numpy(lidar.astype(np.float64)) * near.double()
+    # Window sums from a summed-area table, every 8 px: O(H W) where pooling with the window is O(H W crop) (1 s on
+    # a 1600 x 900 image).
+    table = torch.nn.functional.pad(hits.cumsum(0).cumsum(1), (1, 0, 1, 0))
+    height, width = hits.shape
+    top = torch.arange(0, height - crop[0] + 1, 8)[:, None]
+    left = torch.arange(0, width - crop[1] + 1, 8)[None, :]
+    bottom, right = top + crop[0], left + crop[1]
+    counts = table[bottom, right] - table[top, right] - table[bottom, left] + table[top, left]
     row, col = divmod(int(counts.argmax()), counts.shape[1])
     return 8 * row, 8 * col
 

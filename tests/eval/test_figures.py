@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 import torch
 
@@ -9,6 +10,7 @@ from kcalib.eval import (
     plot_overlays,
     pose_error_title,
 )
+from kcalib.eval.figures import _edge_crop
 from kcalib.geometry import vec_to_transform
 from tests.eval.conftest import SIZE
 
@@ -66,3 +68,15 @@ def test_importing_kcalib_leaves_the_matplotlib_backend_alone():
     code = "import matplotlib; matplotlib.use('svg'); import kcalib.eval; print(matplotlib.get_backend())"
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert run.stdout.strip() == "svg"
+
+
+def test_edge_crop_picks_the_window_that_pooling_picks():
+    rng = np.random.default_rng(0)
+    for height, width, crop in ((120, 200, (60, 70)), (97, 203, (40, 41)), (64, 64, (64, 64))):
+        lidar = rng.random((height, width)) < 0.05
+        image = rng.random((height, width)) < 0.1
+        near = torch.nn.functional.max_pool2d(torch.from_numpy(image.astype(np.float32))[None, None], 7, 1, 3)
+        window = torch.from_numpy(lidar.astype(np.float32))[None, None] * near
+        pooled = torch.nn.functional.avg_pool2d(window, crop, stride=8)[0, 0]
+        row, col = divmod(int(pooled.argmax()), pooled.shape[1])
+        assert _edge_crop(lidar, image, crop) == (8 * row, 8 * col)
