@@ -3,11 +3,13 @@
 :func:`calibrate_rig` is the training-free path from a rough start (the paper's +-10 deg / +-0.25 m) to one
 ``T_cam_lidar``:
 
-1. **Candidates** (the start, a network's estimate on every frame when a model is given, and the median of those)
-   are each improved by a short gradient ascent on a blur pyramid and ranked by the score they reach; the search
-   continues from the best. Ranked as given, the start often outscores a network estimate 2 deg off, and a wide
-   sampling search finds the objective's false maxima: it has no funnel at that distance, while its local
-   gradient on a blurred image still points the right way (measured on KITTI training 000001-000005).
+1. **Candidates** (the start, a network's estimate on every frame when a model is given, the median of those, and
+   for cameras that look around the best poses of a rotation grid about the start) are each improved by a short
+   gradient ascent on a blur pyramid and ranked by the score they reach; the search continues from the best.
+   Ranked as given, the start often outscores a network estimate 2 deg off, and a wide sampling search finds the
+   objective's false maxima: it has no funnel at that distance, while its local gradient on a blurred image still
+   points the right way (measured on KITTI training 000001-000005). Cameras that look every way leave a wrong
+   rotation no image to fit by chance, so there the grid's best poses are near the truth (simulated rigs).
 2. **Local search, coarse to fine**: a cross-entropy method in se(3) (sample a population of corrections around
    the current mean, keep the best quarter, refit the mean and spread), batched over poses, bounded to the start's
    range.
