@@ -570,14 +570,16 @@ def calibrate_rig(
     pool = _candidate_pool(frames, T_start, model, candidates, mounts)
     if grid_candidates is None:
         grid_candidates = 3 if cameras_look_around(mounts) else 0
+    if grid_candidates < 0:
+        raise ValueError(f"grid_candidates must be >= 0, got {grid_candidates}")
     sparse = None
     if grid_candidates or any(st.coarse for st in stages):
         sparse = RigObjective(frames, T_start, max_points=coarse_points, seed=seed, mounts=mounts)
     grid_step = 5.0
     grid: dict[str, torch.Tensor] = {}
-    if grid_candidates and max_rot_deg >= grid_step:
+    if sparse is not None and grid_candidates and max_rot_deg >= grid_step:
         extent = grid_step * (max_rot_deg // grid_step)
-        grid = rotation_grid(sparse, T_start, grid_candidates, step_deg=grid_step, extent_deg=extent)  # type: ignore[arg-type]
+        grid = rotation_grid(sparse, T_start, grid_candidates, step_deg=grid_step, extent_deg=extent)
         pool.update(grid)
     wide = RigObjective(frames, T_start, max_points=max_points, seed=seed, mounts=mounts)
     ranking, xi = _screen_candidates(

@@ -149,3 +149,5 @@ def test_the_rotation_grid_joins_the_candidates_when_the_cameras_look_around(fra
     assert not any(name.startswith("rotation grid") for name in one_camera.candidates)
     asked = calibrate_rig([frame], T, stages=quick, check=False, grid_candidates=2)
     assert sum(name.startswith("rotation grid") for name in asked.candidates) == 2
+    with pytest.raises(ValueError, match="grid_candidates"):
+        calibrate_rig([frame], T, stages=quick, check=False, grid_candidates=-1)
