@@ -562,16 +562,16 @@ def calibrate_rig(
     if model is not None and not isinstance(model, Calibrator):
         raise TypeError(f"model must have a calibrate() method or be None, got {type(model).__name__}")
     mounts = rig_mounts(mounts, len(frames))
+    if grid_candidates is None:
+        grid_candidates = 3 if cameras_look_around(mounts) else 0
+    if grid_candidates < 0:
+        raise ValueError(f"grid_candidates must be >= 0, got {grid_candidates}")
     start_time = time.perf_counter()
     generator = torch.Generator().manual_seed(seed)
     T_start = T_init.detach().float()
     bound = torch.tensor([max_trans_m] * 3 + [math.radians(max_rot_deg)] * 3, dtype=torch.float64)
 
     pool = _candidate_pool(frames, T_start, model, candidates, mounts)
-    if grid_candidates is None:
-        grid_candidates = 3 if cameras_look_around(mounts) else 0
-    if grid_candidates < 0:
-        raise ValueError(f"grid_candidates must be >= 0, got {grid_candidates}")
     sparse = None
     if grid_candidates or any(st.coarse for st in stages):
         sparse = RigObjective(frames, T_start, max_points=coarse_points, seed=seed, mounts=mounts)
