@@ -7,6 +7,7 @@ import torch
 from kcalib import CalibDNN, CalibDNNConfig
 from kcalib.cli import main
 from kcalib.data import write_calibration
+from kcalib.eval import winner_kind
 from tests.conftest import SHARED_DATA
 
 SIZE = (48, 160)
@@ -344,7 +345,7 @@ def test_refine_and_eval_refine_on_real_frames(tmp_path, model_path, capsys):
     assert metrics["frames"] == 2 and metrics["single_frame"]["samples"] == 2
     assert 0.0 <= metrics["multi_frame"]["never_worse"] <= 1.0 and sum(metrics["winners"].values()) == 1
     (run,) = metrics["runs"]
-    assert run["winner"].split(" on ")[0] in metrics["winners"]
+    assert winner_kind(run["winner"]) in metrics["winners"]
     assert set(run) >= {"start", "result", "result_score", "truth_score", "miss", "T_cam_lidar"}
 
 

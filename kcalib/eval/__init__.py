@@ -18,6 +18,8 @@ from kcalib.eval.refinement import (
     evaluate_rig,
     format_refine_table,
     group_by_calibration,
+    miss_cause,
+    winner_kind,
 )
 from kcalib.eval.sensitivity import pose_sensitivity
 
@@ -37,12 +39,14 @@ __all__ = [
     "format_refine_table",
     "format_table",
     "group_by_calibration",
+    "miss_cause",
     "plot_edge_check",
     "plot_error_histograms",
     "plot_error_vs_miscalibration",
     "plot_landscape",
     "plot_overlays",
     "pose_error_title",
+    "winner_kind",
     "pose_sensitivity",
     "save_report",
     "summarize_errors",

@@ -135,6 +135,23 @@ def evaluate_refinement(
     return RefineReport(summary, seconds / max(runs, 1), samples)
 
 
+def winner_kind(winner: str) -> str:
+    """Return the winner of :func:`kcalib.refine.calibrate_rig` without the frame a network estimate came from.
+
+    The per-frame network candidates are counted together, whichever frame's estimate won.
+
+    Example:
+        >>> winner_kind("network on training/000004 -> search")
+        'network on a frame -> search'
+        >>> winner_kind("rotation grid 0 -> search")
+        'rotation grid 0 -> search'
+    """
+    if not winner.startswith("network on "):
+        return winner
+    _, arrow, rest = winner.partition(" -> ")
+    return "network on a frame" + (arrow + rest if arrow else "")
+
+
 def evaluate_rig(
     frames: Sequence[Frame],
     samples: int = 10,
@@ -184,7 +201,7 @@ def evaluate_rig(
         rows["initial"].append(start)
         result = calibrate_rig(frames, T_init, model=model, check=False, mounts=mounts, seed=seed + i, **search_kwargs)
         seconds += result.seconds
-        winner = result.winner.split(" on ")[0]
+        winner = winner_kind(result.winner)
         winners[winner] = winners.get(winner, 0) + 1
         end = pose_errors(result.T_cam_lidar[None], T_gt[None])
         truth_score, result_score = _scores_at(frames, torch.stack([T_gt, result.T_cam_lidar]), mounts, blur_px)
