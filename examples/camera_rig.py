@@ -50,6 +50,7 @@ def around_rig(seed: int) -> list[Frame]:
 def compare_grid(samples: int, seed: int, scenes: int) -> None:
     """Print the rig results with the rotation grid off and on, per scene and over all of them."""
     totals: dict[str, list[float]] = {"off": [], "on": []}
+    never_worse: dict[str, list[float]] = {"off": [], "on": []}
     for k in range(scenes):
         frames = around_rig(seed + 100 * k)
         mounts, _ = camera_rig(frames)
@@ -58,13 +59,18 @@ def compare_grid(samples: int, seed: int, scenes: int) -> None:
             s = report.summary["multi_frame"]
             success = s["success_1deg_5cm"]
             totals[label].append(success)
+            never_worse[label].append(s["never_worse"])
             print(
                 f"scene {seed + 100 * k}, grid {label:>3}: {s['mean_rotation_deg']:.2f} deg / "
                 f"{100 * s['mean_translation_m']:.2f} cm (Z {100 * s['z_m']:.2f}), success {success:.0%}, "
                 f"never worse {s['never_worse']:.0%}, {report.seconds_per_refinement:.1f} s"
             )
     for label, rates in totals.items():
-        print(f"all {scenes} scenes, grid {label}: success {sum(rates) / len(rates):.0%}")
+        kept = never_worse[label]
+        print(
+            f"all {scenes} scenes, grid {label}: success {sum(rates) / len(rates):.0%}, "
+            f"never worse {sum(kept) / len(kept):.0%}"
+        )
 
 
 def main() -> None:

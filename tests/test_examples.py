@@ -181,7 +181,7 @@ def test_camera_rig_example_compares_the_rotation_grid_from_the_paper_range():
     lines = done.stdout.splitlines()
     assert sum(line.startswith("scene 300, grid") for line in lines) == 2, done.stdout
     totals = [line.split() for line in lines if line.startswith("all")]
-    rates = {words[4].rstrip(":"): float(words[-1].rstrip("%")) for words in totals}
+    rates = {words[4].rstrip(":"): float(words[6].rstrip("%,")) for words in totals}
     assert rates["on"] > rates["off"], done.stdout  # seed 0 starts 10 deg off; only the grid brings it in
 
 
