@@ -2,8 +2,8 @@
 
 Frames that share one calibration are calibrated as one rig (:func:`kcalib.refine.calibrate_rig`, with its health
 check) from seeded starts, as ``kcalib eval-refine`` draws them. For every run and every axis the actual error of the
-result (:attr:`RigCalibration.correction` from the truth to the result: cm, deg along the camera axes) is divided by
-the check's uncertainty for that axis. A calibrated uncertainty would give ratios around 1 and few above 2.
+result (:func:`kcalib.geometry.extrinsic_change` from the truth to the result: cm, deg along the camera axes) is
+divided by the check's uncertainty for that axis. A calibrated uncertainty would give ratios around 1 and few above 2.
 
     python examples/check_uncertainty.py --data ../shared/data/kitti_object/training \\
         --ids 000001 000002 000003 000004 000005 --samples 8     # about 1.5 minutes on 2 cores
@@ -18,13 +18,13 @@ import torch
 
 from kcalib.data import open_frames
 from kcalib.eval import group_by_calibration
-from kcalib.geometry import random_miscalibration
+from kcalib.geometry import extrinsic_change, random_miscalibration
 from kcalib.refine import AXES, RigCalibration, calibrate_rig
 
 
 def error_ratios(result: RigCalibration, T_true: torch.Tensor) -> dict[str, tuple[float, float]]:
     """``axis -> (error, uncertainty)`` of one result against the truth (cm for translations, deg for rotations)."""
-    error = RigCalibration(result.T_cam_lidar, 0.0, 0.0, {}, "", True, 0.0, T_init=T_true).correction
+    error = extrinsic_change(T_true, result.T_cam_lidar)
     return {axis: (error[axis], result.uncertainty[axis]) for axis in AXES}
 
 

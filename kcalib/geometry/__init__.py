@@ -10,7 +10,13 @@ from kcalib.geometry.camera import (
 )
 from kcalib.geometry.metrics import PoseErrors, geodesic_error, pose_errors
 from kcalib.geometry.motion import deskew_points, rigid_twist, sweep_time_offsets
-from kcalib.geometry.se3 import invert_transform, random_miscalibration, transform_to_vec, vec_to_transform
+from kcalib.geometry.se3 import (
+    extrinsic_change,
+    invert_transform,
+    random_miscalibration,
+    transform_to_vec,
+    vec_to_transform,
+)
 
 __all__ = [
     "Camera",
@@ -18,6 +24,7 @@ __all__ = [
     "backproject_depth",
     "deskew_points",
     "geodesic_error",
+    "extrinsic_change",
     "invert_transform",
     "lidar_to_pixels",
     "pose_errors",

@@ -1,4 +1,4 @@
-"""Rigid transforms: Rodrigues vectors <-> 4x4 matrices, rigid inverse, random miscalibration.
+"""Rigid transforms: Rodrigues vectors <-> 4x4 matrices, rigid inverse, the change between two, random miscalibration.
 
 Frames follow ``T_a_b``: the transform maps points of frame ``b`` into frame ``a`` (``p_a = T_a_b @ p_b``).
 The functions here do not care which frames they are given; the extrinsic everywhere else is ``T_cam_lidar``.
@@ -83,6 +83,38 @@ def invert_transform(T: torch.Tensor) -> torch.Tensor:
     out[..., :3, :3] = R_inv
     out[..., :3, 3:4] = t_inv
     out[..., 3, 3] = 1.0
+    return out
+
+
+def extrinsic_change(T_from: torch.Tensor, T_to: torch.Tensor) -> dict[str, float]:
+    """How far one extrinsic lies from another, per axis of the target (camera) frame.
+
+    For ``T_cam_lidar`` (LiDAR -> camera) the axes are the camera's (x right, y down, z forward): ``tx, ty, tz`` are
+    the change of the translation in cm, ``rx, ry, rz`` the rotation vector of ``R_to R_from^T`` in degrees, and
+    ``angle`` (deg) and ``translation`` (cm) their sizes.
+
+    Args:
+        T_from, T_to: rigid transforms ``(4, 4)``.
+
+    Returns:
+        ``{"tx", "ty", "tz", "rx", "ry", "rz", "angle", "translation"} -> float``.
+
+    Example:
+        >>> T = vec_to_transform(torch.tensor([0.0, 0.0, 0.01]), torch.tensor([0.02, 0.0, 0.0]))
+        >>> {k: round(v, 3) for k, v in extrinsic_change(torch.eye(4), T).items() if k in ("tx", "rz")}
+        {'tx': 2.0, 'rz': 0.573}
+    """
+    check_transform(T_from, "T_from")
+    check_transform(T_to, "T_to")
+    if T_from.shape != (4, 4) or T_to.shape != (4, 4):
+        raise ValueError(f"T_from and T_to must be (4, 4), got {tuple(T_from.shape)} and {tuple(T_to.shape)}")
+    T, T0 = T_to.double(), T_from.double()
+    step = torch.eye(4, dtype=torch.float64)
+    step[:3, :3], step[:3, 3] = T[:3, :3] @ T0[:3, :3].T, T[:3, 3] - T0[:3, 3]
+    rvec, tvec = transform_to_vec(step)
+    shift, turn = 100 * tvec, torch.rad2deg(rvec)
+    out = dict(zip(("tx", "ty", "tz", "rx", "ry", "rz"), [float(v) for v in (*shift, *turn)], strict=True))
+    out["angle"], out["translation"] = float(turn.norm()), float(shift.norm())
     return out
 
 

@@ -36,7 +36,7 @@ from kornia.geometry.liegroup import Se3
 
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
-from kcalib.geometry.se3 import transform_to_vec
+from kcalib.geometry.se3 import extrinsic_change
 from kcalib.models.calibrator import Calibrator
 from kcalib.refine.landscape import Landscape, landscape, perturb
 from kcalib.refine.objectives import edge_alignment, prepare_frame
@@ -122,16 +122,7 @@ class RigCalibration:
         ``R R_init^T``; ``angle`` (deg) and ``translation`` (cm) are their sizes. Empty when the start was not
         recorded.
         """
-        if self.T_init is None:
-            return {}
-        T, T0 = self.T_cam_lidar.double(), self.T_init.double()
-        step = torch.eye(4, dtype=torch.float64)
-        step[:3, :3], step[:3, 3] = T[:3, :3] @ T0[:3, :3].T, T[:3, 3] - T0[:3, 3]
-        rvec, tvec = transform_to_vec(step)
-        shift, turn = 100 * tvec, torch.rad2deg(rvec)
-        out = dict(zip(("tx", "ty", "tz", "rx", "ry", "rz"), [float(v) for v in (*shift, *turn)], strict=True))
-        out["angle"], out["translation"] = float(turn.norm()), float(shift.norm())
-        return out
+        return {} if self.T_init is None else extrinsic_change(self.T_init, self.T_cam_lidar)
 
     @property
     def disagreeing_frames(self) -> list[str]:

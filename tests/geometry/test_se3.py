@@ -6,7 +6,13 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from kcalib.geometry import invert_transform, random_miscalibration, transform_to_vec, vec_to_transform
+from kcalib.geometry import (
+    extrinsic_change,
+    invert_transform,
+    random_miscalibration,
+    transform_to_vec,
+    vec_to_transform,
+)
 from tests.conftest import random_rotation_vectors
 
 
@@ -148,3 +154,19 @@ def test_bad_inputs():
     nan[0, 3] = float("nan")
     with pytest.raises(ValueError, match="non-finite"):
         transform_to_vec(nan)
+
+
+def test_extrinsic_change_is_the_rotation_and_translation_step_between_two_extrinsics():
+    start = vec_to_transform(torch.tensor([0.1, -0.2, 0.3]), torch.tensor([0.5, -0.2, 1.0])).double()
+    turn = Rotation.from_rotvec([0.01, -0.02, 0.005]).as_matrix()
+    moved = start.clone()
+    moved[:3, :3] = torch.from_numpy(turn) @ start[:3, :3]
+    moved[:3, 3] += torch.tensor([0.03, 0.0, -0.04], dtype=torch.float64)
+    change = extrinsic_change(start, moved)
+    expected = [3.0, 0.0, -4.0, *np.degrees([0.01, -0.02, 0.005])]
+    assert [change[k] for k in ("tx", "ty", "tz", "rx", "ry", "rz")] == pytest.approx(expected, abs=1e-6)
+    assert change["translation"] == pytest.approx(5.0) and change["angle"] == pytest.approx(
+        math.degrees(math.sqrt(0.01**2 + 0.02**2 + 0.005**2))
+    )
+    with pytest.raises(ValueError, match="T_from and T_to must be"):
+        extrinsic_change(start[None], moved)
