@@ -192,15 +192,20 @@ def _add_output_options(p: argparse.ArgumentParser, default: str | None = None, 
 def _add_frame_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--data",
-        help="a KITTI object split or raw drive, a nuScenes keyframe, or a folder (see kcalib.data.open_frames)",
+        help="a KITTI object split or raw drive, a nuScenes keyframe or release (v1.0-*), or a folder (see "
+        "kcalib.data.open_frames)",
     )
-    p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all)")
+    p.add_argument("--ids", nargs="*", help="KITTI frame ids or nuScenes camera names (default: all)")
 
 
 def _add_truth_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", help="a KITTI object split or raw drive, a nuScenes keyframe, or a folder")
+    p.add_argument("--data", help="a KITTI object split or raw drive, a nuScenes keyframe or release, or a folder")
     p.add_argument("--calib", help="with --bag: the calibration (K and/or the true extrinsic)")
-    p.add_argument("--ids", nargs="*", help="KITTI frame ids (default: all; the largest calibration group is used)")
+    p.add_argument(
+        "--ids",
+        nargs="*",
+        help="KITTI frame ids or nuScenes camera names (default: all; the largest calibration group is used)",
+    )
 
 
 def _add_bag_options(p: argparse.ArgumentParser) -> None:
@@ -351,8 +356,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if bag_report is not None:
         record["bag"] = asdict(bag_report)
     written = write_calibration_files(out, result.T_cam_lidar, extra=record, overwrite=args.force, **names)
-    if args.camera_rig:  # every other camera's extrinsic follows through its mount
-        for frame, mount in list(zip(frames, mounts, strict=True))[1:]:
+    if args.camera_rig:  # every other camera's extrinsic follows through its mount, once per camera
+        cameras = [torch.eye(4, dtype=mounts.dtype)]
+        for frame, mount in zip(frames, mounts, strict=True):
+            if any(torch.allclose(mount, seen, atol=1e-6) for seen in cameras):
+                continue  # the reference camera, or a camera already written (keyframes of a nuScenes release)
+            cameras.append(mount)
             written += write_calibration_files(
                 out,
                 mount @ result.T_cam_lidar,
@@ -782,8 +791,8 @@ per frame.
     p.add_argument("--points", help="scan (.bin/.npy/.pcd/.ply), or a folder of scans (matched by name)")
     p.add_argument(
         "--data",
-        help="instead of --image/--points/--calib: a KITTI object split or raw drive, a folder of frames or a "
-        "nuScenes keyframe, whose calibration is the start",
+        help="instead of --image/--points/--calib: a KITTI object split or raw drive, a folder of frames, a "
+        "nuScenes keyframe or a nuScenes release (v1.0-* tables and samples/), whose calibration is the start",
     )
     p.add_argument("--ids", nargs="*", help="with --data: KITTI frame ids or nuScenes camera names (default: all)")
     _add_camera_rig_option(p, "with --data, one extrinsic (the first camera's; --init) is searched")

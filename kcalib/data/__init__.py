@@ -25,7 +25,7 @@ from kcalib.data.kitti import (
     read_velodyne_bin,
     write_kitti_object,
 )
-from kcalib.data.nuscenes import NuScenesKeyframe, read_nuscenes_bin
+from kcalib.data.nuscenes import NuScenesFrames, NuScenesKeyframe, find_nuscenes_tables, read_nuscenes_bin
 from kcalib.data.resize import NetworkInputs, pad_frame, prepare_network_inputs, resize_frame
 from kcalib.data.synthetic import SimulatorConfig, SyntheticFrames, split_seed
 
@@ -41,6 +41,7 @@ __all__ = [
     "KittiObjectFrames",
     "KittiRawFrames",
     "NetworkInputs",
+    "NuScenesFrames",
     "NuScenesKeyframe",
     "SimulatorConfig",
     "SyntheticFrames",
@@ -48,6 +49,7 @@ __all__ = [
     "collate_calibration",
     "evenly_spaced",
     "find_kitti_raw_drive",
+    "find_nuscenes_tables",
     "kitti_cam2_extrinsic",
     "load_perturbations",
     "open_bag",

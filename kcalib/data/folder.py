@@ -19,6 +19,7 @@ from kcalib.data.kitti import (
     read_image,
     read_velodyne_bin,
 )
+from kcalib.data.nuscenes import NuScenesFrames, NuScenesKeyframe, find_nuscenes_tables, read_nuscenes_bin
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 SCAN_SUFFIXES = (".bin", ".npy", ".pcd", ".ply")
@@ -216,8 +217,6 @@ def read_scan(path: str | Path) -> torch.Tensor:
         raise FileNotFoundError(f"scan not found: {path}")
     suffix = path.suffix.lower()
     if path.name.lower().endswith(".pcd.bin"):
-        from kcalib.data.nuscenes import read_nuscenes_bin
-
         return read_nuscenes_bin(path)
     if suffix == ".bin":
         return read_velodyne_bin(path)
@@ -315,12 +314,13 @@ def open_frames(
     """Open a data folder as frames, whichever layout it has.
 
     A KITTI object split (``velodyne/``), a KITTI raw drive (``velodyne_points/data``, or a recording day holding
-    one drive), a nuScenes keyframe (``calibration.json``, one frame per camera), else a :class:`FolderFrames`
-    folder.
+    one drive), a nuScenes keyframe (``calibration.json``, one frame per camera), a nuScenes release as downloaded
+    (a ``v1.0-*`` tables folder, one frame per keyframe and camera: :class:`~kcalib.data.nuscenes.NuScenesFrames`),
+    else a :class:`FolderFrames` folder.
 
     Args:
         root: the folder.
-        ids: KITTI frame ids or nuScenes camera names to keep; ``None`` keeps all.
+        ids: KITTI frame ids or nuScenes camera names (``CAM_FRONT``, ...) to keep; ``None`` keeps all.
         max_frames: keep at most this many of them, spread evenly from the first to the last (a drive's frames
             follow each other at 10 Hz, so neighbours see nearly the same scene); ``None`` keeps all.
         deskew: a KITTI raw drive's scans are brought to the instant of their image with its OXTS records
@@ -350,14 +350,14 @@ def _open_layout(root: Path, ids: Sequence[str] | None, deskew: bool) -> Sequenc
     if (root / "velodyne").is_dir():
         return KittiObjectFrames(root, ids=ids)
     if (root / "calibration.json").is_file() and not any(root.glob("calib.*")):
-        from kcalib.data.nuscenes import NuScenesKeyframe
-
         return NuScenesKeyframe(root, cameras=ids)
+    if find_nuscenes_tables(root) is not None:
+        return NuScenesFrames(root, cameras=ids)
     if ids:
         raise ValueError(
             f"{root}: frame ids select KITTI frames or nuScenes cameras, but this is not a KITTI split "
-            "(no velodyne/), a KITTI raw drive (no velodyne_points/data) nor a nuScenes keyframe (no "
-            "calibration.json)"
+            "(no velodyne/), a KITTI raw drive (no velodyne_points/data), a nuScenes keyframe (no "
+            "calibration.json) nor a nuScenes release (no v1.0-* tables)"
         )
     return FolderFrames(root)
 

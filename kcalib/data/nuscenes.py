@@ -1,12 +1,14 @@
-"""nuScenes: a LiDAR sweep (``.pcd.bin``, 5 float32 per point) and the six cameras of one keyframe."""
+"""nuScenes: a release as downloaded (tables and ``samples/``), and one keyframe folder of this project's layout."""
 
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
 import torch
+from kornia.geometry.conversions import quaternion_to_rotation_matrix
 
 from kcalib.data.frame import Frame
 from kcalib.data.kitti import read_float32_scan, read_image
@@ -68,3 +70,160 @@ class NuScenesKeyframe(Sequence[Frame]):
         K = torch.tensor(entry["K"], dtype=torch.float32)
         T = torch.tensor(entry["T_cam_lidar"], dtype=torch.float32)
         return Frame(read_image(self.root / entry["image"]), self._points, K, T, name=name)
+
+
+def _pose_matrix(record: dict) -> torch.Tensor:
+    """``(4, 4)`` float64 pose of a nuScenes ``calibrated_sensor`` or ``ego_pose`` record (rotation ``w, x, y, z``)."""
+    T = torch.eye(4, dtype=torch.float64)
+    T[:3, :3] = quaternion_to_rotation_matrix(torch.tensor(record["rotation"], dtype=torch.float64))
+    T[:3, 3] = torch.tensor(record["translation"], dtype=torch.float64)
+    return T
+
+
+def _read_table(folder: Path, name: str) -> list[dict]:
+    path = folder / f"{name}.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"nuScenes table not found: {path}")
+    return json.loads(path.read_text())
+
+
+def find_nuscenes_tables(root: Path) -> Path | None:
+    """Return the folder of the nuScenes tables (``v1.0-mini``, ``v1.0-trainval``, ...) in ``root``, or ``None``.
+
+    ``root`` may be the data root (holding ``samples/`` and a version folder) or the version folder itself.
+
+    Raises:
+        ValueError: when ``root`` holds more than one version folder (name one with ``version``).
+    """
+    if (root / "sample_data.json").is_file():
+        return root
+    versions = sorted(p for p in root.glob("v*") if (p / "sample_data.json").is_file())
+    if len(versions) > 1:
+        names = [p.name for p in versions]
+        raise ValueError(f"{root} holds several nuScenes versions {names}; open one (e.g. version={names[0]!r})")
+    return versions[0] if versions else None
+
+
+class NuScenesFrames(Sequence[Frame]):
+    """The keyframes of a nuScenes release as it is downloaded, one frame per keyframe and camera; no devkit needed.
+
+    Reads the release's tables (``sample_data``, ``calibrated_sensor``, ``sensor``, ``ego_pose``, ``sample``,
+    ``scene``) and the keyframe files under ``samples/``. A frame's ``T_cam_lidar`` is the camera's fixed extrinsic
+    from the tables, ``inv(camera_to_ego) @ lidar_to_ego``, so that all keyframes of one camera (one
+    ``calibrated_sensor`` record) form one rig. The cameras fire up to about 45 ms before the LiDAR's timestamp while
+    the car moves (on the keyframe in ``../shared/data/nuscenes_keyframe`` the front camera's ego pose is 28.8 cm
+    behind the LiDAR's, about 8 m/s), so with ``ego_motion=True`` each scan is brought to its image's instant with
+    the two ego poses: ``p -> inv(L) inv(E_camera) E_lidar L p`` (``L`` the LiDAR's mounting, ``E`` ego poses).
+    Projecting those points with the fixed extrinsic is exactly how the nuScenes devkit projects a sweep into an
+    image. nuScenes sweeps are motion-compensated to their own timestamp already.
+
+    Keyframes whose image or sweep file is missing (a partial download) are left out and counted in
+    :attr:`missing`, with a warning.
+
+    Args:
+        root: the data root (``samples/`` beside ``v1.0-mini/`` or ``v1.0-trainval/``).
+        version: the tables' folder name; ``None``: the one version folder in ``root``.
+        cameras: camera channels to keep (``CAM_FRONT``, ...; default all, in the order of the ``sensor`` table).
+        scenes: scene names to keep (``scene-0061``, ...; default all).
+        ego_motion: bring every scan to its image's instant with the ego poses.
+
+    Example:
+        >>> frames = NuScenesFrames("/data/nuscenes", "v1.0-mini", cameras=["CAM_FRONT"])  # doctest: +SKIP
+        >>> len(frames), frames[0].name  # doctest: +SKIP
+        (404, 'n015-2018-07-24-11-22-45+0800__CAM_FRONT__15324...')
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        version: str | None = None,
+        cameras: Sequence[str] | None = None,
+        scenes: Sequence[str] | None = None,
+        ego_motion: bool = True,
+    ) -> None:
+        self.root = Path(root)
+        tables = self.root / version if version else find_nuscenes_tables(self.root)
+        if tables is None or not tables.is_dir():
+            raise FileNotFoundError(f"{self.root}: no nuScenes tables (a v1.0-* folder with sample_data.json)")
+        data_root = tables.parent if (tables.parent / "samples").is_dir() else self.root
+        self.ego_motion = ego_motion
+        sensors = {s["token"]: s for s in _read_table(tables, "sensor")}
+        calibrations = {c["token"]: c for c in _read_table(tables, "calibrated_sensor")}
+        channel_of = {token: sensors[c["sensor_token"]]["channel"] for token, c in calibrations.items()}
+        modality_of = {token: sensors[c["sensor_token"]]["modality"] for token, c in calibrations.items()}
+        all_cameras = [s["channel"] for s in sensors.values() if s["modality"] == "camera"]
+        unknown = sorted(set(cameras or []) - set(all_cameras))
+        if unknown:
+            raise ValueError(f"{tables}: no camera {unknown}; the sensor table has {sorted(all_cameras)}")
+        self.cameras = list(cameras) if cameras else all_cameras
+        scene_of_sample = {}
+        samples = {s["token"]: s for s in _read_table(tables, "sample")}
+        scene_names = {s["token"]: s["name"] for s in _read_table(tables, "scene")}
+        unknown = sorted(set(scenes or []) - set(scene_names.values()))
+        if unknown:
+            raise ValueError(f"{tables}: no scene {unknown}; the scene table has {sorted(scene_names.values())}")
+        for token, sample in samples.items():
+            scene_of_sample[token] = scene_names[sample["scene_token"]]
+        lidar_of: dict[str, dict] = {}
+        camera_records: list[dict] = []
+        for record in _read_table(tables, "sample_data"):
+            if not record["is_key_frame"] or (scenes and scene_of_sample[record["sample_token"]] not in scenes):
+                continue
+            token = record["calibrated_sensor_token"]
+            if channel_of[token] == "LIDAR_TOP":
+                lidar_of[record["sample_token"]] = record
+            elif modality_of[token] == "camera" and channel_of[token] in self.cameras:
+                camera_records.append(record)
+        poses = {p["token"]: p for p in _read_table(tables, "ego_pose")}
+        order = {name: i for i, name in enumerate(self.cameras)}
+        camera_records.sort(
+            key=lambda r: (
+                scene_of_sample[r["sample_token"]],
+                samples[r["sample_token"]]["timestamp"],
+                order[channel_of[r["calibrated_sensor_token"]]],
+            )
+        )
+        self._items: list[tuple[dict, dict, dict, dict, dict, dict]] = []
+        self.missing = 0
+        for record in camera_records:
+            lidar = lidar_of.get(record["sample_token"])
+            if lidar is None or not all((data_root / r["filename"]).is_file() for r in (record, lidar)):
+                self.missing += 1
+                continue
+            self._items.append(
+                (
+                    record,
+                    calibrations[record["calibrated_sensor_token"]],
+                    poses[record["ego_pose_token"]],
+                    lidar,
+                    calibrations[lidar["calibrated_sensor_token"]],
+                    poses[lidar["ego_pose_token"]],
+                )
+            )
+        if self.missing:
+            warnings.warn(
+                f"{self.root}: {self.missing} of {len(camera_records)} keyframe images left out: their image or "
+                "LiDAR sweep file is not there (a partial download?)",
+                stacklevel=2,
+            )
+        if not self._items:
+            raise FileNotFoundError(f"{self.root}: no keyframe with both its image and its LiDAR sweep under samples/")
+        self.data_root = data_root
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __getitem__(self, index: int) -> Frame:  # type: ignore[override]
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"frame index {index} out of range for {len(self)} frames")
+        image, camera, camera_pose, sweep, lidar, lidar_pose = self._items[index]
+        points = read_nuscenes_bin(self.data_root / sweep["filename"])
+        L = _pose_matrix(lidar)
+        if self.ego_motion:
+            motion = torch.linalg.inv(L) @ torch.linalg.inv(_pose_matrix(camera_pose)) @ _pose_matrix(lidar_pose) @ L
+            xyz = points[:, :3].double() @ motion[:3, :3].T + motion[:3, 3]
+            points = torch.cat([xyz.float(), points[:, 3:]], 1)
+        T = torch.linalg.inv(_pose_matrix(camera)) @ L
+        K = torch.tensor(camera["camera_intrinsic"], dtype=torch.float32)
+        name = Path(image["filename"]).stem
+        return Frame(read_image(self.data_root / image["filename"]), points, K, T.float(), name=name)
