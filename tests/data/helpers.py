@@ -88,14 +88,15 @@ FRONT_TO_EGO = (
 
 def _matrix(translation, rotation_wxyz) -> np.ndarray:
     T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(rotation_wxyz, scalar_first=True).as_matrix()
+    w, x, y, z = rotation_wxyz
+    T[:3, :3] = Rotation.from_quat([x, y, z, w]).as_matrix()
     T[:3, 3] = translation
     return T
 
 
 def _record(T: np.ndarray, **more) -> dict:
-    q = Rotation.from_matrix(T[:3, :3]).as_quat(scalar_first=True)
-    return {"translation": T[:3, 3].tolist(), "rotation": q.tolist(), **more}
+    x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
+    return {"translation": T[:3, 3].tolist(), "rotation": [w, x, y, z], **more}
 
 
 def write_release(root: Path, keyframe: Path, samples: int = 2, missing_images: int = 0) -> dict:
@@ -109,7 +110,7 @@ def write_release(root: Path, keyframe: Path, samples: int = 2, missing_images: 
     L, C = _matrix(*LIDAR_TO_EGO), _matrix(*FRONT_TO_EGO)
     P_front, P_back = (np.array(published[c]["T_cam_lidar"]) for c in ("CAM_FRONT", "CAM_BACK"))
     C_back = L @ np.linalg.inv(P_back)
-    E_lidar = _matrix([411.3, 1180.9, 0.2], Rotation.from_euler("z", 37.0, degrees=True).as_quat(scalar_first=True))
+    E_lidar = _matrix([411.3, 1180.9, 0.2], np.roll(Rotation.from_euler("z", 37.0, degrees=True).as_quat(), 1))
     motion = C @ P_front @ np.linalg.inv(L)  # ego at the LiDAR's time -> ego at the front camera's time
     tables = root / "v1.0-mini"
     tables.mkdir(parents=True)
