@@ -94,7 +94,7 @@ def test_eval_with_per_frame_refinement(tmp_path, model_path, capsys):
 
 
 def test_cli_choices_are_the_library_ones():
-    from kcalib.cli import CHECK_AXES, REFINE_OBJECTIVES
+    from kcalib.cli._parser import CHECK_AXES, REFINE_OBJECTIVES
     from kcalib.refine import AXES, OBJECTIVES
 
     assert set(REFINE_OBJECTIVES) == set(OBJECTIVES)
@@ -530,26 +530,26 @@ def test_calibrate_data_starts_from_the_frames_calibration(tmp_path, capsys):
 
 
 def test_calibrate_names_the_frames_that_disagree_with_the_result_and_the_move(capsys):
-    from kcalib.cli import _print_rig
+    from kcalib.cli._rig import print_rig
     from kcalib.refine import RigCalibration
 
     gains = {"a": 0.004, "b": -0.001, "c": 0.002}
     result = RigCalibration(torch.eye(4), 1.1, 1.09, {"start": 1.1}, "start -> search", True, 1.0, frame_gains=gains)
-    _print_rig(result, 3, None)
+    print_rig(result, 3, None)
     assert "1 of 3 frames score the search result below the start: b (" in capsys.readouterr().out
     start = torch.eye(4)
     start[:3, 3] = torch.tensor([0.01, 0.0, -0.02])
     moved = RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start -> search", True, 1.0, T_init=start)
-    _print_rig(moved, 3, None)
+    print_rig(moved, 3, None)
     assert "moved from the start by 0.00 deg / 2.24 cm (tx -1.00, ty +0.00, tz +2.00 cm; rx" in capsys.readouterr().out
-    _print_rig(RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start", False, 1.0, frame_gains={"a": -0.1}), 1, None)
+    print_rig(RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start", False, 1.0, frame_gains={"a": -0.1}), 1, None)
     assert "below the start" not in capsys.readouterr().out  # one frame has nothing to disagree with
 
 
 def test_data_frames_spread_by_max_frames(capsys):
     import argparse
 
-    from kcalib.cli import _frames_of
+    from kcalib.cli._shared import frames_of
 
     split = SHARED_DATA / "kitti_object" / "training"
     if not split.is_dir():
@@ -557,7 +557,7 @@ def test_data_frames_spread_by_max_frames(capsys):
     args = argparse.Namespace(
         data=str(split), ids=["000001", "000002", "000003", "000004", "000005"], max_frames=3, deskew=False
     )
-    frames, camera_frame = _frames_of(args)
+    frames, camera_frame = frames_of(args)
     assert [f.name for f in frames] == ["training/000001", "training/000003", "training/000005"]
     assert camera_frame == "camera_2_rectified"
     assert "3 frames of 5 in" in capsys.readouterr().out

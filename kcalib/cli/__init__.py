@@ -1,0 +1,25 @@
+"""The ``kcalib`` command line: ``main`` parses, runs the command, and turns a user's mistake into one line."""
+
+from __future__ import annotations
+
+import sys
+
+from kcalib.cli._parser import build_parser
+
+__all__ = ["build_parser", "main"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: user mistakes (missing files, bad values) print one line and exit with status 2."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except FileExistsError as err:
+        hint = " (pass --force to overwrite)" if hasattr(args, "force") else ""
+        if args.command == "train":
+            hint = " (pass --resume to continue that run, or another --out)"
+        print(f"kcalib {args.command}: error: {err}{hint}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, ValueError) as err:
+        print(f"kcalib {args.command}: error: {err}", file=sys.stderr)
+        return 2

@@ -1,0 +1,109 @@
+"""``kcalib train``, ``cascade``, ``synth`` and ``demo``: the network and the simulator."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from kcalib.cli._shared import load_model_option, pictures
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+
+    from kcalib.train import TrainConfig, TrainState, apply_overrides, preset, train
+
+    if args.resume:
+        config = TrainConfig.from_dict(TrainState.load(Path(args.out) / "last.pt").config)
+    else:
+        overrides = {
+            key: value
+            for key, value in {
+                "data": args.data,
+                "epochs": args.epochs,
+                "samples_per_epoch": args.samples_per_epoch,
+                "batch_size": args.batch_size,
+                "lr": args.lr,
+                "weight_decay": args.weight_decay,
+                "max_rot_deg": args.max_rot_deg,
+                "max_trans_m": args.max_trans_m,
+                "seed": args.seed,
+                "device": args.device,
+                "num_workers": args.workers,
+                "checkpoint_every": args.checkpoint_every,
+                "init_from": args.init_from,
+                "num_scenes": args.num_scenes,
+            }.items()
+            if value is not None
+        }
+        config = preset(args.preset, **overrides)
+        if args.image_size is not None:
+            config = replace(config, model=replace(config.model, image_size=tuple(args.image_size)))
+        config = apply_overrides(config, args.set or [])
+    final = train(config, args.out, resume=args.resume, max_steps=args.max_steps)
+    print(f"wrote {final}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    import torch
+
+    from kcalib.data import SimulatorConfig, SyntheticFrames, split_seed, write_calibration
+    from kcalib.eval import format_table
+    from kcalib.eval.evaluate import EvalReport
+    from kcalib.eval.metrics import summarize_errors
+    from kcalib.geometry import pose_errors, random_miscalibration
+
+    model, checkpoint = load_model_option(args.model)
+    size = model.config.image_size
+    frame = SyntheticFrames(1, seed=split_seed("test", 10_000 + args.seed), config=SimulatorConfig.kitti_like(size))[0]
+    T_rand = random_miscalibration(1, 10.0, 0.25, generator=torch.Generator().manual_seed(args.seed))[0]
+    T_init = T_rand @ frame.T_cam_lidar
+    start = time.perf_counter()
+    T_pred = model.calibrate(frame.image, frame.points, frame.camera, T_init)
+    seconds = time.perf_counter() - start
+    before, after = (
+        pose_errors(T_init[None], frame.T_cam_lidar[None]),
+        pose_errors(T_pred[None], frame.T_cam_lidar[None]),
+    )
+    report = EvalReport(
+        after,
+        before,
+        {"initial": summarize_errors(before), "predicted": summarize_errors(after)},
+        seconds,
+        [frame.name],
+        T_pred[None],
+        T_rand[None],
+    )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = pictures(frame, T_init, T_pred, frame.T_cam_lidar, out / "demo", args.force)
+    result = write_calibration(out / "demo_calibration.json", T_pred, overwrite=args.force)
+    print(f"kcalib demo: simulated scene {frame.name}, a random +-10 deg / +-0.25 m miscalibration (seed {args.seed}),")
+    print(f"calibrated with {checkpoint}")
+    print(format_table(report))
+    print(
+        f"wrote {figures[0]} (RGB; depth with T_init, predicted, ground truth), {figures[1]} (image and LiDAR "
+        f"depth edges on a crop) and {result}"
+    )
+    return 0
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    from kcalib.data import SimulatorConfig, SyntheticFrames, write_kitti_object
+
+    size = tuple(args.image_size)
+    frames = SyntheticFrames(args.frames, seed=args.seed, config=SimulatorConfig.kitti_like(size))
+    ids = write_kitti_object([frames[i] for i in range(len(frames))], args.out, overwrite=args.force)
+    print(f"wrote {len(ids)} simulated frames to {args.out} (KITTI object layout: image_2/, velodyne/, calib/)")
+    return 0
+
+
+def cmd_cascade(args: argparse.Namespace) -> int:
+    from kcalib.models import CalibDNN, Cascade
+
+    cascade = Cascade([CalibDNN.load(path) for path in args.stages])
+    cascade.save(args.out, overwrite=args.force)
+    print(f"wrote {args.out}: a cascade of {len(cascade)} stages ({', '.join(args.stages)})")
+    return 0

@@ -1,0 +1,228 @@
+"""``kcalib calibrate``, ``check`` and ``refine``: one extrinsic for a rig, and its health check."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from kcalib.cli._shared import (
+    bag_frames,
+    camera_mounts,
+    file_stem,
+    frames_of,
+    load_model_option,
+    pictures,
+    require_one_calibration,
+    write_json,
+)
+
+
+def _calibrate_frames(args: argparse.Namespace):
+    """Return the frames of ``kcalib calibrate``, the start, the output's frame names and the bag report."""
+    from kcalib.data import read_calibration_file
+    from kcalib.data.folder import open_image_scan_pairs
+
+    if args.data:
+        if args.bag or args.image or args.points:
+            raise ValueError("give --data, --bag or --image/--points, one of them")
+        from kcalib.data import read_extrinsic
+
+        frames, camera_frame = frames_of(args)
+        require_one_calibration(frames, args.camera_rig)
+        T_init = read_extrinsic(args.init) if args.init else frames[0].T_cam_lidar
+        camera = frames[0].name if args.camera_rig else camera_frame
+        names = {"parent": camera, "child": "lidar", "K": frames[0].K}
+        return frames, T_init, names, None
+    if args.camera_rig:
+        raise ValueError("--camera-rig needs --data (frames that carry each camera's calibration)")
+    if args.bag:
+        if args.image or args.points:
+            raise ValueError("give --bag or --image/--points, not both")
+        frames, report = bag_frames(args, args.calib, args.init)
+        camera = report.camera_frame or (read_calibration_file(args.calib).camera_frame if args.calib else "camera")
+        names = {"parent": camera, "child": report.lidar_frame or "lidar", "K": frames[0].K}
+        return frames, frames[0].T_cam_lidar, names, report
+    if not (args.image and args.points and args.calib):
+        raise ValueError("give --image, --points and --calib (or --bag with its topics)")
+    frames, camera_frame = open_image_scan_pairs(args.image, args.points, args.calib, args.init)
+    names = {"parent": camera_frame, "child": "lidar", "K": frames[0].K}
+    T_init = frames[0].T_cam_lidar
+    return frames, T_init, names, None
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from kcalib.data import write_calibration_files
+
+    if args.per_frame and args.no_network:
+        raise ValueError("--per-frame gives the network's estimate per frame; it cannot be combined with --no-network")
+    import torch
+
+    model, checkpoint = load_model_option(args.model)
+    frames, T_init, names, bag_report = _calibrate_frames(args)
+    out = Path(args.out)
+    mounts = camera_mounts(frames) if args.camera_rig else torch.eye(4).expand(len(frames), 4, 4)
+    if args.per_frame:
+        for frame, mount in zip(frames, mounts, strict=True):
+            start = mount @ T_init
+            T_pred = model.calibrate(frame.image, frame.points, frame.camera, start)
+            stem = file_stem(frame.name)
+            written = write_calibration_files(
+                out, T_pred, stem=f"{stem}_T_cam_lidar", overwrite=args.force, **{**names, "K": frame.K}
+            )
+            written += pictures(frame, start, T_pred, None, out / stem, args.force, "network estimate")
+            print(f"{frame.name}: wrote " + ", ".join(str(p) for p in written))
+        print(f"model {checkpoint}")
+        return 0
+    from kcalib.eval import plot_landscape
+    from kcalib.refine import calibrate_rig
+
+    model = None if args.no_network else model
+    result = calibrate_rig(
+        frames,
+        T_init,
+        model=model,
+        seed=args.seed,
+        mounts=mounts if args.camera_rig else None,
+        grid_candidates=args.grid_candidates,
+    )
+    print_rig(result, len(frames), None if args.no_network else checkpoint)
+    record = {"rig_calibration": result.to_dict()}
+    if bag_report is not None:
+        record["bag"] = asdict(bag_report)
+    written = write_calibration_files(out, result.T_cam_lidar, extra=record, overwrite=args.force, **names)
+    if args.camera_rig:  # every other camera's extrinsic follows through its mount, once per camera
+        cameras = [torch.eye(4, dtype=mounts.dtype)]
+        for frame, mount in zip(frames, mounts, strict=True):
+            if any(torch.allclose(mount, seen, atol=1e-6) for seen in cameras):
+                continue  # the reference camera, or a camera already written (keyframes of a nuScenes release)
+            cameras.append(mount)
+            written += write_calibration_files(
+                out,
+                mount @ result.T_cam_lidar,
+                stem=f"{file_stem(frame.name)}_T_cam_lidar",
+                overwrite=args.force,
+                **{**names, "parent": frame.name, "K": frame.K},
+            )
+    written.append(write_json(out / "check.json", result.check.to_dict(), args.force))
+    written.append(plot_landscape(result.check, out / "check.png", overwrite=args.force))
+    verdict = result.check.summary().splitlines()[0]
+    title = f"rig result ({result.winner}): {verdict}"
+    for frame, mount in zip(frames, mounts, strict=True):
+        start, end = mount @ T_init, mount @ result.T_cam_lidar
+        written += pictures(frame, start, end, None, out / file_stem(frame.name), args.force, title)
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def print_rig(result, count: int, checkpoint) -> None:
+    source = f"start and network {checkpoint} on every frame" if checkpoint else "start only (no network)"
+    grid = sum(name.startswith("rotation grid") for name in result.candidates)
+    if grid:
+        source += f", and the {grid} best of a rotation grid about the start"
+    print(f"one extrinsic from {count} frame(s), candidates: {source}")
+    print(f"winner: {result.winner}; score {result.start_score:.5f} -> {result.score:.5f} in {result.seconds:.1f} s")
+    move = result.correction
+    if result.accepted and move:
+        translation = ", ".join(f"{axis} {move[axis]:+.2f}" for axis in ("tx", "ty", "tz"))
+        rotation = ", ".join(f"{axis} {move[axis]:+.3f}" for axis in ("rx", "ry", "rz"))
+        print(
+            f"moved from the start by {move['angle']:.2f} deg / {move['translation']:.2f} cm "
+            f"({translation} cm; {rotation} deg; camera axes: x right, y down, z forward)"
+        )
+    if result.disagreeing_frames and count >= 3:
+        print(
+            f"{len(result.disagreeing_frames)} of {count} frames score the search result below the start: "
+            + ", ".join(result.disagreeing_frames)
+            + " (a moving object, a time offset or a false maximum there; look at their overlays)"
+        )
+    if result.check is not None:
+        print(result.check.summary())
+        if not result.reliable:
+            needed = max((a.frames_needed or 0 for a in result.check.axes.values()), default=0)
+            more = f"about {needed} frames like these in all, " if needed else ""
+            print(
+                "warning: not every axis is observable from these frames; the result is unreliable along them "
+                f"(add frames: {more}with near structure on both sides of the image)"
+            )
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from kcalib.data import read_extrinsic
+    from kcalib.eval import plot_edge_check, plot_landscape
+    from kcalib.refine import RigObjective, landscape
+
+    if args.bag:
+        if not args.calib:
+            raise ValueError("--bag needs --calib: the extrinsic to check (and K unless the bag has camera info)")
+        frames, _ = bag_frames(args, args.calib, None)
+        T = frames[0].T_cam_lidar
+    else:
+        frames, _ = frames_of(args)
+        require_one_calibration(frames, args.camera_rig)
+        T = read_extrinsic(args.calib) if args.calib else frames[0].T_cam_lidar
+    mounts = camera_mounts(frames) if args.camera_rig else None
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    check = landscape(RigObjective(frames, T, mounts=mounts), T, blur_px=args.blur)
+    print(
+        f"kcalib check: {len(frames)} frame(s) of {args.bag or args.data} around "
+        f"{'--calib ' + args.calib if args.calib else 'the data calibration'}"
+    )
+    print(check.summary())
+    written = [
+        write_json(out / "check.json", check.to_dict(), args.force),
+        plot_landscape(check, out / "check.png", overwrite=args.force),
+    ]
+    verdict = check.summary().splitlines()[0]
+    for i, frame in enumerate(frames):
+        written.append(
+            plot_edge_check(
+                frame.image,
+                frame.points,
+                frame.camera,
+                {"checked extrinsic": T if mounts is None else mounts[i] @ T},
+                out / f"{file_stem(frame.name)}_edges.png",
+                overwrite=args.force,
+                title=verdict,
+            )
+        )
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _print_refinement(result) -> None:
+    curvature = ", ".join(f"{v:.3g}" for v in result.curvature.tolist())
+    print(
+        f"refinement: score {result.initial_score:.4f} -> {result.score:.4f} in {result.seconds:.1f} s; "
+        f"curvature (tx, ty, tz, rx, ry, rz) [{curvature}]; restart spread {result.restart_spread_deg:.2f} deg / "
+        f"{100 * result.restart_spread_m:.1f} cm"
+    )
+
+
+def cmd_refine(args: argparse.Namespace) -> int:
+    from kcalib.data import read_extrinsic, write_calibration_files
+    from kcalib.refine import calibrate_and_refine, refine
+
+    if args.bag:
+        frames, report = bag_frames(args, args.calib, args.init)
+        camera_frame, lidar_frame = report.camera_frame or "camera", report.lidar_frame or "lidar"
+    else:
+        frames, camera_frame = frames_of(args)
+        lidar_frame = "lidar"
+    T_init = read_extrinsic(args.init) if args.init else frames[0].T_cam_lidar
+    kwargs = {"objective": args.objective, "restarts": args.restarts, "steps_per_scale": args.steps}
+    if args.model:
+        model, _ = load_model_option(args.model)
+        result = calibrate_and_refine(model, frames, T_init, **kwargs)
+    else:
+        result = refine(frames, T_init, **kwargs)
+    _print_refinement(result)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    quality = {"refinement": {"objective": args.objective, "frames": len(frames), **result.to_dict()}}
+    names = {"parent": camera_frame, "child": lidar_frame, "K": frames[0].K}
+    written = write_calibration_files(out, result.T_cam_lidar, extra=quality, overwrite=args.force, **names)
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0

@@ -1,0 +1,120 @@
+"""What the commands share: opening frames (``--data``, ``--bag``), the model, and writing outputs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def load_model_option(path: str | None):
+    """Load the model of ``--model`` (a checkpoint path; ``None``: the default); return it and where it came from."""
+    from kcalib.models.checkpoint import DEFAULT_MODEL, load_model
+
+    return load_model(path), Path(path) if path else DEFAULT_MODEL
+
+
+def pictures(frame, T_init, T_pred, T_gt, stem: Path, force: bool, title: str | None = None) -> list[Path]:
+    """Write ``{stem}_overlay.png`` (depth over the image) and ``{stem}_edges.png`` (edges on a zoomed crop)."""
+    from kcalib.eval import plot_edge_check, plot_overlays, pose_error_title
+    from kcalib.render import depth_map
+
+    poses = {"start (T_init)": T_init, "result": T_pred} | ({"ground truth": T_gt} if T_gt is not None else {})
+    if T_gt is not None:
+        title = pose_error_title(T_init, T_gt, "start") + "; " + pose_error_title(T_pred, T_gt)
+    depths = {name: depth_map(frame.points, frame.camera, T, frame.image_size) for name, T in poses.items()}
+    overlay = plot_overlays(frame.image, depths, f"{stem}_overlay.png", overwrite=force, title=title)
+    edges = plot_edge_check(
+        frame.image, frame.points, frame.camera, poses, f"{stem}_edges.png", overwrite=force, title=title
+    )
+    return [overlay, edges]
+
+
+def bag_frames(args: argparse.Namespace, calib: str | None, init: str | None):
+    """Open the frames of ``--bag`` (``calib``, ``init`` go to :func:`kcalib.data.open_bag`); print its report."""
+    from kcalib.data import open_bag
+
+    missing = [f"--{n}" for n in ("image-topic", "points-topic") if not getattr(args, n.replace("-", "_"))]
+    if missing:
+        raise ValueError(f"--bag needs {' and '.join(missing)}")
+    bag = open_bag(
+        args.bag,
+        args.image_topic,
+        args.points_topic,
+        calib=calib,
+        init=init,
+        camera_info_topic=args.camera_info_topic,
+        tolerance_s=args.tolerance_ms / 1000.0,
+        max_frames=args.max_frames,
+        progress=sys.stderr.isatty(),
+    )
+    frames = [bag[i] for i in range(len(bag))]
+    print(bag.report.summary())
+    if bag.report.dropped_points:
+        print(f"dropped {bag.report.dropped_points} non-finite points (no return) from the {len(frames)} scans")
+    return frames, bag.report
+
+
+def frames_of(args: argparse.Namespace) -> tuple[list, str]:
+    """Open the frames of ``--data`` (``--ids``, ``--max-frames``); return them and their camera frame's name."""
+    from kcalib.data import open_frames
+
+    if not args.data:
+        raise ValueError("give --data (a folder of frames) or --bag with its topics")
+    source = open_frames(args.data, ids=args.ids, max_frames=args.max_frames, deskew=args.deskew)
+    frames = [source[i] for i in range(len(source))]
+    if args.max_frames is not None:
+        print(f"{len(frames)} frames of {len(source.source)} in {args.data}, spread evenly (--max-frames)")
+    if args.deskew:
+        print("each scan moved to the instant its image was taken, with the drive's OXTS velocity and turn rate")
+    return frames, getattr(source, "camera_frame", "camera")
+
+
+def truth_frames(args: argparse.Namespace, group: bool = True) -> list:
+    """Return the largest calibration group of ``--data`` or ``--bag`` (all frames with ``group=False``)."""
+    from kcalib.eval import group_by_calibration
+
+    if args.bag:
+        if not args.calib:
+            raise ValueError("--bag needs --calib: the extrinsic taken as the truth (and K unless the bag has one)")
+        frames, _ = bag_frames(args, args.calib, None)
+    else:
+        if args.calib:
+            raise ValueError("--calib is for --bag; a --data folder brings its own calibration")
+        frames, _ = frames_of(args)
+    return max(group_by_calibration(frames), key=len) if group else frames
+
+
+def require_one_calibration(frames: list, camera_rig: bool) -> None:
+    from kcalib.eval import group_by_calibration
+
+    groups = len(group_by_calibration(frames))
+    if groups > 1 and not camera_rig:
+        raise ValueError(
+            f"--data: the {len(frames)} frames have {groups} different calibrations; give --camera-rig if they are "
+            "cameras of one rig around one LiDAR, or --ids to pick frames of one calibration"
+        )
+
+
+def camera_mounts(frames: list):
+    from kcalib.refine import camera_rig
+
+    return camera_rig(frames)[0]  # the camera-to-camera transforms, from each camera's calibration
+
+
+def file_stem(name: str) -> str:
+    """Turn a frame name into a file name (KITTI frames are named ``training/000001``)."""
+    return name.replace("/", "_").replace("\\", "_")
+
+
+def write_text(path: Path, text: str, force: bool) -> Path:
+    if path.exists() and not force:
+        raise FileExistsError(f"{path} exists; not overwritten")
+    path.write_text(text)
+    return path
+
+
+def write_json(path: Path, payload: dict, force: bool) -> Path:
+    import json
+
+    return write_text(path, json.dumps(payload, indent=2), force)
