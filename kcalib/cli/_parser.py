@@ -39,7 +39,11 @@ def _add_frame_options(p: argparse.ArgumentParser) -> None:
         help="a KITTI object split or raw drive, a nuScenes keyframe or release (v1.0-*), or a folder (see "
         "kcalib.data.open_frames)",
     )
-    p.add_argument("--ids", nargs="*", help="KITTI frame ids or nuScenes camera names (default: all)")
+    p.add_argument(
+        "--ids",
+        nargs="*",
+        help="KITTI frame ids, or nuScenes camera names (and a release's scene names) (default: all)",
+    )
 
 
 def _add_truth_options(p: argparse.ArgumentParser) -> None:
@@ -48,7 +52,8 @@ def _add_truth_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--ids",
         nargs="*",
-        help="KITTI frame ids or nuScenes camera names (default: all; the largest calibration group is used)",
+        help="KITTI frame ids, or nuScenes camera names (and a release's scene names) (default: all; the largest "
+        "calibration group is used)",
     )
 
 
@@ -216,7 +221,11 @@ per frame.
         help="instead of --image/--points/--calib: a KITTI object split or raw drive, a folder of frames, a "
         "nuScenes keyframe or a nuScenes release (v1.0-* tables and samples/), whose calibration is the start",
     )
-    p.add_argument("--ids", nargs="*", help="with --data: KITTI frame ids or nuScenes camera names (default: all)")
+    p.add_argument(
+        "--ids",
+        nargs="*",
+        help="with --data: KITTI frame ids, or nuScenes camera names (and a release's scene names) (default: all)",
+    )
     _add_camera_rig_option(p, "with --data, one extrinsic (the first camera's; --init) is searched")
     p.add_argument(
         "--calib",

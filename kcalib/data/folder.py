@@ -320,7 +320,8 @@ def open_frames(
 
     Args:
         root: the folder.
-        ids: KITTI frame ids or nuScenes camera names (``CAM_FRONT``, ...) to keep; ``None`` keeps all.
+        ids: KITTI frame ids or nuScenes camera names (``CAM_FRONT``, ...) to keep, and for a nuScenes release also
+            scene names (``scene-0061``, ...); ``None`` keeps all.
         max_frames: keep at most this many of them, spread evenly from the first to the last (a drive's frames
             follow each other at 10 Hz, so neighbours see nearly the same scene); ``None`` keeps all.
         deskew: a KITTI raw drive's scans are brought to the instant of their image with its OXTS records
@@ -352,7 +353,9 @@ def _open_layout(root: Path, ids: Sequence[str] | None, deskew: bool) -> Sequenc
     if (root / "calibration.json").is_file() and not any(root.glob("calib.*")):
         return NuScenesKeyframe(root, cameras=ids)
     if find_nuscenes_tables(root) is not None:
-        return NuScenesFrames(root, cameras=ids)
+        scenes = [i for i in ids or [] if i.startswith("scene-")]
+        cameras = [i for i in ids or [] if not i.startswith("scene-")]
+        return NuScenesFrames(root, cameras=cameras or None, scenes=scenes or None)
     if ids:
         raise ValueError(
             f"{root}: frame ids select KITTI frames or nuScenes cameras, but this is not a KITTI split "

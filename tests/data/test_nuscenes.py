@@ -75,6 +75,9 @@ def test_release_selection_and_errors(tmp_path):
     assert len(frames) == 5 and frames.missing == 1
     backs = open_frames(root, ids=["CAM_BACK"])  # only the front camera's images are missing: no warning
     assert [f.name.split("__")[1] for f in backs] == ["CAM_BACK"] * 3 and backs.missing == 0
+    assert len(open_frames(root, ids=["CAM_BACK", "scene-0061"])) == 3  # a release's ids also name scenes
+    with pytest.raises(ValueError, match=r"no scene \['scene-0001'\]"):
+        open_frames(root, ids=["scene-0001"])
     with pytest.raises(ValueError, match=r"no camera \['CAM_TOP'\]"):
         NuScenesFrames(root, cameras=["CAM_TOP"])
     with pytest.raises(ValueError, match=r"no scene \['scene-0001'\]"):
