@@ -561,3 +561,13 @@ def test_data_frames_spread_by_max_frames(capsys):
     assert [f.name for f in frames] == ["training/000001", "training/000003", "training/000005"]
     assert camera_frame == "camera_2_rectified"
     assert "3 frames of 5 in" in capsys.readouterr().out
+
+
+def test_long_frame_lists_are_shortened():
+    from kcalib.cli._shared import frame_names
+
+    assert frame_names(["training/000001", "training/000002"]) == "training/000001, training/000002"
+    names = [f"CAM_FRONT__{i}" for i in range(40)]
+    assert (
+        frame_names(names) == "CAM_FRONT__0, CAM_FRONT__1, CAM_FRONT__2, ..., CAM_FRONT__38, CAM_FRONT__39 (40 frames)"
+    )

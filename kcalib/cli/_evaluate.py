@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from kcalib.cli._shared import camera_mounts, load_model_option, pictures, truth_frames, write_json
+from kcalib.cli._shared import camera_mounts, frame_names, load_model_option, pictures, truth_frames, write_json
 
 
 def _test_frames(data: str, count: int, seed: int, image_size: tuple[int, int]):
@@ -88,7 +88,7 @@ def cmd_eval_check(args: argparse.Namespace) -> int:
         mounts=mounts,
         seed=args.seed,
     )
-    print(f"kcalib check on {len(frames)} frame(s) ({', '.join(report.frames)}), at their calibration and moved by")
+    print(f"kcalib check on {len(frames)} frame(s) ({frame_names(report.frames)}), at their calibration and moved by")
     print(f"+-{args.rot_deg} deg / +-{100 * args.trans_m:g} cm along each axis, {time.perf_counter() - start:.0f} s")
     print(format_check_table(report))
     out.mkdir(parents=True, exist_ok=True)
@@ -147,7 +147,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
     if args.camera_rig:
         what = f"cameras of one rig (errors of {group[0].name}'s extrinsic)"
     print(
-        f"{len(group)} {what} ({', '.join(f.name for f in group)}), {args.samples} "
+        f"{len(group)} {what} ({frame_names([f.name for f in group])}), {args.samples} "
         f"perturbations within +-{args.max_rot_deg} deg / +-{args.max_trans_m} m, {method}"
     )
     print(format_refine_table(report))

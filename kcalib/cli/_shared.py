@@ -102,6 +102,13 @@ def camera_mounts(frames: list):
     return camera_rig(frames)[0]  # the camera-to-camera transforms, from each camera's calibration
 
 
+def frame_names(names: list[str], most: int = 8) -> str:
+    """``names`` joined by commas, or with more than ``most`` of them the first and last few and how many."""
+    if len(names) <= most:
+        return ", ".join(names)
+    return ", ".join([*names[:3], "...", *names[-2:]]) + f" ({len(names)} frames)"
+
+
 def file_stem(name: str) -> str:
     """Turn a frame name into a file name (KITTI frames are named ``training/000001``)."""
     return name.replace("/", "_").replace("\\", "_")

@@ -118,7 +118,8 @@ class NuScenesFrames(Sequence[Frame]):
     image. nuScenes sweeps are motion-compensated to their own timestamp already.
 
     Keyframes whose image or sweep file is missing (a partial download) are left out and counted in
-    :attr:`missing`, with a warning.
+    :attr:`missing`, with a warning. The tables are read whole with Python's ``json``: v1.0-mini's in a second,
+    v1.0-trainval's ``sample_data`` and ``ego_pose`` (millions of records) take much longer and several GB of memory.
 
     Args:
         root: the data root (``samples/`` beside ``v1.0-mini/`` or ``v1.0-trainval/``).
