@@ -118,9 +118,9 @@ class NuScenesFrames(Sequence[Frame]):
     image. nuScenes sweeps are motion-compensated to their own timestamp already.
 
     Keyframes whose image or sweep file is missing (a partial download) are left out and counted in
-    :attr:`missing`, with a warning. The tables are read whole with Python's ``json``: v1.0-mini's take about a
-    second; v1.0-trainval's ``sample_data`` and ``ego_pose`` hold millions of records (not measured here: expect a slow
-    start and a large memory use).
+    :attr:`missing`, with a warning. The tables are read whole with Python's ``json``: v1.0-mini's are small, while
+    v1.0-trainval's ``sample_data`` and ``ego_pose`` hold millions of records (not measured here: expect a slow start
+    and a large memory use).
 
     Args:
         root: the data root (``samples/`` beside ``v1.0-mini/`` or ``v1.0-trainval/``).
