@@ -462,9 +462,9 @@ def test_check_reads_a_nuscenes_release(tmp_path, capsys):
     if not keyframe.is_dir():
         pytest.skip("../shared/data is not here")
     root = tmp_path / "nuscenes"
-    write_release(root, keyframe)  # two keyframes of CAM_FRONT and CAM_BACK, laid out as nuScenes ships them
-    assert main(["check", "--data", str(root), "--out", str(tmp_path / "both")]) == 2
-    assert "4 frames have 2 different calibrations; give --camera-rig" in capsys.readouterr().err
+    write_release(root, keyframe)  # two keyframes of six cameras, laid out as nuScenes ships them
+    assert main(["check", "--data", str(root), "--out", str(tmp_path / "all")]) == 2
+    assert "12 frames have 6 different calibrations; give --camera-rig" in capsys.readouterr().err
     assert main(["check", "--data", str(root), "--ids", "CAM_FRONT", "--out", str(tmp_path / "front")]) == 0
     check = json.loads((tmp_path / "front" / "check.json").read_text())
     assert len(check["frames"]) == 2 and all("__CAM_FRONT__" in name for name in check["frames"])
@@ -479,14 +479,15 @@ def test_calibrate_a_nuscenes_release_as_one_rig_writes_each_camera_once(tmp_pat
     if not keyframe.is_dir():
         pytest.skip("../shared/data is not here")
     root = tmp_path / "nuscenes"
-    made = write_release(root, keyframe)
+    to_ego = write_release(root, keyframe)
     out = tmp_path / "rig"
-    assert main(["calibrate", "--data", str(root), "--camera-rig", "--no-network", "--out", str(out)]) == 0
+    args = ["calibrate", "--data", str(root), "--ids", "CAM_FRONT", "CAM_BACK", "--camera-rig", "--no-network"]
+    assert main([*args, "--out", str(out)]) == 0
     written = sorted(p.name for p in out.glob("*T_cam_lidar.json"))
     assert len(written) == 2 and written[0] == "T_cam_lidar.json" and "__CAM_BACK__" in written[1], written
     front, back = read_extrinsic(out / "T_cam_lidar.json"), read_extrinsic(out / written[1])
-    static_front = torch.linalg.inv(torch.tensor(made["C"])) @ torch.tensor(made["L"])
-    static_back = torch.linalg.inv(torch.tensor(made["C_back"])) @ torch.tensor(made["L"])
+    static_front = torch.linalg.inv(torch.tensor(to_ego["CAM_FRONT"])) @ torch.tensor(to_ego["LIDAR_TOP"])
+    static_back = torch.linalg.inv(torch.tensor(to_ego["CAM_BACK"])) @ torch.tensor(to_ego["LIDAR_TOP"])
     mount = (static_back @ torch.linalg.inv(static_front)).float()
     assert torch.allclose(back, mount @ front, atol=1e-4)
     assert len(list(out.glob("*_overlay.png"))) == 4  # a picture of every frame

@@ -111,8 +111,8 @@ class NuScenesFrames(Sequence[Frame]):
     ``scene``) and the keyframe files under ``samples/``. A frame's ``T_cam_lidar`` is the camera's fixed extrinsic
     from the tables, ``inv(camera_to_ego) @ lidar_to_ego``, so that all keyframes of one camera (one
     ``calibrated_sensor`` record) form one rig. The cameras fire up to about 45 ms before the LiDAR's timestamp while
-    the car moves (on the keyframe in ``../shared/data/nuscenes_keyframe`` the front camera's ego pose is 28.8 cm
-    behind the LiDAR's, about 8 m/s), so with ``ego_motion=True`` each scan is brought to its image's instant with
+    the car moves (on the keyframe in ``../shared/data/nuscenes_keyframe`` the front camera's ego pose is 32.8 cm
+    behind the LiDAR's, at 9.2 m/s), so with ``ego_motion=True`` each scan is brought to its image's instant with
     the two ego poses: ``p -> inv(L) inv(E_camera) E_lidar L p`` (``L`` the LiDAR's mounting, ``E`` ego poses).
     Projecting those points with the fixed extrinsic is exactly how the nuScenes devkit projects a sweep into an
     image. nuScenes sweeps are motion-compensated to their own timestamp already.

@@ -75,15 +75,38 @@ def write_compressed_pcd(path, columns):
     path.write_bytes(header.encode() + np.array([len(packed), len(body)], "<u4").tobytes() + packed)
 
 
-# The fixed calibrations of the keyframe's log, as nuScenes publishes them (translation, rotation w x y z).
+# The fixed calibrations of the keyframe's log (Singapore, n015), as nuScenes publishes them: translation (m) and
+# rotation (w, x, y, z) of each sensor in the ego frame.
 LIDAR_TO_EGO = (
-    [0.985793, 0.0, 1.84019],
+    [0.943713, 0.0, 1.84023],
     [0.7077955119163518, -0.006492242056004365, 0.010646214713995808, -0.7063073142877817],
 )
-FRONT_TO_EGO = (
-    [1.70079118954, 0.0159456324149, 1.51095763913],
-    [0.4998015430569128, -0.5030316162024876, 0.4997798114386805, -0.49737083824542755],
-)
+CAMERAS_TO_EGO = {
+    "CAM_FRONT": (
+        [1.70079118954, 0.0159456324149, 1.51095763913],
+        [0.4998015430569128, -0.5030316162024876, 0.4997798114386805, -0.49737083824542755],
+    ),
+    "CAM_FRONT_RIGHT": (
+        [1.5508477543, -0.493404796419, 1.49574800619],
+        [0.2060347966337182, -0.2026940577919598, 0.6824507824531167, -0.6713610884174485],
+    ),
+    "CAM_FRONT_LEFT": (
+        [1.52387798135, 0.494631336551, 1.50932822144],
+        [0.6757265034669446, -0.6736266522251881, 0.21214015046209478, -0.21122827103904068],
+    ),
+    "CAM_BACK": (
+        [0.0283260309358, 0.00345136761476, 1.57910346144],
+        [0.5037872666382278, -0.49740249788611096, -0.4941850223835201, 0.5045496097725578],
+    ),
+    "CAM_BACK_LEFT": (
+        [1.03569100218, 0.484795032713, 1.59097014818],
+        [0.6924185592174665, -0.7031619420114925, -0.11648342771943819, 0.11203317912370753],
+    ),
+    "CAM_BACK_RIGHT": (
+        [1.0148780988, -0.480568219723, 1.56239545128],
+        [0.12280980120078765, -0.132400842670559, -0.7004305821388234, 0.690496031265798],
+    ),
+}
 
 
 def _matrix(translation, rotation_wxyz) -> np.ndarray:
@@ -99,63 +122,75 @@ def _record(T: np.ndarray, **more) -> dict:
     return {"translation": T[:3, 3].tolist(), "rotation": [w, x, y, z], **more}
 
 
-def write_release(root: Path, keyframe: Path, samples: int = 2, missing_images: int = 0) -> dict:
-    """A nuScenes release laid out as downloaded (one scene, CAM_FRONT and CAM_BACK), from the shared keyframe.
+def published_motion(keyframe: Path) -> dict:
+    """Per camera of the shared keyframe: the ego motion ``(4, 4)`` from the LiDAR's to the camera's timestamp that
+    its published extrinsic holds beside the fixed calibrations (``C @ P @ inv(L)``), and the time between them (s)."""
+    data = json.loads((keyframe / "calibration.json").read_text())
+    L = _matrix(*LIDAR_TO_EGO)
+    out = {}
+    for name, entry in data["cameras"].items():
+        motion = _matrix(*CAMERAS_TO_EGO[name]) @ np.array(entry["T_cam_lidar"]) @ np.linalg.inv(L)
+        out[name] = (motion, (data["lidar_timestamp_us"] - entry["timestamp_us"]) / 1e6)
+    return out
 
-    CAM_FRONT and LIDAR_TOP carry their published fixed calibrations, and the ego poses hold the motion between the
-    LiDAR's and the front camera's timestamps that makes the keyframe's published (motion-including) extrinsic.
-    CAM_BACK gets a calibration with no motion in it. Returns the matrices used.
+
+def write_release(root: Path, keyframe: Path, samples: int = 2, missing_images: int = 0) -> dict:
+    """A nuScenes release laid out as downloaded (one scene of ``samples`` keyframes), from the shared keyframe.
+
+    Every sensor carries its published fixed calibration, and the ego poses hold the motion between the LiDAR's and
+    each camera's timestamps that the keyframe's published extrinsics hold. The front camera's last
+    ``missing_images`` images are left out. Returns the fixed ``(4, 4)`` sensor-to-ego matrices by channel.
     """
-    published = json.loads((keyframe / "calibration.json").read_text())["cameras"]
-    L, C = _matrix(*LIDAR_TO_EGO), _matrix(*FRONT_TO_EGO)
-    P_front, P_back = (np.array(published[c]["T_cam_lidar"]) for c in ("CAM_FRONT", "CAM_BACK"))
-    C_back = L @ np.linalg.inv(P_back)
+    published = json.loads((keyframe / "calibration.json").read_text())
+    motions = published_motion(keyframe)
+    channels = ["LIDAR_TOP", *published["cameras"]]
+    to_ego = {"LIDAR_TOP": _matrix(*LIDAR_TO_EGO)} | {c: _matrix(*CAMERAS_TO_EGO[c]) for c in published["cameras"]}
     E_lidar = _matrix([411.3, 1180.9, 0.2], np.roll(Rotation.from_euler("z", 37.0, degrees=True).as_quat(), 1))
-    motion = C @ P_front @ np.linalg.inv(L)  # ego at the LiDAR's time -> ego at the front camera's time
     tables = root / "v1.0-mini"
     tables.mkdir(parents=True)
-    sensors = [("s_lidar", "LIDAR_TOP", "lidar"), ("s_front", "CAM_FRONT", "camera"), ("s_back", "CAM_BACK", "camera")]
-    K = {name: published[name]["K"] for name in ("CAM_FRONT", "CAM_BACK")}
+    sensors = [
+        {"token": f"s_{c}", "channel": c, "modality": "lidar" if c == "LIDAR_TOP" else "camera"} for c in channels
+    ]
     calibrated = [
-        _record(L, token="c_lidar", sensor_token="s_lidar", camera_intrinsic=[]),
-        _record(C, token="c_front", sensor_token="s_front", camera_intrinsic=K["CAM_FRONT"]),
-        _record(C_back, token="c_back", sensor_token="s_back", camera_intrinsic=K["CAM_BACK"]),
+        _record(
+            to_ego[c],
+            token=f"c_{c}",
+            sensor_token=f"s_{c}",
+            camera_intrinsic=published["cameras"].get(c, {}).get("K", []),
+        )
+        for c in channels
     ]
     poses, sample_rows, data_rows = [], [], []
     for k in range(samples):
-        stamp = 1532402927647951 + 500000 * k
+        stamp = published["lidar_timestamp_us"] + 500000 * k
         sample_rows.append({"token": f"sample{k}", "timestamp": stamp, "scene_token": "scene0"})
-        poses += [
-            _record(E_lidar, token=f"p{k}_lidar", timestamp=stamp),
-            _record(E_lidar @ np.linalg.inv(motion), token=f"p{k}_front", timestamp=stamp - 35491),
-            _record(E_lidar, token=f"p{k}_back", timestamp=stamp),
-        ]
-        for channel, source, calib, pose in (
-            ("LIDAR_TOP", "LIDAR_TOP.pcd.bin", "c_lidar", f"p{k}_lidar"),
-            ("CAM_FRONT", "CAM_FRONT.jpg", "c_front", f"p{k}_front"),
-            ("CAM_BACK", "CAM_BACK.jpg", "c_back", f"p{k}_back"),
-        ):
-            suffix = ".pcd.bin" if channel == "LIDAR_TOP" else ".jpg"
-            name = f"samples/{channel}/n015-2018-07-24-11-22-45+0800__{channel}__{stamp}{suffix}"
+        for channel in channels:
+            if channel == "LIDAR_TOP":
+                pose, source, suffix, at = E_lidar, published["lidar"], ".pcd.bin", stamp
+            else:
+                motion, dt = motions[channel]
+                pose, source, suffix = E_lidar @ np.linalg.inv(motion), published["cameras"][channel]["image"], ".jpg"
+                at = stamp - round(dt * 1e6)
+            poses.append(_record(pose, token=f"p{k}_{channel}", timestamp=at))
+            name = f"samples/{channel}/n015-2018-07-24-11-22-45+0800__{channel}__{at}{suffix}"
             (root / name).parent.mkdir(parents=True, exist_ok=True)
-            skip = channel == "CAM_FRONT" and k >= samples - missing_images
-            if not skip:
+            if not (channel == "CAM_FRONT" and k >= samples - missing_images):
                 (root / name).symlink_to((keyframe / source).resolve())
             data_rows.append(
                 {
                     "token": f"d{k}_{channel}",
                     "sample_token": f"sample{k}",
-                    "ego_pose_token": pose,
-                    "calibrated_sensor_token": calib,
+                    "ego_pose_token": f"p{k}_{channel}",
+                    "calibrated_sensor_token": f"c_{channel}",
                     "filename": name,
                     "is_key_frame": True,
-                    "timestamp": stamp,
+                    "timestamp": at,
                 }
             )
     data_rows.append(dict(data_rows[0], token="sweep", is_key_frame=False))  # a non-key sweep is never a frame
     scene = [{"token": "scene0", "name": "scene-0061", "log_token": "log0", "nbr_samples": samples}]
     for name, rows in (
-        ("sensor", [{"token": t, "channel": c, "modality": m} for t, c, m in sensors]),
+        ("sensor", sensors),
         ("calibrated_sensor", calibrated),
         ("ego_pose", poses),
         ("sample", sample_rows),
@@ -163,4 +198,4 @@ def write_release(root: Path, keyframe: Path, samples: int = 2, missing_images: 
         ("scene", scene),
     ):
         (tables / f"{name}.json").write_text(json.dumps(rows))
-    return {"L": L, "C": C, "P_front": P_front, "C_back": C_back}
+    return to_ego

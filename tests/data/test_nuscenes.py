@@ -6,7 +6,7 @@ from scipy.spatial.transform import Rotation
 from kcalib.data import NuScenesFrames, NuScenesKeyframe, open_frames, read_nuscenes_bin
 from kcalib.geometry import lidar_to_pixels
 from tests.conftest import require_shared_data
-from tests.data.helpers import write_release
+from tests.data.helpers import published_motion, write_release
 
 
 def test_one_frame_per_camera_with_intensity_scaled():
@@ -39,29 +39,38 @@ def release(tmp_path):
     return tmp_path / "nuscenes", keyframe, write_release(tmp_path / "nuscenes", keyframe)
 
 
-def test_release_frames_project_as_the_published_extrinsic(release):
-    root, keyframe, made = release
+def test_the_published_keyframe_extrinsics_hold_one_ego_motion():
+    # The keyframe's published extrinsics are nuScenes' fixed calibrations plus the car's motion between the LiDAR's
+    # and each camera's timestamp: the same forward speed for all six cameras, however long each waited.
+    motions = published_motion(require_shared_data() / "nuscenes_keyframe")
+    for name, (motion, dt) in motions.items():
+        assert Rotation.from_matrix(motion[:3, :3]).magnitude() < np.radians(0.1), name
+        assert np.abs(motion[1:3, 3]).max() < 0.005, name  # forward only (ego x)
+        if dt > 0.005:
+            assert 9.1 < motion[0, 3] / dt < 9.4, (name, motion[0, 3] / dt)
+    front, dt = motions["CAM_FRONT"]
+    assert 0.32 < front[0, 3] < 0.34 and 0.035 < dt < 0.036
+
+
+def test_release_frames_project_as_the_published_extrinsics(release):
+    root, keyframe, to_ego = release
     frames = open_frames(root)
-    assert isinstance(frames, NuScenesFrames) and len(frames) == 4
-    assert [f.name.split("__")[1] for f in frames] == ["CAM_FRONT", "CAM_BACK"] * 2
-    front = frames[0]
-    # The frame carries the camera's fixed extrinsic, the same for every keyframe of that camera.
-    static = np.linalg.inv(made["C"]) @ made["L"]
-    assert np.allclose(front.T_cam_lidar.double().numpy(), static, atol=1e-6)
-    assert torch.equal(frames[2].T_cam_lidar, front.T_cam_lidar)
-    # Its scan is brought to the image's instant: projected with the fixed extrinsic, it lands where the raw scan
-    # does with the keyframe's published extrinsic, which includes the car's motion between the two timestamps.
+    assert isinstance(frames, NuScenesFrames) and len(frames) == 12
+    published = NuScenesKeyframe(keyframe)
+    assert [f.name.split("__")[1] for f in frames] == published.cameras * 2
     raw = read_nuscenes_bin(keyframe / "LIDAR_TOP.pcd.bin")
-    published = torch.tensor(made["P_front"], dtype=torch.float32)
-    uv_release, _, valid = lidar_to_pixels(front.points[None], front.K[None], front.T_cam_lidar[None])
-    uv_published, _, _ = lidar_to_pixels(raw[None], front.K[None], published[None])
-    seen = valid[0] & (uv_published[0, :, 0].abs() < 2000) & (uv_published[0, :, 1].abs() < 2000)
-    assert int(seen.sum()) > 1000
-    assert float((uv_release[0, seen] - uv_published[0, seen]).abs().max()) < 0.05
-    # The fixed and the published extrinsic differ by the motion alone: 28.8 cm forward, no rotation to speak of.
-    difference = made["P_front"] @ np.linalg.inv(static)
-    assert Rotation.from_matrix(difference[:3, :3]).magnitude() < np.radians(0.1)
-    assert 0.28 < difference[2, 3] < 0.30
+    for frame, reference in zip([frames[i] for i in range(6)], published, strict=True):
+        # The frame carries the camera's fixed extrinsic, the same for every keyframe of that camera.
+        fixed = np.linalg.inv(to_ego[reference.name]) @ to_ego["LIDAR_TOP"]
+        assert np.allclose(frame.T_cam_lidar.double().numpy(), fixed, atol=1e-6)
+        # Its scan is brought to the image's instant: projected with the fixed extrinsic, it lands where the raw
+        # scan does with the published extrinsic, which includes the car's motion between the two timestamps.
+        uv, _, valid = lidar_to_pixels(frame.points[None], frame.K[None], frame.T_cam_lidar[None])
+        uv_published, _, _ = lidar_to_pixels(raw[None], reference.K[None], reference.T_cam_lidar[None])
+        inside = valid[0] & (uv_published[0] >= 0).all(-1) & (uv_published[0] < 1600).all(-1)
+        assert int(inside.sum()) > 1000
+        assert float((uv[0, inside] - uv_published[0, inside]).abs().max()) < 0.05, reference.name
+    assert torch.equal(frames[6].T_cam_lidar, frames[0].T_cam_lidar)
     still = NuScenesFrames(root, cameras=["CAM_FRONT"], ego_motion=False)
     assert len(still) == 2 and torch.equal(still[0].points[:, :3], raw[:, :3])
 
@@ -70,9 +79,9 @@ def test_release_selection_and_errors(tmp_path):
     keyframe = require_shared_data() / "nuscenes_keyframe"
     root = tmp_path / "partial"
     write_release(root, keyframe, samples=3, missing_images=1)
-    with pytest.warns(UserWarning, match="1 of 6 keyframe images left out"):
+    with pytest.warns(UserWarning, match="1 of 18 keyframe images left out"):
         frames = NuScenesFrames(root / "v1.0-mini")  # the tables' folder works as well as the data root
-    assert len(frames) == 5 and frames.missing == 1
+    assert len(frames) == 17 and frames.missing == 1
     backs = open_frames(root, ids=["CAM_BACK"])  # only the front camera's images are missing: no warning
     assert [f.name.split("__")[1] for f in backs] == ["CAM_BACK"] * 3 and backs.missing == 0
     assert len(open_frames(root, ids=["CAM_BACK", "scene-0061"])) == 3  # a release's ids also name scenes
