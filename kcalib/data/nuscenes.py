@@ -6,6 +6,7 @@ import json
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import torch
 from kornia.geometry.conversions import quaternion_to_rotation_matrix
@@ -104,6 +105,17 @@ def find_nuscenes_tables(root: Path) -> Path | None:
     return versions[0] if versions else None
 
 
+class _Keyframe(NamedTuple):
+    """The table records behind one frame: the camera's image, calibration and ego pose, and the LiDAR's."""
+
+    image: dict
+    camera: dict
+    camera_pose: dict
+    sweep: dict
+    lidar: dict
+    lidar_pose: dict
+
+
 class NuScenesFrames(Sequence[Frame]):
     """The keyframes of a nuScenes release as it is downloaded, one frame per keyframe and camera; no devkit needed.
 
@@ -117,10 +129,10 @@ class NuScenesFrames(Sequence[Frame]):
     Projecting those points with the fixed extrinsic is exactly how the nuScenes devkit projects a sweep into an
     image. nuScenes sweeps are motion-compensated to their own timestamp already.
 
-    Keyframes whose image or sweep file is missing (a partial download) are left out and counted in
-    :attr:`missing`, with a warning. The tables are read whole with Python's ``json``: v1.0-mini's are small, while
-    v1.0-trainval's ``sample_data`` and ``ego_pose`` hold millions of records (not measured here: expect a slow start
-    and a large memory use).
+    A frame is named after its image file (``log__CAMERA__timestamp``, nuScenes' own naming). Keyframes whose image
+    or sweep file is missing (a partial download) are left out and counted in :attr:`missing`, with a warning. The
+    tables are read whole with Python's ``json``: v1.0-mini's are small, while v1.0-trainval's ``sample_data`` and
+    ``ego_pose`` hold millions of records (not measured here: expect a slow start and a large memory use).
 
     Args:
         root: the data root (``samples/`` beside ``v1.0-mini/`` or ``v1.0-trainval/``).
@@ -185,7 +197,7 @@ class NuScenesFrames(Sequence[Frame]):
                 order[channel_of[r["calibrated_sensor_token"]]],
             )
         )
-        self._items: list[tuple[dict, dict, dict, dict, dict, dict]] = []
+        self._items: list[_Keyframe] = []
         self.missing = 0
         for record in camera_records:
             lidar = lidar_of.get(record["sample_token"])
@@ -193,7 +205,7 @@ class NuScenesFrames(Sequence[Frame]):
                 self.missing += 1
                 continue
             self._items.append(
-                (
+                _Keyframe(
                     record,
                     calibrations[record["calibrated_sensor_token"]],
                     poses[record["ego_pose_token"]],
@@ -218,14 +230,15 @@ class NuScenesFrames(Sequence[Frame]):
     def __getitem__(self, index: int) -> Frame:  # type: ignore[override]
         if not -len(self) <= index < len(self):
             raise IndexError(f"frame index {index} out of range for {len(self)} frames")
-        image, camera, camera_pose, sweep, lidar, lidar_pose = self._items[index]
-        points = read_nuscenes_bin(self.data_root / sweep["filename"])
-        L = _pose_matrix(lidar)
+        item = self._items[index]
+        points = read_nuscenes_bin(self.data_root / item.sweep["filename"])
+        L = _pose_matrix(item.lidar)
         if self.ego_motion:
-            motion = torch.linalg.inv(L) @ torch.linalg.inv(_pose_matrix(camera_pose)) @ _pose_matrix(lidar_pose) @ L
+            E_camera, E_lidar = _pose_matrix(item.camera_pose), _pose_matrix(item.lidar_pose)
+            motion = torch.linalg.inv(L) @ torch.linalg.inv(E_camera) @ E_lidar @ L
             xyz = points[:, :3].double() @ motion[:3, :3].T + motion[:3, 3]
             points = torch.cat([xyz.float(), points[:, 3:]], 1)
-        T = torch.linalg.inv(_pose_matrix(camera)) @ L
-        K = torch.tensor(camera["camera_intrinsic"], dtype=torch.float32)
-        name = Path(image["filename"]).stem
-        return Frame(read_image(self.data_root / image["filename"]), points, K, T.float(), name=name)
+        T = torch.linalg.inv(_pose_matrix(item.camera)) @ L
+        K = torch.tensor(item.camera["camera_intrinsic"], dtype=torch.float32)
+        name = Path(item.image["filename"]).stem
+        return Frame(read_image(self.data_root / item.image["filename"]), points, K, T.float(), name=name)
