@@ -44,6 +44,7 @@ class NuScenesKeyframe(Sequence[Frame]):
 
     def __init__(self, root: str | Path, cameras: Sequence[str] | None = None) -> None:
         self.root = Path(root)
+        cameras = [cameras] if isinstance(cameras, str) else cameras  # one name, not its letters
         path = self.root / "calibration.json"
         if not path.is_file():
             raise FileNotFoundError(f"nuScenes calibration not found: {path}")
@@ -137,8 +138,8 @@ class NuScenesFrames(Sequence[Frame]):
     Args:
         root: the data root (``samples/`` beside ``v1.0-mini/`` or ``v1.0-trainval/``).
         version: the tables' folder name; ``None``: the one version folder in ``root``.
-        cameras: camera channels to keep (``CAM_FRONT``, ...; default all, in the order of the ``sensor`` table).
-        scenes: scene names to keep (``scene-0061``, ...; default all).
+        cameras: camera channels to keep (``CAM_FRONT``, ... or one name; default all, in the ``sensor`` table's order).
+        scenes: scene names to keep (``scene-0061``, ... or one name; default all).
         ego_motion: bring every scan to its image's instant with the ego poses.
 
     Example:
@@ -156,6 +157,8 @@ class NuScenesFrames(Sequence[Frame]):
         ego_motion: bool = True,
     ) -> None:
         self.root = Path(root)
+        cameras = [cameras] if isinstance(cameras, str) else cameras  # one name, not its letters
+        scenes = [scenes] if isinstance(scenes, str) else scenes
         tables = self.root / version if version else find_nuscenes_tables(self.root)
         if tables is None or not tables.is_dir():
             raise FileNotFoundError(f"{self.root}: no nuScenes tables (a v1.0-* folder with sample_data.json)")

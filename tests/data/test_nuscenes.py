@@ -23,6 +23,7 @@ def test_one_frame_per_camera_with_intensity_scaled():
     assert 2000 < int(inside.sum()) < 8000  # the README: 3k-5k returns in each camera
     assert not torch.equal(frames[1].T_cam_lidar, front.T_cam_lidar)  # every camera its own extrinsic
     assert [f.name for f in open_frames(root, ids=["CAM_BACK"])] == ["CAM_BACK"]
+    assert [f.name for f in NuScenesKeyframe(root, cameras="CAM_BACK")] == ["CAM_BACK"]
     with pytest.raises(ValueError, match="no camera"):
         NuScenesKeyframe(root, cameras=["CAM_TOP"])
 
@@ -85,6 +86,7 @@ def test_release_selection_and_errors(tmp_path):
     backs = open_frames(root, ids=["CAM_BACK"])  # only the front camera's images are missing: no warning
     assert [f.name.split("__")[1] for f in backs] == ["CAM_BACK"] * 3 and backs.missing == 0
     assert len(open_frames(root, ids=["CAM_BACK", "scene-0061"])) == 3  # a release's ids also name scenes
+    assert len(NuScenesFrames(root, cameras="CAM_BACK", scenes="scene-0061")) == 3  # one name, not its letters
     with pytest.raises(ValueError, match=r"no scene \['scene-0001'\]"):
         open_frames(root, ids=["scene-0001"])
     with pytest.raises(ValueError, match=r"no camera \['CAM_TOP'\]"):
