@@ -20,6 +20,7 @@ def _test_frames(data: str, count: int, seed: int, image_size: tuple[int, int]):
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    """Run ``kcalib eval``: the paper's table on a fixed test set, with figures."""
     import torch
 
     from kcalib.data import CalibrationDataset, save_perturbations
@@ -70,6 +71,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_eval_check(args: argparse.Namespace) -> int:
+    """Run ``kcalib eval-check``: the check at the frames' calibration and at it moved along each axis."""
     from kcalib.eval import evaluate_check, format_check_table
 
     frames = truth_frames(args, group=not args.camera_rig)
@@ -98,6 +100,7 @@ def cmd_eval_check(args: argparse.Namespace) -> int:
 
 
 def cmd_eval_refine(args: argparse.Namespace) -> int:
+    """Run ``kcalib eval-refine``: the refinement protocol (seeded starts) on frames of one calibration."""
     import json
 
     from kcalib.eval import evaluate_refinement, evaluate_rig, format_refine_table

@@ -11,7 +11,7 @@ from kcalib.cli._shared import load_model_option, pictures
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-
+    """Run ``kcalib train``: a preset with the given overrides, or a resumed run."""
     from kcalib.train import TrainConfig, TrainState, apply_overrides, preset, train
 
     if args.resume:
@@ -47,6 +47,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """Run ``kcalib demo``: the network on one simulated frame, with pictures."""
     import torch
 
     from kcalib.data import SimulatorConfig, SyntheticFrames, split_seed, write_calibration
@@ -91,6 +92,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_synth(args: argparse.Namespace) -> int:
+    """Run ``kcalib synth``: write simulated frames in the KITTI object layout."""
     from kcalib.data import SimulatorConfig, SyntheticFrames, write_kitti_object
 
     size = tuple(args.image_size)
@@ -101,6 +103,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 
 def cmd_cascade(args: argparse.Namespace) -> int:
+    """Run ``kcalib cascade``: join trained models into one cascade checkpoint."""
     from kcalib.models import CalibDNN, Cascade
 
     cascade = Cascade([CalibDNN.load(path) for path in args.stages])

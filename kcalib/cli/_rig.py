@@ -51,6 +51,7 @@ def _calibrate_frames(args: argparse.Namespace):
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    """Run ``kcalib calibrate``: one extrinsic for the rig (or the network per frame), its check and pictures."""
     from dataclasses import asdict
 
     from kcalib.data import write_calibration_files
@@ -149,6 +150,7 @@ def print_rig(result, count: int, checkpoint) -> None:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
+    """Run ``kcalib check``: the score along each axis around an extrinsic, with a verdict per axis."""
     from kcalib.data import read_extrinsic
     from kcalib.eval import plot_edge_check, plot_landscape
     from kcalib.refine import RigObjective, landscape
@@ -202,6 +204,7 @@ def _print_refinement(result) -> None:
 
 
 def cmd_refine(args: argparse.Namespace) -> int:
+    """Run ``kcalib refine``: gradient ascent of one objective over the frames."""
     from kcalib.data import read_extrinsic, write_calibration_files
     from kcalib.refine import calibrate_and_refine, refine
 
