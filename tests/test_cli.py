@@ -465,9 +465,12 @@ def test_check_reads_a_nuscenes_release(tmp_path, capsys):
     write_release(root, keyframe)  # two keyframes of six cameras, laid out as nuScenes ships them
     assert main(["check", "--data", str(root), "--out", str(tmp_path / "all")]) == 2
     assert "12 frames have 6 different calibrations; give --camera-rig" in capsys.readouterr().err
-    assert main(["check", "--data", str(root), "--ids", "CAM_FRONT", "--out", str(tmp_path / "front")]) == 0
+    args = ["check", "--data", str(root), "--ids", "CAM_FRONT", "--pictures", "1", "--out", str(tmp_path / "front")]
+    assert main(args) == 0
     check = json.loads((tmp_path / "front" / "check.json").read_text())
     assert len(check["frames"]) == 2 and all("__CAM_FRONT__" in name for name in check["frames"])
+    assert len(list((tmp_path / "front").glob("*_edges.png"))) == 1
+    assert "pictures of 1 of 2 frames (--pictures N for more" in capsys.readouterr().out
 
 
 @pytest.mark.slow
@@ -562,6 +565,18 @@ def test_data_frames_spread_by_max_frames(capsys):
     assert [f.name for f in frames] == ["training/000001", "training/000003", "training/000005"]
     assert camera_frame == "camera_2_rectified"
     assert "3 frames of 5 in" in capsys.readouterr().out
+
+
+def test_pictures_go_to_the_frames_that_disagree_first_then_spread_evenly():
+    from kcalib.cli._shared import picture_indices
+
+    names = [f"f{i}" for i in range(10)]
+    assert picture_indices(names, 8) == [0, 1, 3, 4, 5, 6, 8, 9]
+    assert picture_indices(names, 3, first=["f4"]) == [0, 4, 9]
+    assert picture_indices(names, 1, first=["f7", "f2"]) == [7]
+    assert picture_indices(names, 0) == [] and picture_indices(names[:2], 8) == [0, 1]
+    with pytest.raises(ValueError, match="--pictures must be >= 0"):
+        picture_indices(names, -1)
 
 
 def test_long_frame_lists_are_shortened():

@@ -89,6 +89,16 @@ def _add_camera_rig_option(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
+def _add_pictures_option(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(
+        "--pictures",
+        type=int,
+        default=8,
+        metavar="N",
+        help=f"{what} of at most N frames, spread evenly over them (default 8; 0: none)",
+    )
+
+
 def _add_grid_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--grid-candidates",
@@ -211,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 A folder of frames (or a bag) gives one extrinsic for the rig (T_cam_lidar.json/.yaml/.txt), the ROS commands and
 URDF joint that publish it (T_cam_lidar_ros.txt), the health check of it (check.json, check.png) and an overlay
-per frame.
+and an edge picture of up to 8 frames (--pictures).
 """,
     )
     p.add_argument("--image", help="image file, or a folder of images")
@@ -241,6 +251,7 @@ per frame.
     )
     p.add_argument("--no-network", action="store_true", help="search from --init alone (no network candidates)")
     _add_grid_option(p)
+    _add_pictures_option(p, "the overlay and edge pictures (the frames that score the result below the start first)")
     p.add_argument("--seed", type=int, default=0, help="seed of the search")
     _add_output_options(p, "kcalib-calibration")
     _add_bag_options(p)
@@ -261,6 +272,7 @@ per frame.
     p.add_argument("--calib", help="T_cam_lidar to check (JSON/YAML/KITTI txt); default: the data's calibration")
     p.add_argument("--blur", type=float, default=1.0, help="image blur of the check, pixels")
     _add_camera_rig_option(p, "checked as one extrinsic, the first camera's (--calib)")
+    _add_pictures_option(p, "the edge pictures")
     _add_output_options(p, "kcalib-check")
     _add_bag_options(p)
     p.set_defaults(func=cmd_check)

@@ -11,6 +11,7 @@ from kcalib.cli._shared import (
     file_stem,
     frames_of,
     load_model_option,
+    picture_indices,
     pictures,
     require_one_calibration,
     write_json,
@@ -110,11 +111,18 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     written.append(plot_landscape(result.check, out / "check.png", overwrite=args.force))
     verdict = result.check.summary().splitlines()[0]
     title = f"rig result ({result.winner}): {verdict}"
-    for frame, mount in zip(frames, mounts, strict=True):
-        start, end = mount @ T_init, mount @ result.T_cam_lidar
-        written += pictures(frame, start, end, None, out / file_stem(frame.name), args.force, title)
+    drawn = picture_indices([f.name for f in frames], args.pictures, first=result.disagreeing_frames)
+    for i in drawn:
+        start, end = mounts[i] @ T_init, mounts[i] @ result.T_cam_lidar
+        written += pictures(frames[i], start, end, None, out / file_stem(frames[i].name), args.force, title)
     print("wrote " + ", ".join(str(p) for p in written))
+    _say_pictures(len(drawn), len(frames))
     return 0
+
+
+def _say_pictures(drawn: int, count: int) -> None:
+    if drawn < count:
+        print(f"pictures of {drawn} of {count} frames (--pictures N for more; each costs a few seconds)")
 
 
 def print_rig(result, count: int, checkpoint) -> None:
@@ -178,7 +186,9 @@ def cmd_check(args: argparse.Namespace) -> int:
         plot_landscape(check, out / "check.png", overwrite=args.force),
     ]
     verdict = check.summary().splitlines()[0]
-    for i, frame in enumerate(frames):
+    drawn = picture_indices([f.name for f in frames], args.pictures)
+    for i in drawn:
+        frame = frames[i]
         written.append(
             plot_edge_check(
                 frame.image,
@@ -191,6 +201,7 @@ def cmd_check(args: argparse.Namespace) -> int:
             )
         )
     print("wrote " + ", ".join(str(p) for p in written))
+    _say_pictures(len(drawn), len(frames))
     return 0
 
 

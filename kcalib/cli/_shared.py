@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
+
+from kcalib.data.frame import evenly_spaced
 
 
 def load_model_option(path: str | None):
@@ -107,6 +110,17 @@ def frame_names(names: list[str], most: int = 8) -> str:
     if len(names) <= most:
         return ", ".join(names)
     return ", ".join([*names[:3], "...", *names[-2:]]) + f" ({len(names)} frames)"
+
+
+def picture_indices(names: list[str], most: int, first: Sequence[str] = ()) -> list[int]:
+    """Return which frames to draw, at most ``most``: those named in ``first``, then others spread evenly."""
+    if most < 0:
+        raise ValueError(f"--pictures must be >= 0, got {most}")
+    chosen = [names.index(name) for name in first if name in names][:most]
+    rest = [i for i in range(len(names)) if i not in chosen]
+    if most > len(chosen) and rest:
+        chosen += [rest[i] for i in evenly_spaced(len(rest), most - len(chosen))]
+    return sorted(chosen)
 
 
 def file_stem(name: str) -> str:
