@@ -227,6 +227,11 @@ class NuScenesFrames(Sequence[Frame]):
             raise FileNotFoundError(f"{self.root}: no keyframe with both its image and its LiDAR sweep under samples/")
         self.data_root = data_root
 
+    @property
+    def camera_frame(self) -> str:
+        """The frame the extrinsics map into: the camera's channel when one camera is kept, else ``"camera"``."""
+        return self.cameras[0] if len(self.cameras) == 1 else "camera"
+
     def __len__(self) -> int:
         return len(self._items)
 

@@ -74,6 +74,7 @@ def test_release_frames_project_as_the_published_extrinsics(release):
     assert torch.equal(frames[6].T_cam_lidar, frames[0].T_cam_lidar)
     still = NuScenesFrames(root, cameras=["CAM_FRONT"], ego_motion=False)
     assert len(still) == 2 and torch.equal(still[0].points[:, :3], raw[:, :3])
+    assert still.camera_frame == "CAM_FRONT" and frames.camera_frame == "camera"  # the calibration files' parent
 
 
 def test_release_selection_and_errors(tmp_path):
