@@ -470,7 +470,10 @@ def test_check_reads_a_nuscenes_release(tmp_path, capsys):
     check = json.loads((tmp_path / "front" / "check.json").read_text())
     assert len(check["frames"]) == 2 and all("__CAM_FRONT__" in name for name in check["frames"])
     assert len(list((tmp_path / "front").glob("*_edges.png"))) == 1
-    assert "pictures of 1 of 2 frames (--pictures N for more" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "pictures of 1 of 2 frames (--pictures N for more" in printed
+    # The fixture's two keyframes share one image: the check says that they are not independent samples.
+    assert "warning: 1 of 2 frames show nearly the same image as an earlier one" in printed
 
 
 @pytest.mark.slow

@@ -14,6 +14,7 @@ from kcalib.cli._shared import (
     picture_indices,
     pictures,
     require_one_calibration,
+    warn_repeated_scenes,
     write_json,
 )
 
@@ -80,6 +81,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from kcalib.eval import plot_landscape
     from kcalib.refine import calibrate_rig
 
+    warn_repeated_scenes(frames)
     model = None if args.no_network else model
     result = calibrate_rig(
         frames,
@@ -173,6 +175,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         require_one_calibration(frames, args.camera_rig)
         T = read_extrinsic(args.calib) if args.calib else frames[0].T_cam_lidar
     mounts = camera_mounts(frames) if args.camera_rig else None
+    warn_repeated_scenes(frames)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     check = landscape(RigObjective(frames, T, mounts=mounts), T, blur_px=args.blur)

@@ -112,6 +112,20 @@ def frame_names(names: list[str], most: int = 8) -> str:
     return ", ".join([*names[:3], "...", *names[-2:]]) + f" ({len(names)} frames)"
 
 
+def warn_repeated_scenes(frames: list) -> None:
+    """Print a warning naming the frames whose image nearly repeats an earlier frame's (see ``repeated_scenes``)."""
+    from kcalib.data import repeated_scenes
+
+    later = sorted({j for _, j in repeated_scenes(frames)})
+    if later:
+        print(
+            f"warning: {len(later)} of {len(frames)} frames show nearly the same image as an earlier one (the rig "
+            f"stood still, or a frame was given twice): {frame_names([frames[j].name for j in later])}. The "
+            "multi-frame test and the check take every frame as an independent sample: leave these out (--ids, or "
+            "frames spread over a drive)"
+        )
+
+
 def picture_indices(names: list[str], most: int, first: Sequence[str] = ()) -> list[int]:
     """Return which frames to draw, at most ``most``: those named in ``first``, then others spread evenly."""
     if most < 0:

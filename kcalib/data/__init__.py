@@ -11,7 +11,7 @@ from kcalib.data.calibration_io import (
 from kcalib.data.dataset import CalibrationDataset, collate_calibration, load_perturbations, save_perturbations
 from kcalib.data.export import calibration_record, write_calibration, write_calibration_files
 from kcalib.data.folder import FolderFrames, open_frames, open_image_scan_pairs, pair_by_stem, read_pcd, read_scan
-from kcalib.data.frame import Frame, FrameSelection, evenly_spaced, kitti_cam2_extrinsic
+from kcalib.data.frame import Frame, FrameSelection, evenly_spaced, kitti_cam2_extrinsic, repeated_scenes
 from kcalib.data.kitti import (
     KittiObjectFrames,
     KittiRawFrames,
@@ -72,6 +72,7 @@ __all__ = [
     "read_raw_calib",
     "read_scan",
     "read_velodyne_bin",
+    "repeated_scenes",
     "resize_frame",
     "save_perturbations",
     "split_seed",

@@ -114,6 +114,49 @@ def evenly_spaced(count: int, keep: int | None) -> list[int]:
     return [int(i) for i in np.unique(np.round(np.linspace(0, count - 1, keep)).astype(int))]
 
 
+def repeated_scenes(frames: Sequence[Frame], tolerance: float = 0.01, size: int = 64) -> list[tuple[int, int]]:
+    """Pairs of frames whose images are nearly the same: the rig stood still, or a frame was given twice.
+
+    Such frames are not independent samples, which the multi-frame acceptance test and the check's bootstrap over
+    frames assume. Images are compared as grey thumbnails (the longer side ``size`` pixels) by their mean absolute
+    difference in ``[0, 1]``; frames of different image sizes are never paired.
+
+    Args:
+        frames: the frames (each image ``(3, H, W)``).
+        tolerance: the largest mean absolute difference of two thumbnails that counts as the same scene.
+        size: the thumbnails' longer side, pixels.
+
+    Returns:
+        ``(i, j)`` index pairs with ``i < j``, in order.
+
+    Example:
+        >>> K = torch.tensor([[50.0, 0.0, 31.5], [0.0, 50.0, 15.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(100, 4) + torch.tensor([0.0, 0.0, 5.0, 0.0])
+        >>> a, b = torch.rand(3, 32, 64), torch.rand(3, 32, 64)
+        >>> repeated_scenes([Frame(image, pts, K, torch.eye(4)) for image in (a, b, a)])
+        [(0, 2)]
+    """
+    by_size: dict[tuple[int, int], list[int]] = {}
+    for i, frame in enumerate(frames):
+        by_size.setdefault(frame.image_size, []).append(i)
+    pairs = []
+    for (h, w), members in by_size.items():
+        if len(members) < 2:
+            continue
+        scale = size / max(h, w)
+        shape = (max(1, round(h * scale)), max(1, round(w * scale)))
+        thumbs = torch.stack(
+            [
+                torch.nn.functional.interpolate(frames[i].image.mean(0)[None, None], shape, mode="area").flatten()
+                for i in members
+            ]
+        )
+        distance = torch.cdist(thumbs, thumbs, p=1) / thumbs.shape[1]
+        for a, b in torch.nonzero(torch.triu(distance <= tolerance, diagonal=1)).tolist():
+            pairs.append((members[a], members[b]))
+    return sorted(pairs)
+
+
 class FrameSelection(Sequence[Frame]):
     """Some frames of another source, in the given order, read when asked for; other attributes are the source's.
 

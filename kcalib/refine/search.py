@@ -484,7 +484,8 @@ def calibrate_rig(
 
     Args:
         frames: frames of one rig: image ``(3, H, W)`` in ``[0, 1]``, points ``(N, 4)`` with intensity (any
-            scale), ``K``; their own ``T_cam_lidar`` is ignored.
+            scale), ``K``; their own ``T_cam_lidar`` is ignored. With 3 or more the frames are taken as independent
+            samples: leave out repeats of one scene (:func:`kcalib.data.repeated_scenes` finds them).
         T_init: ``(4, 4)`` starting extrinsic (LiDAR -> camera), e.g. a CAD value or the previous calibration.
         model: optional object with ``calibrate(image, points, K, T_init) -> T_cam_lidar`` (a
             :class:`kcalib.CalibDNN` or :class:`kcalib.Cascade`); its estimate on every frame becomes a candidate.

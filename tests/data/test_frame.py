@@ -33,3 +33,19 @@ def test_kitti_cam2_extrinsic_reproduces_kittis_projection():
     R0_h[:3, :3] = R0
     Tr_h = np.concatenate([Tr, [[0, 0, 0, 1]]])
     np.testing.assert_allclose(K @ (T @ x.T)[:3], P2 @ R0_h @ Tr_h @ x.T, rtol=1e-10, atol=1e-8)
+
+
+def test_repeated_scenes_pairs_frames_that_show_the_same_image():
+    from kcalib.data import repeated_scenes
+
+    K = torch.tensor([[50.0, 0.0, 63.5], [0.0, 50.0, 31.5], [0.0, 0.0, 1.0]])
+    pts = torch.rand(200, 4, generator=torch.Generator().manual_seed(0)) + torch.tensor([0.0, 0.0, 5.0, 0.0])
+    g = torch.Generator().manual_seed(1)
+    scene = torch.rand(3, 64, 128, generator=g)
+    noisy = (scene + 0.01 * torch.randn(scene.shape, generator=g)).clamp(0, 1)  # the rig stood still
+    moved = torch.roll(scene, 12, dims=2)  # the rig moved on
+    other_size = torch.rand(3, 32, 64, generator=g)
+    frames = [Frame(image, pts, K, torch.eye(4)) for image in (scene, moved, noisy, other_size, scene)]
+    assert repeated_scenes(frames) == [(0, 2), (0, 4), (2, 4)]
+    assert repeated_scenes(frames, tolerance=0.0) == [(0, 4)]
+    assert repeated_scenes(frames[:2]) == []
