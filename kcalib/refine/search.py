@@ -536,12 +536,13 @@ def calibrate_rig(
         :class:`RigCalibration`: the extrinsic, which candidate won, whether it beat the start, and the check.
 
     Example:
+        >>> g = torch.Generator().manual_seed(0)
         >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
-        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
-        >>> frame = Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))
+        >>> pts = torch.rand(3000, 4, generator=g) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2, -1, 5, 0])
+        >>> frame = Frame(torch.rand(3, 64, 128, generator=g), pts, K, torch.eye(4))
         >>> quick = (SearchStage(2.0, 1.0, 0.05, generations=2, population=8, coarse=True),)
         >>> result = calibrate_rig([frame], torch.eye(4), stages=quick, check=False)
-        >>> result.T_cam_lidar.shape, result.winner in ("start", "start -> search")
+        >>> result.T_cam_lidar.shape, result.winner.startswith("start")  # no network: the start, searched or kept
         (torch.Size([4, 4]), True)
     """
     if len(frames) == 0:
