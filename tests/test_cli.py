@@ -465,15 +465,15 @@ def test_check_reads_a_nuscenes_release(tmp_path, capsys):
     write_release(root, keyframe)  # two keyframes of six cameras, laid out as nuScenes ships them
     assert main(["check", "--data", str(root), "--out", str(tmp_path / "all")]) == 2
     assert "12 frames have 6 different calibrations; give --camera-rig" in capsys.readouterr().err
-    args = ["check", "--data", str(root), "--ids", "CAM_FRONT", "--pictures", "1", "--out", str(tmp_path / "front")]
-    assert main(args) == 0
-    check = json.loads((tmp_path / "front" / "check.json").read_text())
-    assert len(check["frames"]) == 2 and all("__CAM_FRONT__" in name for name in check["frames"])
-    assert len(list((tmp_path / "front").glob("*_edges.png"))) == 1
+    args = ["check", "--data", str(root), "--ids", "CAM_FRONT", "CAM_BACK", "--camera-rig", "--pictures", "1"]
+    assert main([*args, "--out", str(tmp_path / "rig")]) == 0
+    check = json.loads((tmp_path / "rig" / "check.json").read_text())
+    # The fixture's two keyframes share their images: the second keyframe repeats the first and is left out.
+    assert len(check["frames"]) == 2 and "__CAM_FRONT__" in check["frames"][0] and "__CAM_BACK__" in check["frames"][1]
+    assert len(list((tmp_path / "rig").glob("*_edges.png"))) == 1
     printed = capsys.readouterr().out
+    assert "2 of 4 frames show nearly the same image as an earlier one of their camera" in printed
     assert "pictures of 1 of 2 frames (--pictures N for more" in printed
-    # The fixture's two keyframes share one image: the check says that they are not independent samples.
-    assert "warning: 1 of 2 frames show nearly the same image as an earlier one" in printed
 
 
 @pytest.mark.slow

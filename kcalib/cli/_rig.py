@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import warnings
 from pathlib import Path
 
 from kcalib.cli._shared import (
@@ -10,11 +11,12 @@ from kcalib.cli._shared import (
     camera_mounts,
     file_stem,
     frames_of,
+    leave_out_repeats,
     load_model_option,
     picture_indices,
     pictures,
     require_one_calibration,
-    warn_repeated_scenes,
+    say_repeats,
     write_json,
 )
 
@@ -81,16 +83,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from kcalib.eval import plot_landscape
     from kcalib.refine import calibrate_rig
 
-    warn_repeated_scenes(frames)
     model = None if args.no_network else model
-    result = calibrate_rig(
-        frames,
-        T_init,
-        model=model,
-        seed=args.seed,
-        mounts=mounts if args.camera_rig else None,
-        grid_candidates=args.grid_candidates,
-    )
+    with warnings.catch_warnings():  # print_rig names the frames left out as repeats, in its own words
+        warnings.filterwarnings("ignore", message=".*repeat an earlier frame's scene")
+        result = calibrate_rig(
+            frames,
+            T_init,
+            model=model,
+            seed=args.seed,
+            mounts=mounts if args.camera_rig else None,
+            grid_candidates=args.grid_candidates,
+        )
     print_rig(result, len(frames), None if args.no_network else checkpoint)
     record = {"rig_calibration": result.to_dict()}
     if bag_report is not None:
@@ -132,7 +135,9 @@ def print_rig(result, count: int, checkpoint) -> None:
     grid = sum(name.startswith("rotation grid") for name in result.candidates)
     if grid:
         source += f", and the {grid} best of a rotation grid about the start"
-    print(f"one extrinsic from {count} frame(s), candidates: {source}")
+    if result.repeats:
+        print(say_repeats(result.repeats, count))
+    print(f"one extrinsic from {count - len(result.repeats)} frame(s), candidates: {source}")
     print(f"winner: {result.winner}; score {result.start_score:.5f} -> {result.score:.5f} in {result.seconds:.1f} s")
     move = result.correction
     if result.accepted and move:
@@ -174,8 +179,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         frames, _ = frames_of(args)
         require_one_calibration(frames, args.camera_rig)
         T = read_extrinsic(args.calib) if args.calib else frames[0].T_cam_lidar
-    mounts = camera_mounts(frames) if args.camera_rig else None
-    warn_repeated_scenes(frames)
+    frames, mounts = leave_out_repeats(frames, camera_mounts(frames) if args.camera_rig else None)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     check = landscape(RigObjective(frames, T, mounts=mounts), T, blur_px=args.blur)

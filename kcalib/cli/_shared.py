@@ -112,18 +112,29 @@ def frame_names(names: list[str], most: int = 8) -> str:
     return ", ".join([*names[:3], "...", *names[-2:]]) + f" ({len(names)} frames)"
 
 
-def warn_repeated_scenes(frames: list) -> None:
-    """Print a warning naming the frames whose image nearly repeats an earlier frame's (see ``repeated_scenes``)."""
+def leave_out_repeats(frames: list, mounts=None) -> tuple[list, object]:
+    """Leave out, and name, the frames whose image nearly repeats an earlier one's of the same camera.
+
+    They are not the independent samples the check's bootstrap takes (see ``kcalib.data.repeated_scenes``). Returns
+    the frames kept and their ``mounts`` (``None`` stays ``None``).
+    """
     from kcalib.data import repeated_scenes
 
-    later = sorted({j for _, j in repeated_scenes(frames)})
-    if later:
-        print(
-            f"warning: {len(later)} of {len(frames)} frames show nearly the same image as an earlier one (the rig "
-            f"stood still, or a frame was given twice): {frame_names([frames[j].name for j in later])}. The "
-            "multi-frame test and the check take every frame as an independent sample: leave these out (--ids, or "
-            "frames spread over a drive)"
-        )
+    later = sorted({j for _, j in repeated_scenes(frames, mounts=mounts)})
+    if not later:
+        return frames, mounts
+    print(say_repeats([frames[j].name for j in later], len(frames)))
+    kept = [i for i in range(len(frames)) if i not in later]
+    return [frames[i] for i in kept], None if mounts is None else mounts[kept]
+
+
+def say_repeats(names: list[str], count: int) -> str:
+    """Return the line that names the frames left out because they repeat an earlier frame's scene."""
+    return (
+        f"{len(names)} of {count} frames show nearly the same image as an earlier one of their camera (the rig "
+        f"stood still, or a frame was given twice) and are left out, not being independent samples: "
+        f"{frame_names(names)}"
+    )
 
 
 def picture_indices(names: list[str], most: int, first: Sequence[str] = ()) -> list[int]:

@@ -114,7 +114,9 @@ def evenly_spaced(count: int, keep: int | None) -> list[int]:
     return [int(i) for i in np.unique(np.round(np.linspace(0, count - 1, keep)).astype(int))]
 
 
-def repeated_scenes(frames: Sequence[Frame], tolerance: float = 0.01, size: int = 64) -> list[tuple[int, int]]:
+def repeated_scenes(
+    frames: Sequence[Frame], tolerance: float = 0.01, size: int = 64, mounts: torch.Tensor | None = None
+) -> list[tuple[int, int]]:
     """Pairs of frames whose images are nearly the same: the rig stood still, or a frame was given twice.
 
     Such frames are not independent samples, which the multi-frame acceptance test and the check's bootstrap over
@@ -125,6 +127,8 @@ def repeated_scenes(frames: Sequence[Frame], tolerance: float = 0.01, size: int 
         frames: the frames (each image ``(3, H, W)``).
         tolerance: the largest mean absolute difference of two thumbnails that counts as the same scene.
         size: the thumbnails' longer side, pixels.
+        mounts: ``(F, 4, 4)`` camera-to-camera poses when the frames are cameras of one rig
+            (:func:`kcalib.refine.camera_rig`): frames seen through different mounts never pair.
 
     Returns:
         ``(i, j)`` index pairs with ``i < j``, in order.
@@ -153,7 +157,9 @@ def repeated_scenes(frames: Sequence[Frame], tolerance: float = 0.01, size: int 
         )
         distance = torch.cdist(thumbs, thumbs, p=1) / thumbs.shape[1]
         for a, b in torch.nonzero(torch.triu(distance <= tolerance, diagonal=1)).tolist():
-            pairs.append((members[a], members[b]))
+            i, j = members[a], members[b]
+            if mounts is None or torch.allclose(mounts[i], mounts[j], atol=1e-6):
+                pairs.append((i, j))
     return sorted(pairs)
 
 

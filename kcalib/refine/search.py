@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -35,7 +36,7 @@ import torch
 from kornia.geometry.liegroup import Se3
 
 from kcalib._checks import check_transform
-from kcalib.data.frame import Frame
+from kcalib.data.frame import Frame, repeated_scenes
 from kcalib.geometry.se3 import extrinsic_change
 from kcalib.models.calibrator import Calibrator
 from kcalib.refine.landscape import Landscape, landscape, perturb
@@ -98,6 +99,8 @@ class RigCalibration:
             or not the result was kept; a frame with a negative gain disagrees with the others (a moving object,
             a time offset, a false maximum of that frame).
         T_init: ``(4, 4)`` the start the search began from (``None`` when not recorded).
+        repeats: names of the frames left out because their image repeats an earlier frame's of the same camera
+            (``distinct_scenes``).
     """
 
     T_cam_lidar: torch.Tensor
@@ -113,6 +116,7 @@ class RigCalibration:
     edge_scores: tuple[float, float] | None = None
     frame_gains: dict[str, float] = field(default_factory=dict)
     T_init: torch.Tensor | None = None
+    repeats: list[str] = field(default_factory=list)
 
     @property
     def correction(self) -> dict[str, float]:
@@ -160,6 +164,7 @@ class RigCalibration:
             "translation_axes_kept_at_start": self.kept_axes,
             "edge_scores_result_start": self.edge_scores,
             "frame_gains": self.frame_gains,
+            "frames_left_out_repeating_a_scene": self.repeats,
             "correction_from_start_cm_deg": self.correction,
             "verdicts": {k: a.verdict for k, a in self.check.axes.items()} if self.check else None,
             "frames_needed": {k: a.frames_needed for k, a in self.check.axes.items() if a.frames_needed}
@@ -478,14 +483,15 @@ def calibrate_rig(
     edge_veto: bool | None = None,
     both_sides: bool | None = None,
     mounts: torch.Tensor | None = None,
+    distinct_scenes: bool = True,
     seed: int = 0,
 ) -> RigCalibration:
     """Calibrate one rig from frames that share its extrinsic, training-free, with a network's help if given.
 
     Args:
         frames: frames of one rig: image ``(3, H, W)`` in ``[0, 1]``, points ``(N, 4)`` with intensity (any
-            scale), ``K``; their own ``T_cam_lidar`` is ignored. With 3 or more the frames are taken as independent
-            samples: leave out repeats of one scene (:func:`kcalib.data.repeated_scenes` finds them).
+            scale), ``K``; their own ``T_cam_lidar`` is ignored. They are taken as independent samples (see
+            ``distinct_scenes``).
         T_init: ``(4, 4)`` starting extrinsic (LiDAR -> camera), e.g. a CAD value or the previous calibration.
         model: optional object with ``calibrate(image, points, K, T_init) -> T_cam_lidar`` (a
             :class:`kcalib.CalibDNN` or :class:`kcalib.Cascade`); its estimate on every frame becomes a candidate.
@@ -530,6 +536,10 @@ def calibrate_rig(
         mounts: ``(F, 4, 4)`` for the cameras of one rig around one LiDAR (:func:`kcalib.refine.camera_rig`):
             frame ``i`` is seen through ``mounts[i] @ T``, and ``T_init`` and the result are the reference camera's
             extrinsic; ``None``: frames of one camera.
+        distinct_scenes: leave out, with a warning, every frame whose image nearly repeats an earlier frame's of the
+            same camera (:func:`kcalib.data.repeated_scenes`: the rig stood still, or a frame was given twice). The
+            acceptance test and the check take the frames as independent samples; two copies of one nuScenes
+            keyframe made the check report spreads of +-0.00.
         seed: seed of the search and the point subsets.
 
     Returns:
@@ -555,6 +565,16 @@ def calibrate_rig(
     if model is not None and not isinstance(model, Calibrator):
         raise TypeError(f"model must have a calibrate() method or be None, got {type(model).__name__}")
     mounts = rig_mounts(mounts, len(frames))
+    repeats = sorted({j for _, j in repeated_scenes(frames, mounts=mounts)}) if distinct_scenes else []
+    repeated_names = [frames[i].name or f"frame {i}" for i in repeats]
+    if repeats:
+        warnings.warn(
+            f"{len(repeats)} of {len(frames)} frames repeat an earlier frame's scene and are left out (not "
+            f"independent samples): {', '.join(repeated_names[:5])}" + (" ..." if len(repeats) > 5 else ""),
+            stacklevel=2,
+        )
+        kept = [i for i in range(len(frames)) if i not in repeats]
+        frames, mounts = [frames[i] for i in kept], mounts[kept]
     if grid_candidates is None:
         grid_candidates = 3 if cameras_look_around(mounts) else 0
     if grid_candidates < 0:
@@ -666,4 +686,5 @@ def calibrate_rig(
         edge_scores,
         gains,
         T_start.to(T_init.dtype),
+        repeated_names,
     )

@@ -1,6 +1,9 @@
+import math
+
 import pytest
 import torch
 
+from kcalib.data import Frame
 from kcalib.geometry import pose_errors, vec_to_transform
 from kcalib.refine import RigObjective, SearchStage, calibrate_rig, cameras_look_around, rotation_grid
 from tests.refine.conftest import WrongNetwork, rotated
@@ -95,10 +98,12 @@ def test_two_frames_hold_the_translation_unless_told_otherwise(frame):
     T = frame.T_cam_lidar
     start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
     quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
-    held = calibrate_rig([frame, frame], start, **quick)
+    held = calibrate_rig([frame, frame], start, distinct_scenes=False, **quick)
     assert held.accepted and held.kept_axes == ["tx", "ty", "tz"] and "fewer than 3 frames" in held.winner
     assert torch.equal(held.T_cam_lidar[:3, 3], start[:3, 3])
-    searched = calibrate_rig([frame, frame], start, keep_translation=False, keep_unobservable=False, **quick)
+    searched = calibrate_rig(
+        [frame, frame], start, keep_translation=False, keep_unobservable=False, distinct_scenes=False, **quick
+    )
     assert searched.accepted and searched.kept_axes == []
     assert not torch.allclose(searched.T_cam_lidar[:3, 3], start[:3, 3], atol=1e-4)
 
@@ -151,3 +156,16 @@ def test_the_rotation_grid_joins_the_candidates_when_the_cameras_look_around(fra
     assert sum(name.startswith("rotation grid") for name in asked.candidates) == 2
     with pytest.raises(ValueError, match="grid_candidates"):
         calibrate_rig([frame], T, stages=quick, check=False, grid_candidates=-1)
+
+
+def test_frames_that_repeat_a_scene_are_left_out_and_named(frame):
+    T = frame.T_cam_lidar
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), ascent_steps=0, check=False)
+    copy = Frame(frame.image.clone(), frame.points.clone(), frame.K, T, name="copy")
+    with pytest.warns(UserWarning, match="1 of 2 frames repeat an earlier frame's scene and are left out.*copy"):
+        result = calibrate_rig([frame, copy], T, **quick)
+    assert result.repeats == ["copy"] and list(result.frame_gains) == [frame.name or "frame 0"]
+    assert result.to_dict()["frames_left_out_repeating_a_scene"] == ["copy"]
+    # The same image seen through two cameras of a rig is two views, not a repeat.
+    around = torch.stack([torch.eye(4), vec_to_transform(torch.tensor([0.0, math.pi, 0.0]), torch.zeros(3))])
+    assert calibrate_rig([frame, copy], T, mounts=around, **quick).repeats == []
