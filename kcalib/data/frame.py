@@ -117,7 +117,7 @@ def evenly_spaced(count: int, keep: int | None) -> list[int]:
 def repeated_scenes(
     frames: Sequence[Frame], tolerance: float = 0.01, size: int = 64, mounts: torch.Tensor | None = None
 ) -> list[tuple[int, int]]:
-    """Pairs of frames whose images are nearly the same: the rig stood still, or a frame was given twice.
+    """Return the pairs of frames whose images are nearly the same: the rig stood still, or a frame was given twice.
 
     Such frames are not independent samples, which the multi-frame acceptance test and the check's bootstrap over
     frames assume. Images are compared as grey thumbnails (the longer side ``size`` pixels) by their mean absolute
@@ -135,8 +135,9 @@ def repeated_scenes(
 
     Example:
         >>> K = torch.tensor([[50.0, 0.0, 31.5], [0.0, 50.0, 15.5], [0.0, 0.0, 1.0]])
-        >>> pts = torch.rand(100, 4) + torch.tensor([0.0, 0.0, 5.0, 0.0])
-        >>> a, b = torch.rand(3, 32, 64), torch.rand(3, 32, 64)
+        >>> g = torch.Generator().manual_seed(0)
+        >>> pts = torch.rand(100, 4, generator=g) + torch.tensor([0.0, 0.0, 5.0, 0.0])
+        >>> a, b = torch.rand(3, 32, 64, generator=g), torch.rand(3, 32, 64, generator=g)
         >>> repeated_scenes([Frame(image, pts, K, torch.eye(4)) for image in (a, b, a)])
         [(0, 2)]
     """
