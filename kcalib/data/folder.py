@@ -345,8 +345,13 @@ def _open_layout(root: Path, ids: Sequence[str] | None, deskew: bool) -> Sequenc
     if drive is not None:
         return KittiRawFrames(*drive, ids=ids, deskew=deskew)
     if deskew:
+        already = (
+            " (a nuScenes release's sweeps are motion-compensated already, and each is brought to its image's instant)"
+            if find_nuscenes_tables(root) is not None
+            else ""
+        )
         raise ValueError(
-            f"{root}: deskewing needs a KITTI raw drive (velodyne_points/data and oxts/data); this is not one"
+            f"{root}: deskewing needs a KITTI raw drive (velodyne_points/data and oxts/data); this is not one{already}"
         )
     if (root / "velodyne").is_dir():
         return KittiObjectFrames(root, ids=ids)

@@ -90,6 +90,8 @@ def test_release_selection_and_errors(tmp_path):
     assert len(NuScenesFrames(root, cameras="CAM_BACK", scenes="scene-0061")) == 3  # one name, not its letters
     with pytest.raises(ValueError, match=r"no scene \['scene-0001'\]"):
         open_frames(root, ids=["scene-0001"])
+    with pytest.raises(ValueError, match="sweeps are motion-compensated already"):
+        open_frames(root, deskew=True)
     with pytest.raises(ValueError, match=r"no camera \['CAM_TOP'\]"):
         NuScenesFrames(root, cameras=["CAM_TOP"])
     with pytest.raises(ValueError, match=r"no scene \['scene-0001'\]"):
