@@ -114,13 +114,11 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
     path = out / "refine_metrics.json"
     if path.exists() and not args.force:
         raise FileExistsError(f"{path} exists; not overwritten")
+    # The protocol both evaluators share: the frames, the seeded starts and whether single frames run too.
+    protocol = (group, args.samples, args.max_rot_deg, args.max_trans_m, args.seed)
     if args.method == "rig":
         report = evaluate_rig(
-            group,
-            args.samples,
-            args.max_rot_deg,
-            args.max_trans_m,
-            args.seed,
+            *protocol,
             single_frame=not args.no_single,
             model=model,
             mounts=mounts,
@@ -134,11 +132,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
                 return model.calibrate(frame.image, frame.points, frame.camera, T)
 
         report = evaluate_refinement(
-            group,
-            args.samples,
-            args.max_rot_deg,
-            args.max_trans_m,
-            args.seed,
+            *protocol,
             single_frame=not args.no_single,
             initializer=initializer,
             objective=args.objective,

@@ -120,7 +120,7 @@ def leave_out_repeats(frames: list, mounts=None) -> tuple[list, object]:
     """
     from kcalib.data import repeated_scenes
 
-    later = sorted({j for _, j in repeated_scenes(frames, mounts=mounts)})
+    later = repeated_scenes(frames, mounts=mounts)
     if not later:
         return frames, mounts
     print(say_repeats([frames[j].name for j in later], len(frames)))

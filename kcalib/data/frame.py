@@ -116,35 +116,35 @@ def evenly_spaced(count: int, keep: int | None) -> list[int]:
 
 def repeated_scenes(
     frames: Sequence[Frame], tolerance: float = 0.01, size: int = 64, mounts: torch.Tensor | None = None
-) -> list[tuple[int, int]]:
-    """Return the pairs of frames whose images are nearly the same: the rig stood still, or a frame was given twice.
+) -> list[int]:
+    """Return the frames whose image nearly repeats an earlier frame's: the rig stood still, or a frame came twice.
 
     Such frames are not independent samples, which the multi-frame acceptance test and the check's bootstrap over
     frames assume. Images are compared as grey thumbnails (the longer side ``size`` pixels) by their mean absolute
-    difference in ``[0, 1]``; frames of different image sizes are never paired.
+    difference in ``[0, 1]``; frames of different image sizes never repeat each other.
 
     Args:
         frames: the frames (each image ``(3, H, W)``).
         tolerance: the largest mean absolute difference of two thumbnails that counts as the same scene.
         size: the thumbnails' longer side, pixels.
         mounts: ``(F, 4, 4)`` camera-to-camera poses when the frames are cameras of one rig
-            (:func:`kcalib.refine.camera_rig`): frames seen through different mounts never pair.
+            (:func:`kcalib.refine.camera_rig`): frames seen through different mounts never repeat each other.
 
     Returns:
-        ``(i, j)`` index pairs with ``i < j``, in order.
+        The indices of the later frame of every such pair, ascending: leave these out to keep one of each scene.
 
     Example:
-        >>> K = torch.tensor([[50.0, 0.0, 31.5], [0.0, 50.0, 15.5], [0.0, 0.0, 1.0]])
         >>> g = torch.Generator().manual_seed(0)
+        >>> K = torch.tensor([[50.0, 0.0, 31.5], [0.0, 50.0, 15.5], [0.0, 0.0, 1.0]])
         >>> pts = torch.rand(100, 4, generator=g) + torch.tensor([0.0, 0.0, 5.0, 0.0])
         >>> a, b = torch.rand(3, 32, 64, generator=g), torch.rand(3, 32, 64, generator=g)
         >>> repeated_scenes([Frame(image, pts, K, torch.eye(4)) for image in (a, b, a)])
-        [(0, 2)]
+        [2]
     """
     by_size: dict[tuple[int, int], list[int]] = {}
     for i, frame in enumerate(frames):
         by_size.setdefault(frame.image_size, []).append(i)
-    pairs = []
+    later: set[int] = set()
     for (h, w), members in by_size.items():
         if len(members) < 2:
             continue
@@ -160,8 +160,8 @@ def repeated_scenes(
         for a, b in torch.nonzero(torch.triu(distance <= tolerance, diagonal=1)).tolist():
             i, j = members[a], members[b]
             if mounts is None or torch.allclose(mounts[i], mounts[j], atol=1e-6):
-                pairs.append((i, j))
-    return sorted(pairs)
+                later.add(j)
+    return sorted(later)
 
 
 class FrameSelection(Sequence[Frame]):

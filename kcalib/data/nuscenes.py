@@ -96,6 +96,10 @@ def find_nuscenes_tables(root: Path) -> Path | None:
 
     Raises:
         ValueError: when ``root`` holds more than one version folder (name one with ``version``).
+
+    Example:
+        >>> find_nuscenes_tables(Path("/data/nuscenes"))  # doctest: +SKIP
+        PosixPath('/data/nuscenes/v1.0-mini')
     """
     if (root / "sample_data.json").is_file():
         return root
@@ -121,12 +125,13 @@ class NuScenesFrames(Sequence[Frame]):
     """The keyframes of a nuScenes release as it is downloaded, one frame per keyframe and camera; no devkit needed.
 
     Reads the release's tables (``sample_data``, ``calibrated_sensor``, ``sensor``, ``ego_pose``, ``sample``,
-    ``scene``) and the keyframe files under ``samples/``. A frame's ``T_cam_lidar`` is the camera's fixed extrinsic
-    from the tables, ``inv(camera_to_ego) @ lidar_to_ego``, so that all keyframes of one camera (one
-    ``calibrated_sensor`` record) form one rig. The cameras fire up to about 45 ms before the LiDAR's timestamp while
-    the car moves (on the keyframe in ``../shared/data/nuscenes_keyframe`` the front camera's ego pose is 32.8 cm
-    behind the LiDAR's, at 9.2 m/s), so with ``ego_motion=True`` each scan is brought to its image's instant with
-    the two ego poses: ``p -> inv(L) inv(E_camera) E_lidar L p`` (``L`` the LiDAR's mounting, ``E`` ego poses).
+    ``scene``) and the keyframe files under ``samples/``. A frame's ``T_cam_lidar`` ``(4, 4)`` (LiDAR -> camera) is
+    the camera's fixed extrinsic from the tables, ``inv(camera_to_ego) @ lidar_to_ego``, so that all keyframes of
+    one camera (one ``calibrated_sensor`` record) form one rig. The cameras fire up to about 45 ms before the
+    LiDAR's timestamp while the car moves (on the keyframe in ``../shared/data/nuscenes_keyframe`` the front
+    camera's ego pose is 32.8 cm behind the LiDAR's, at 9.2 m/s), so with ``ego_motion=True`` each scan is brought
+    to its image's instant with the two ego poses: ``p -> inv(L) inv(E_camera) E_lidar L p`` (``L`` the LiDAR's
+    mounting, ``E`` ego poses).
     Projecting those points with the fixed extrinsic is exactly how the nuScenes devkit projects a sweep into an
     image. nuScenes sweeps are motion-compensated to their own timestamp already.
 

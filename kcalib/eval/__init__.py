@@ -24,11 +24,11 @@ from kcalib.eval.refinement import (
 from kcalib.eval.sensitivity import pose_sensitivity
 
 __all__ = [
-    "SUCCESS_THRESHOLDS",
     "CheckMove",
     "CheckReport",
     "EvalReport",
     "RefineReport",
+    "SUCCESS_THRESHOLDS",
     "concat_errors",
     "depth_overlay",
     "evaluate",
@@ -46,8 +46,8 @@ __all__ = [
     "plot_landscape",
     "plot_overlays",
     "pose_error_title",
-    "winner_kind",
     "pose_sensitivity",
     "save_report",
     "summarize_errors",
+    "winner_kind",
 ]

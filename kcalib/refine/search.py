@@ -565,7 +565,7 @@ def calibrate_rig(
     if model is not None and not isinstance(model, Calibrator):
         raise TypeError(f"model must have a calibrate() method or be None, got {type(model).__name__}")
     mounts = rig_mounts(mounts, len(frames))
-    repeats = sorted({j for _, j in repeated_scenes(frames, mounts=mounts)}) if distinct_scenes else []
+    repeats = repeated_scenes(frames, mounts=mounts) if distinct_scenes else []
     repeated_names = [frames[i].name or f"frame {i}" for i in repeats]
     if repeats:
         warnings.warn(

@@ -35,7 +35,7 @@ def test_kitti_cam2_extrinsic_reproduces_kittis_projection():
     np.testing.assert_allclose(K @ (T @ x.T)[:3], P2 @ R0_h @ Tr_h @ x.T, rtol=1e-10, atol=1e-8)
 
 
-def test_repeated_scenes_pairs_frames_that_show_the_same_image():
+def test_repeated_scenes_names_the_frames_that_show_an_earlier_frames_image():
     from kcalib.data import repeated_scenes
 
     K = torch.tensor([[50.0, 0.0, 63.5], [0.0, 50.0, 31.5], [0.0, 0.0, 1.0]])
@@ -46,6 +46,8 @@ def test_repeated_scenes_pairs_frames_that_show_the_same_image():
     moved = torch.roll(scene, 12, dims=2)  # the rig moved on
     other_size = torch.rand(3, 32, 64, generator=g)
     frames = [Frame(image, pts, K, torch.eye(4)) for image in (scene, moved, noisy, other_size, scene)]
-    assert repeated_scenes(frames) == [(0, 2), (0, 4), (2, 4)]
-    assert repeated_scenes(frames, tolerance=0.0) == [(0, 4)]
+    assert repeated_scenes(frames) == [2, 4]  # not the moved scene (1) nor the other image size (3)
+    assert repeated_scenes(frames, tolerance=0.0) == [4]
     assert repeated_scenes(frames[:2]) == []
+    around = torch.stack([torch.eye(4)] * 4 + [torch.diag(torch.tensor([-1.0, 1.0, -1.0, 1.0]))])
+    assert repeated_scenes(frames, mounts=around) == [2]  # frame 4 is another camera of the rig
