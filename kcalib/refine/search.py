@@ -632,14 +632,18 @@ def calibrate_rig(
     with torch.no_grad():
         new_scores = final.scores(T, last_blur)
         old_scores = final.scores(T_start, last_blur)
-    accepted, one_sided = accepts(T)
     frozen: list[str] = []
-    if accepted and keep_translation:
+    one_sided = False
+    if keep_translation:
+        # Only the result with the translation held can be returned, so only that one is tested below.
         frozen = list(TRANSLATION_AXES)
-    elif accepted and keep_unobservable:
-        # An axis the frames cannot see stays where the start put it: the search would only have moved it by noise.
-        probe = landscape(fine, T, blur_px=last_blur, pair_steps=0, bootstrap=100, seed=seed)
-        frozen = [a for a in TRANSLATION_AXES if probe.axes[a].verdict.startswith("not observable")]
+    else:
+        accepted, one_sided = accepts(T)
+        if accepted and keep_unobservable:
+            # An axis the frames cannot see stays where the start put it: the search would only have moved it by
+            # noise.
+            probe = landscape(fine, T, blur_px=last_blur, pair_steps=0, bootstrap=100, seed=seed)
+            frozen = [a for a in TRANSLATION_AXES if probe.axes[a].verdict.startswith("not observable")]
     if frozen:
         T = _hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
         final.set_reference(T)

@@ -108,6 +108,27 @@ def test_two_frames_hold_the_translation_unless_told_otherwise(frame):
     assert not torch.allclose(searched.T_cam_lidar[:3, 3], start[:3, 3], atol=1e-4)
 
 
+def test_with_the_translation_held_only_the_held_result_is_tested(frame, monkeypatch):
+    import kcalib.refine.search as search
+
+    T = frame.T_cam_lidar
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    tested = []
+
+    def only_held(self, pose):  # a stand-in test that no pose with a moved translation passes
+        tested.append(pose.clone())
+        return bool(torch.equal(pose[:3, 3], self.T_start[:3, 3])), False
+
+    monkeypatch.setattr(search._NeverWorse, "__call__", only_held)
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    result = calibrate_rig([frame], start, edge_veto=False, **quick)
+    # The 6-D result's translation is thrown away, so its test would only keep the start for the wrong reason.
+    assert len(tested) == 1 and torch.equal(tested[0][:3, 3], start[:3, 3])
+    assert result.accepted and result.kept_axes == ["tx", "ty", "tz"]
+    searched = calibrate_rig([frame], start, keep_translation=False, keep_unobservable=False, edge_veto=False, **quick)
+    assert not searched.accepted and torch.equal(searched.T_cam_lidar, start)
+
+
 def test_the_halves_test_refuses_a_pose_that_gains_on_one_side_only(frame):
     from kcalib.refine import RigObjective
     from kcalib.refine.search import _gains_on_both_sides
