@@ -590,3 +590,19 @@ def test_long_frame_lists_are_shortened():
     assert (
         frame_names(names) == "CAM_FRONT__0, CAM_FRONT__1, CAM_FRONT__2, ..., CAM_FRONT__38, CAM_FRONT__39 (40 frames)"
     )
+
+
+def test_hold_takes_translation_axes_on_calibrate_and_eval_refine(capsys):
+    from kcalib.cli._parser import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["calibrate", "--data", "d", "--hold", "tz", "tx"]).hold == ["tz", "tx"]
+    assert parser.parse_args(["calibrate", "--data", "d"]).hold == ()
+    assert parser.parse_args(["eval-refine", "--data", "d", "--hold", "tz", "--out", "o"]).hold == ["tz"]
+    with pytest.raises(SystemExit):
+        parser.parse_args(["calibrate", "--data", "d", "--hold", "rz"])
+    assert "invalid choice: 'rz'" in capsys.readouterr().err
+    assert main(["eval-refine", "--data", "d", "--hold", "tz", "--method", "ascent", "--out", "unused"]) == 2
+    assert "--hold needs --method rig" in capsys.readouterr().err
+    assert main(["calibrate", "--data", "d", "--per-frame", "--hold", "tz", "--out", "unused"]) == 2
+    assert "--hold applies to the rig calibration" in capsys.readouterr().err

@@ -107,6 +107,8 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
 
     if args.camera_rig and args.method != "rig":
         raise ValueError("--camera-rig needs --method rig")
+    if args.hold and args.method != "rig":
+        raise ValueError("--hold needs --method rig")
     group = truth_frames(args, group=not args.camera_rig)
     mounts = camera_mounts(group) if args.camera_rig else None
     model = load_model_option(args.model)[0] if args.model else None
@@ -123,6 +125,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
             model=model,
             mounts=mounts,
             grid_candidates=args.grid_candidates,
+            hold=args.hold,
         )
     else:
         initializer = None
@@ -140,6 +143,8 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
             steps_per_scale=args.steps,
         )
     method = "calibrate_rig (candidates, search)" if args.method == "rig" else f"gradient ascent of {args.objective}"
+    if args.hold:
+        method += f", {', '.join(args.hold)} known (held at the truth)"
     what = "frames of one calibration"
     if args.camera_rig:
         what = f"cameras of one rig (errors of {group[0].name}'s extrinsic)"
@@ -155,6 +160,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
         "samples": args.samples,
         "max_rot_deg": args.max_rot_deg,
         "max_trans_m": args.max_trans_m,
+        "held_axes": list(args.hold),
         "objective": args.objective,
         "seconds_per_refinement": report.seconds_per_refinement,
         **report.summary,

@@ -109,6 +109,17 @@ def _add_grid_option(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_hold_option(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(
+        "--hold",
+        nargs="+",
+        default=(),
+        choices=("tx", "ty", "tz"),
+        metavar="AXIS",
+        help=f"translation axes (tx, ty, tz; camera frame, z forward) {what}",
+    )
+
+
 def _add_refine_options(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--refine", nargs="?", const="nmi", choices=REFINE_OBJECTIVES, help=f"{what}; default nmi")
     p.add_argument("--refine-steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
@@ -251,6 +262,7 @@ and an edge picture of up to 8 frames (--pictures).
     )
     p.add_argument("--no-network", action="store_true", help="search from --init alone (no network candidates)")
     _add_grid_option(p)
+    _add_hold_option(p, "kept at --init's value, e.g. a lever arm measured on the rig; the rest is searched")
     _add_pictures_option(p, "the overlay and edge pictures (the frames that score the result below the start first)")
     p.add_argument("--seed", type=int, default=0, help="seed of the search")
     _add_output_options(p, "kcalib-calibration")
@@ -328,6 +340,7 @@ and an edge picture of up to 8 frames (--pictures).
     p.add_argument("--model", help="start from this CalibDNN's per-frame estimates")
     p.add_argument("--no-single", action="store_true", help="skip the single-frame refinements")
     _add_grid_option(p)
+    _add_hold_option(p, "taken as known: every start has the truth's value there, and the calibration holds it")
     _add_camera_rig_option(p, "one unknown, the first camera's extrinsic")
     p.add_argument("--seed", type=int, default=0)
     _add_output_options(p)

@@ -62,6 +62,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
     if args.per_frame and args.no_network:
         raise ValueError("--per-frame gives the network's estimate per frame; it cannot be combined with --no-network")
+    if args.per_frame and args.hold:
+        raise ValueError("--per-frame gives the network's estimate per frame; --hold applies to the rig calibration")
     import torch
 
     model, checkpoint = load_model_option(args.model)
@@ -93,6 +95,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             seed=args.seed,
             mounts=mounts if args.camera_rig else None,
             grid_candidates=args.grid_candidates,
+            hold=args.hold,
         )
     print_rig(result, len(frames), None if args.no_network else checkpoint)
     record = {"rig_calibration": result.to_dict()}

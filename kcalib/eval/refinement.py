@@ -13,7 +13,7 @@ from kcalib.geometry import PoseErrors, pose_errors, random_miscalibration
 from kcalib.refine.objectives import prepare_frame
 from kcalib.refine.refine import refine, score_frames
 from kcalib.refine.rig_objective import RigObjective
-from kcalib.refine.search import DEFAULT_STAGES, RigCalibration, calibrate_rig
+from kcalib.refine.search import DEFAULT_STAGES, TRANSLATION_AXES, RigCalibration, calibrate_rig
 
 MISS_CAUSES = ("objective", "search", "start kept")
 """Why a multi-frame run missed (see :func:`miss_cause`)."""
@@ -161,6 +161,7 @@ def evaluate_rig(
     single_frame: bool = True,
     model: object | None = None,
     mounts: torch.Tensor | None = None,
+    hold: Sequence[str] = (),
     **search_kwargs: object,
 ) -> RefineReport:
     """Measure :func:`kcalib.refine.calibrate_rig` on fixed miscalibrations of one calibration group.
@@ -182,6 +183,8 @@ def evaluate_rig(
         mounts: ``(F, 4, 4)`` when the frames are cameras of one rig around one LiDAR
             (:func:`kcalib.refine.camera_rig`); the truth and the errors are then the reference camera's, and a single
             camera's result is mapped to the reference camera through its mount.
+        hold: translation axes taken as known (a lever arm measured on the rig): every start has the truth's
+            value along them, and :func:`kcalib.refine.calibrate_rig` holds them there.
         search_kwargs: passed to :func:`kcalib.refine.calibrate_rig`.
     """
     T_gt = frames[0].T_cam_lidar if mounts is None else torch.linalg.inv(mounts[0]) @ frames[0].T_cam_lidar
@@ -197,9 +200,14 @@ def evaluate_rig(
     seconds = 0.0
     for i in range(samples):
         T_init = T_rand[i] @ T_gt
+        for axis in hold:
+            index = TRANSLATION_AXES.index(axis)
+            T_init[index, 3] = T_gt[index, 3]
         start = pose_errors(T_init[None], T_gt[None])
         rows["initial"].append(start)
-        result = calibrate_rig(frames, T_init, model=model, check=False, mounts=mounts, seed=seed + i, **search_kwargs)
+        result = calibrate_rig(
+            frames, T_init, model=model, check=False, mounts=mounts, hold=hold, seed=seed + i, **search_kwargs
+        )
         seconds += result.seconds
         winner = winner_kind(result.winner)
         winners[winner] = winners.get(winner, 0) + 1
@@ -230,6 +238,7 @@ def evaluate_rig(
                     model=model,
                     check=False,
                     mounts=None if mounts is None else mounts[j : j + 1],
+                    hold=hold,
                     seed=seed + i,
                     **search_kwargs,
                 ).T_cam_lidar

@@ -90,8 +90,8 @@ class RigCalibration:
         seconds: wall time of candidates, search and acceptance (not of the check).
         check: the health check around the result (:func:`kcalib.refine.landscape`), when asked for.
         history: best mean score after each stage.
-        kept_axes: translation axes left at the start's value: all three with fewer than 3 frames
-            (``keep_translation``), else those the frames cannot see (``keep_unobservable``).
+        kept_axes: translation axes left at the start's value: those held by the caller (``hold``), and all three
+            with fewer than 3 frames (``keep_translation``), else those the frames cannot see (``keep_unobservable``).
         edge_scores: :func:`kcalib.refine.edge_alignment` (mean over frames) of the search result and of the start,
             when the result passed the NMI test and was checked against the depth edges; the result is kept only if
             the first is not lower.
@@ -479,6 +479,7 @@ def calibrate_rig(
     max_trans_m: float = 0.3,
     keep_unobservable: bool | None = None,
     keep_translation: bool | None = None,
+    hold: Sequence[str] = (),
     check: bool = True,
     edge_veto: bool | None = None,
     both_sides: bool | None = None,
@@ -523,6 +524,10 @@ def calibrate_rig(
             Z 0.5 -> 12 cm), and one or two frames' translation gained nothing on average (three development pairs
             from +-2 deg / +-10 cm: 4.09-5.74 cm against 4.64 at the start, never worse in 62-88% of runs; held,
             100%). Takes precedence over ``keep_unobservable``.
+        hold: translation axes (``"tx"``, ``"ty"``, ``"tz"``, camera frame) to keep at ``T_init``'s value whatever
+            the frames say, e.g. a lever arm measured on the rig; the other axes are searched with them held.
+            Forward (``"tz"``) is the axis to hold when it is known: a single KITTI frame's optimum along it
+            scatters by about +-14 cm, and 5 frames leave it about +-6 cm off.
         check: run the health check (:func:`kcalib.refine.landscape`) around the result.
         edge_veto: keep the start when the search result, although NMI prefers it, fits the image edges worse than
             the start by :func:`kcalib.refine.edge_alignment`; ``None`` (default): only with fewer than 3 frames,
@@ -564,6 +569,9 @@ def calibrate_rig(
         raise ValueError("stages is empty")
     if model is not None and not isinstance(model, Calibrator):
         raise TypeError(f"model must have a calibrate() method or be None, got {type(model).__name__}")
+    unknown = [a for a in hold if a not in TRANSLATION_AXES]
+    if unknown or isinstance(hold, str):
+        raise ValueError(f"hold must be a sequence of translation axes {TRANSLATION_AXES}, got {hold!r}")
     mounts = rig_mounts(mounts, len(frames))
     repeats = repeated_scenes(frames, mounts=mounts) if distinct_scenes else []
     repeated_names = [frames[i].name or f"frame {i}" for i in repeats]
@@ -632,24 +640,29 @@ def calibrate_rig(
     with torch.no_grad():
         new_scores = final.scores(T, last_blur)
         old_scores = final.scores(T_start, last_blur)
-    frozen: list[str] = []
-    one_sided = False
+    # The axes the result keeps at the start, each with the reason. Only the result with them held can be
+    # returned, so only that one is tested (testing the 6-D result first kept the start whenever its discarded
+    # translation moves did not pay).
+    held = {a: "held as given" for a in TRANSLATION_AXES if a in hold}
     if keep_translation:
-        # Only the result with the translation held can be returned, so only that one is tested below.
-        frozen = list(TRANSLATION_AXES)
-    else:
-        accepted, one_sided = accepts(T)
-        if accepted and keep_unobservable:
-            # An axis the frames cannot see stays where the start put it: the search would only have moved it by
-            # noise.
-            probe = landscape(fine, T, blur_px=last_blur, pair_steps=0, bootstrap=100, seed=seed)
-            frozen = [a for a in TRANSLATION_AXES if probe.axes[a].verdict.startswith("not observable")]
+        held.update({a: "fewer than 3 frames" for a in TRANSLATION_AXES if a not in held})
+    elif keep_unobservable and len(held) < 3:
+        # An axis the frames cannot see stays where the start put it: the search would only have moved it by noise.
+        probe = landscape(fine, T, blur_px=last_blur, pair_steps=0, bootstrap=100, seed=seed)
+        held.update(
+            {
+                a: "not observable"
+                for a in TRANSLATION_AXES
+                if a not in held and probe.axes[a].verdict.startswith("not observable")
+            }
+        )
+    frozen = [a for a in TRANSLATION_AXES if a in held]
     if frozen:
         T = _hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
         final.set_reference(T)
         with torch.no_grad():
             new_scores = final.scores(T, last_blur)
-        accepted, one_sided = accepts(T)
+    accepted, one_sided = accepts(T)
     vetoed = False
     edge_scores: tuple[float, float] | None = None
     if accepted and edge_veto:
@@ -665,8 +678,8 @@ def calibrate_rig(
     if vetoed:
         winner += " (the search result's depth edges fit the image worse than the start's)"
     if accepted and frozen:
-        why = "fewer than 3 frames" if keep_translation else "not observable"
-        winner += f" ({', '.join(frozen)} kept at the start: {why})"
+        reasons = {why: [a for a in frozen if held[a] == why] for why in dict.fromkeys(held[a] for a in frozen)}
+        winner += " (" + "; ".join(f"{', '.join(axes)} kept at the start: {why}" for why, axes in reasons.items()) + ")"
     seconds = time.perf_counter() - start_time
     around = fine if accepted else wide  # the local point set was chosen around the search result
     if check:

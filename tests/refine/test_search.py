@@ -129,6 +129,32 @@ def test_with_the_translation_held_only_the_held_result_is_tested(frame, monkeyp
     assert not searched.accepted and torch.equal(searched.T_cam_lidar, start)
 
 
+def test_held_axes_keep_the_start_and_the_others_are_searched(frame):
+    T = frame.T_cam_lidar
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    three = [frame, frame, frame]
+    result = calibrate_rig(three, start, hold=["tz"], distinct_scenes=False, **quick)
+    assert result.accepted and result.kept_axes == ["tz"] and "tz kept at the start: held as given" in result.winner
+    assert result.T_cam_lidar[2, 3] == start[2, 3]
+    assert not torch.allclose(result.T_cam_lidar[:2, 3], start[:2, 3], atol=1e-4)
+    single = calibrate_rig([frame], start, hold=("tz",), edge_veto=False, both_sides=False, **quick)
+    assert single.accepted and single.kept_axes == ["tx", "ty", "tz"]
+    assert "tx, ty kept at the start: fewer than 3 frames; tz kept at the start: held as given" in single.winner
+    for wrong in ("tz", ("rz",), ["x"]):
+        with pytest.raises(ValueError, match="hold must be a sequence of translation axes"):
+            calibrate_rig([frame], start, hold=wrong, **quick)
+
+
+def test_evaluate_rig_starts_known_axes_at_the_truth(frame):
+    from kcalib.eval import evaluate_rig
+
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), ascent_steps=0)
+    report = evaluate_rig([frame], samples=2, single_frame=False, hold=("tz",), **quick)
+    assert all(run["start"]["z_cm"] == 0.0 and run["result"]["z_cm"] == 0.0 for run in report.runs)
+    assert all(run["start"]["x_cm"] != 0.0 for run in report.runs)
+
+
 def test_the_halves_test_refuses_a_pose_that_gains_on_one_side_only(frame):
     from kcalib.refine import RigObjective
     from kcalib.refine.search import _gains_on_both_sides
