@@ -606,3 +606,26 @@ def test_hold_takes_translation_axes_on_calibrate_and_eval_refine(capsys):
     assert "--hold needs --method rig" in capsys.readouterr().err
     assert main(["calibrate", "--data", "d", "--per-frame", "--hold", "tz", "--out", "unused"]) == 2
     assert "--hold applies to the rig calibration" in capsys.readouterr().err
+
+
+def test_a_move_along_an_axis_the_frames_cannot_observe_suggests_holding_it(capsys):
+    from kcalib.cli._rig import print_rig
+    from kcalib.refine import RigCalibration
+    from kcalib.refine.landscape import AxisCheck, Landscape
+
+    def axis(name, verdict):
+        unit = "cm" if name.startswith("t") else "deg"
+        return AxisCheck(name, unit, [0.0], [1.0], [[1.0]], 0.0, [0.0], 1.0, 0.1, 1e-3, 0.0, False, verdict)
+
+    verdicts = dict.fromkeys(("tx", "ty", "rx", "ry", "rz"), "ok") | {"tz": "not observable from these frames"}
+    check = Landscape(torch.eye(4), ["a", "b", "c"], 1.0, {name: axis(name, v) for name, v in verdicts.items()})
+    start = torch.eye(4)
+    start[2, 3] = -0.05
+    moved = RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start -> search", True, 1.0, check, T_init=start)
+    print_rig(moved, 3, None)
+    assert "the search moved tz +5.00 cm from the start, along what these frames cannot" in capsys.readouterr().out
+    held = RigCalibration(
+        torch.eye(4), 1.1, 1.09, {}, "start -> search", True, 1.0, check, kept_axes=["tz"], T_init=start
+    )
+    print_rig(held, 3, None)
+    assert "--hold" not in capsys.readouterr().out  # tz was held already

@@ -165,6 +165,17 @@ def print_rig(result, count: int, checkpoint) -> None:
                 "warning: not every axis is observable from these frames; the result is unreliable along them "
                 f"(add frames: {more}with near structure on both sides of the image)"
             )
+            unseen = [
+                a
+                for a in ("tx", "ty", "tz")
+                if result.check.axes[a].verdict.startswith("not observable") and a not in result.kept_axes
+            ]
+            if result.accepted and move and unseen:
+                moves = ", ".join(f"{a} {move[a]:+.2f} cm" for a in unseen)
+                print(
+                    f"the search moved {moves} from the start, along what these frames cannot observe; if the "
+                    f"start's value is measured on the rig, keep it there: --hold {' '.join(unseen)}"
+                )
 
 
 def cmd_check(args: argparse.Namespace) -> int:
