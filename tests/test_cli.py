@@ -628,4 +628,10 @@ def test_a_move_along_an_axis_the_frames_cannot_observe_suggests_holding_it(caps
         torch.eye(4), 1.1, 1.09, {}, "start -> search", True, 1.0, check, kept_axes=["tz"], T_init=start
     )
     print_rig(held, 3, None)
-    assert "--hold" not in capsys.readouterr().out  # tz was held already
+    assert "--hold" not in capsys.readouterr().out  # tz was kept at the start already
+    assert not held.reliable
+    measured = RigCalibration(
+        torch.eye(4), 1.1, 1.09, {}, "start -> search", True, 1.0, check, kept_axes=["tz"], T_init=start, held=["tz"]
+    )
+    print_rig(measured, 3, None)  # held as measured: the frames' blindness along tz does not make it unreliable
+    assert measured.reliable and "warning" not in capsys.readouterr().out

@@ -159,7 +159,9 @@ def print_rig(result, count: int, checkpoint) -> None:
     if result.check is not None:
         print(result.check.summary())
         if not result.reliable:
-            needed = max((a.frames_needed or 0 for a in result.check.axes.values()), default=0)
+            needed = max(
+                (a.frames_needed or 0 for name, a in result.check.axes.items() if name not in result.held), default=0
+            )
             more = f"about {needed} frames like these in all, " if needed else ""
             print(
                 "warning: not every axis is observable from these frames; the result is unreliable along them "

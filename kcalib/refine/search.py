@@ -101,6 +101,8 @@ class RigCalibration:
         T_init: ``(4, 4)`` the start the search began from (``None`` when not recorded).
         repeats: names of the frames left out because their image repeats an earlier frame's of the same camera
             (``distinct_scenes``).
+        held: the translation axes the caller held at the start (``hold``): measured, so the check's verdict on
+            them does not make the result unreliable.
     """
 
     T_cam_lidar: torch.Tensor
@@ -117,6 +119,7 @@ class RigCalibration:
     frame_gains: dict[str, float] = field(default_factory=dict)
     T_init: torch.Tensor | None = None
     repeats: list[str] = field(default_factory=list)
+    held: list[str] = field(default_factory=list)
 
     @property
     def correction(self) -> dict[str, float]:
@@ -135,9 +138,9 @@ class RigCalibration:
 
     @property
     def reliable(self) -> bool:
-        """Whether the check found every axis observable (``False`` without a check)."""
+        """Whether the check found every axis observable but those held as measured (``False`` without a check)."""
         return self.check is not None and all(
-            not a.verdict.startswith("not observable") for a in self.check.axes.values()
+            not a.verdict.startswith("not observable") for name, a in self.check.axes.items() if name not in self.held
         )
 
     @property
@@ -162,6 +165,7 @@ class RigCalibration:
             "reliable": self.reliable,
             "uncertainty_cm_deg": self.uncertainty,
             "translation_axes_kept_at_start": self.kept_axes,
+            "translation_axes_held_as_given": self.held,
             "edge_scores_result_start": self.edge_scores,
             "frame_gains": self.frame_gains,
             "frames_left_out_repeating_a_scene": self.repeats,
@@ -704,4 +708,5 @@ def calibrate_rig(
         gains,
         T_start.to(T_init.dtype),
         repeated_names,
+        [a for a in TRANSLATION_AXES if a in hold],
     )

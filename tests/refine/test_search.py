@@ -137,6 +137,7 @@ def test_held_axes_keep_the_start_and_the_others_are_searched(frame):
     result = calibrate_rig(three, start, hold=["tz"], distinct_scenes=False, **quick)
     assert result.accepted and result.kept_axes == ["tz"] and "tz kept at the start: held as given" in result.winner
     assert result.T_cam_lidar[2, 3] == start[2, 3]
+    assert result.held == ["tz"] and result.to_dict()["translation_axes_held_as_given"] == ["tz"]
     assert not torch.allclose(result.T_cam_lidar[:2, 3], start[:2, 3], atol=1e-4)
     single = calibrate_rig([frame], start, hold=("tz",), edge_veto=False, both_sides=False, **quick)
     assert single.accepted and single.kept_axes == ["tx", "ty", "tz"]
