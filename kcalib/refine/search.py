@@ -631,7 +631,6 @@ def calibrate_rig(
     # of one image share its structure, so their spread understates the noise: a stricter bar (4; on single
     # development frames it halved the moves away from the truth).
     # Judged on the points around the start (wide margin), so the start is not scored on the winner's point set.
-    final = wide
     accepts = _NeverWorse(
         wide,
         T_start,
@@ -640,10 +639,6 @@ def calibrate_rig(
         errors=4.0 if few else 1.0,
         both_sides=both_sides,
     )
-    final.set_reference(T)
-    with torch.no_grad():
-        new_scores = final.scores(T, last_blur)
-        old_scores = final.scores(T_start, last_blur)
     # The axes the result keeps at the start, each with the reason. Only the result with them held can be
     # returned, so only that one is tested (testing the 6-D result first kept the start whenever its discarded
     # translation moves did not pay).
@@ -663,9 +658,10 @@ def calibrate_rig(
     frozen = [a for a in TRANSLATION_AXES if a in held]
     if frozen:
         T = _hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
-        final.set_reference(T)
-        with torch.no_grad():
-            new_scores = final.scores(T, last_blur)
+    wide.set_reference(T)  # both poses are scored with the occlusion seen from the result
+    with torch.no_grad():
+        new_scores = wide.scores(T, last_blur)
+        old_scores = wide.scores(T_start, last_blur)
     accepted, one_sided = accepts(T)
     vetoed = False
     edge_scores: tuple[float, float] | None = None
