@@ -635,3 +635,21 @@ def test_a_move_along_an_axis_the_frames_cannot_observe_suggests_holding_it(caps
     )
     print_rig(measured, 3, None)  # held as measured: the frames' blindness along tz does not make it unreliable
     assert measured.reliable and "warning" not in capsys.readouterr().out
+
+
+def test_lidar_elevation_raises_every_point_of_the_data(capsys):
+    import argparse
+
+    from kcalib.cli._parser import build_parser
+    from kcalib.cli._shared import frames_of
+    from kcalib.geometry import raise_elevation
+
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip("../shared/data is not here")
+    assert build_parser().parse_args(["check", "--data", "d", "--lidar-elevation", "0.2"]).lidar_elevation == 0.2
+    options = dict(data=str(split), ids=["000001"], max_frames=None, deskew=False)
+    (plain,), _ = frames_of(argparse.Namespace(**options, lidar_elevation=0.0))
+    (raised,), _ = frames_of(argparse.Namespace(**options, lidar_elevation=0.2))
+    assert torch.equal(raised.points, raise_elevation(plain.points, 0.2))
+    assert "elevation raised by +0.2 deg" in capsys.readouterr().out

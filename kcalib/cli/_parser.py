@@ -78,6 +78,14 @@ def _add_bag_options(p: argparse.ArgumentParser) -> None:
         help="--data is a KITTI raw drive: bring each scan to the instant of its image with the drive's OXTS "
         "velocities (not measured on a real drive here; see kcalib.data.KittiRawFrames)",
     )
+    p.add_argument(
+        "--lidar-elevation",
+        type=float,
+        default=0.0,
+        metavar="DEG",
+        help="raise every LiDAR point's elevation by DEG first, for a LiDAR whose beams sit too low or high "
+        "(kcalib.geometry.raise_elevation; KITTI's HDL-64E is known to need about 0.205)",
+    )
 
 
 def _add_camera_rig_option(p: argparse.ArgumentParser, what: str) -> None:

@@ -17,6 +17,7 @@ from kcalib.cli._shared import (
     pictures,
     require_one_calibration,
     say_repeats,
+    with_lidar_elevation,
     write_json,
 )
 
@@ -49,6 +50,7 @@ def _calibrate_frames(args: argparse.Namespace):
     if not (args.image and args.points and args.calib):
         raise ValueError("give --image, --points and --calib (or --bag with its topics)")
     frames, camera_frame = open_image_scan_pairs(args.image, args.points, args.calib, args.init)
+    frames = with_lidar_elevation(frames, args)
     names = {"parent": camera_frame, "child": "lidar", "K": frames[0].K}
     T_init = frames[0].T_cam_lidar
     return frames, T_init, names, None

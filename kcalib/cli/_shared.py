@@ -55,7 +55,20 @@ def bag_frames(args: argparse.Namespace, calib: str | None, init: str | None):
     print(bag.report.summary())
     if bag.report.dropped_points:
         print(f"dropped {bag.report.dropped_points} non-finite points (no return) from the {len(frames)} scans")
-    return frames, bag.report
+    return with_lidar_elevation(frames, args), bag.report
+
+
+def with_lidar_elevation(frames: list, args: argparse.Namespace) -> list:
+    """Return the frames with every point's elevation raised by ``--lidar-elevation`` degrees (when given)."""
+    degrees = getattr(args, "lidar_elevation", 0.0)
+    if not degrees:
+        return frames
+    import dataclasses
+
+    from kcalib.geometry import raise_elevation
+
+    print(f"every LiDAR point's elevation raised by {degrees:+g} deg (--lidar-elevation)")
+    return [dataclasses.replace(f, points=raise_elevation(f.points, degrees)) for f in frames]
 
 
 def frames_of(args: argparse.Namespace) -> tuple[list, str]:
@@ -70,7 +83,7 @@ def frames_of(args: argparse.Namespace) -> tuple[list, str]:
         print(f"{len(frames)} frames of {len(source.source)} in {args.data}, spread evenly (--max-frames)")
     if args.deskew:
         print("each scan moved to the instant its image was taken, with the drive's OXTS velocity and turn rate")
-    return frames, getattr(source, "camera_frame", "camera")
+    return with_lidar_elevation(frames, args), getattr(source, "camera_frame", "camera")
 
 
 def truth_frames(args: argparse.Namespace, group: bool = True) -> list:

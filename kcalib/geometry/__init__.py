@@ -8,6 +8,7 @@ from kcalib.geometry.camera import (
     scale_intrinsics,
     transform_points,
 )
+from kcalib.geometry.lidar import raise_elevation
 from kcalib.geometry.metrics import PoseErrors, geodesic_error, pose_errors
 from kcalib.geometry.motion import deskew_points, rigid_twist, sweep_time_offsets
 from kcalib.geometry.se3 import (
@@ -29,6 +30,7 @@ __all__ = [
     "lidar_to_pixels",
     "pose_errors",
     "project_points",
+    "raise_elevation",
     "random_miscalibration",
     "rigid_twist",
     "scale_intrinsics",
