@@ -653,3 +653,16 @@ def test_lidar_elevation_raises_every_point_of_the_data(capsys):
     (raised,), _ = frames_of(argparse.Namespace(**options, lidar_elevation=0.2))
     assert torch.equal(raised.points, raise_elevation(plain.points, 0.2))
     assert "elevation raised by +0.2 deg" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_check_scores_lidar_elevation_offsets_when_asked(tmp_path, capsys):
+    keyframe = SHARED_DATA / "nuscenes_keyframe"
+    if not keyframe.is_dir():
+        pytest.skip("../shared/data is not here")
+    args = ["check", "--data", str(keyframe), "--camera-rig", "--elevation-profile", "--pictures", "0"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "LiDAR elevation offset (deg: score gain x 1e-3 over none" in out and "+0.0: +0.00" in out
+    profile = json.loads((tmp_path / "check.json").read_text())["lidar_elevation"]
+    assert len(profile["degrees"]) == len(profile["scores"]) == 13 and profile["best_deg"] in profile["degrees"]

@@ -291,6 +291,12 @@ and an edge picture of up to 8 frames (--pictures).
     _add_frame_options(p)
     p.add_argument("--calib", help="T_cam_lidar to check (JSON/YAML/KITTI txt); default: the data's calibration")
     p.add_argument("--blur", type=float, default=1.0, help="image blur of the check, pixels")
+    p.add_argument(
+        "--elevation-profile",
+        action="store_true",
+        help="also score LiDAR elevation offsets of -0.6..0.6 deg, each at its own best extrinsic nearby "
+        "(kcalib.refine.elevation_profile; for cameras that look around, --camera-rig; about 1 s per offset)",
+    )
     _add_camera_rig_option(p, "checked as one extrinsic, the first camera's (--calib)")
     _add_pictures_option(p, "the edge pictures")
     _add_output_options(p, "kcalib-check")

@@ -206,8 +206,26 @@ def cmd_check(args: argparse.Namespace) -> int:
         f"{'--calib ' + args.calib if args.calib else 'the data calibration'}"
     )
     print(check.summary())
+    record = check.to_dict()
+    if args.elevation_profile:
+        from kcalib.refine import elevation_profile
+
+        profile = elevation_profile(frames, T, mounts=mounts)
+        record["lidar_elevation"] = profile.to_dict()
+        gains = ", ".join(
+            f"{d:+.1f}: {1e3 * (s - profile.scores[profile.degrees.index(0.0)]):+.2f}"
+            for d, s in zip(profile.degrees, profile.scores, strict=True)
+        )
+        print(f"LiDAR elevation offset (deg: score gain x 1e-3 over none, the pose searched again at each): {gains}")
+        if profile.best_deg != 0.0 and profile.significant:
+            print(
+                f"the scan fits better with its elevation raised by {profile.best_deg:+.1f} deg (significant over the "
+                f"frames): calibrate again with --lidar-elevation {profile.best_deg:g}"
+            )
+        else:
+            print(f"no elevation offset fits significantly better (best {profile.best_deg:+.1f} deg)")
     written = [
-        write_json(out / "check.json", check.to_dict(), args.force),
+        write_json(out / "check.json", record, args.force),
         plot_landscape(check, out / "check.png", overwrite=args.force),
     ]
     verdict = check.summary().splitlines()[0]

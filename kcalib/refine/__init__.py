@@ -1,5 +1,6 @@
 """Training-free calibration of a rig from several frames: objectives, search, refinement and the health check."""
 
+from kcalib.refine.elevation import ElevationProfile, elevation_profile
 from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, frames_needed, landscape
 from kcalib.refine.objectives import OBJECTIVES, edge_alignment, prepare_frame, score
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
@@ -17,6 +18,7 @@ __all__ = [
     "AXES",
     "CheckTolerances",
     "DEFAULT_STAGES",
+    "ElevationProfile",
     "Landscape",
     "RigCalibration",
     "RigObjective",
@@ -24,6 +26,7 @@ __all__ = [
     "calibrate_rig",
     "camera_rig",
     "cameras_look_around",
+    "elevation_profile",
     "frames_needed",
     "landscape",
     "reflectance_bins",
