@@ -661,8 +661,21 @@ def test_check_scores_lidar_elevation_offsets_when_asked(tmp_path, capsys):
     if not keyframe.is_dir():
         pytest.skip("../shared/data is not here")
     args = ["check", "--data", str(keyframe), "--camera-rig", "--elevation-profile", "--pictures", "0"]
-    assert main([*args, "--out", str(tmp_path)]) == 0
+    assert main([*args, "--lidar-elevation", "0.1", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "LiDAR elevation offset (deg: score gain x 1e-3 over none" in out and "+0.0: +0.00" in out
-    profile = json.loads((tmp_path / "check.json").read_text())["lidar_elevation"]
+    record = json.loads((tmp_path / "check.json").read_text())
+    profile = record["lidar_elevation"]
     assert len(profile["degrees"]) == len(profile["scores"]) == 13 and profile["best_deg"] in profile["degrees"]
+    assert record["lidar_elevation_deg"] == 0.1  # the profile is about the points as raised by --lidar-elevation
+
+
+@pytest.mark.slow
+def test_a_calibration_made_with_raised_points_says_so(tmp_path):
+    split = SHARED_DATA / "kitti_object" / "training"
+    if not split.is_dir():
+        pytest.skip("../shared/data is not here")
+    args = ["calibrate", "--data", str(split), "--ids", "000001", "--no-network", "--lidar-elevation", "0.2"]
+    assert main([*args, "--pictures", "0", "--out", str(tmp_path)]) == 0
+    record = json.loads((tmp_path / "T_cam_lidar.json").read_text())
+    assert record["lidar_elevation_deg"] == 0.2 and "apply the same" in record["lidar_elevation_note"]

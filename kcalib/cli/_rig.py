@@ -101,6 +101,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         )
     print_rig(result, len(frames), None if args.no_network else checkpoint)
     record = {"rig_calibration": result.to_dict()}
+    if args.lidar_elevation:
+        record["lidar_elevation_deg"] = args.lidar_elevation
+        record["lidar_elevation_note"] = (
+            "this extrinsic maps the LiDAR points with every elevation raised by lidar_elevation_deg "
+            "(kcalib.geometry.raise_elevation); apply the same to the scans that use it"
+        )
     if bag_report is not None:
         record["bag"] = asdict(bag_report)
     written = write_calibration_files(out, result.T_cam_lidar, extra=record, overwrite=args.force, **names)
@@ -207,6 +213,8 @@ def cmd_check(args: argparse.Namespace) -> int:
     )
     print(check.summary())
     record = check.to_dict()
+    if args.lidar_elevation:
+        record["lidar_elevation_deg"] = args.lidar_elevation
     if args.elevation_profile:
         from kcalib.refine import elevation_profile
 
