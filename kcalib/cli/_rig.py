@@ -220,18 +220,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
         profile = elevation_profile(frames, T, mounts=mounts)
         record["lidar_elevation"] = profile.to_dict()
-        gains = ", ".join(
-            f"{d:+.1f}: {1e3 * (s - profile.scores[profile.degrees.index(0.0)]):+.2f}"
-            for d, s in zip(profile.degrees, profile.scores, strict=True)
-        )
-        print(f"LiDAR elevation offset (deg: score gain x 1e-3 over none, the pose searched again at each): {gains}")
-        if profile.best_deg != 0.0 and profile.significant:
-            print(
-                f"the scan fits better with its elevation raised by {profile.best_deg:+.1f} deg (significant over the "
-                f"frames): calibrate again with --lidar-elevation {profile.best_deg:g}"
-            )
-        else:
-            print(f"no elevation offset fits significantly better (best {profile.best_deg:+.1f} deg)")
+        print(say_elevation(profile, args.lidar_elevation))
     written = [
         write_json(out / "check.json", record, args.force),
         plot_landscape(check, out / "check.png", overwrite=args.force),
@@ -254,6 +243,20 @@ def cmd_check(args: argparse.Namespace) -> int:
     print("wrote " + ", ".join(str(p) for p in written))
     _say_pictures(len(drawn), len(frames))
     return 0
+
+
+def say_elevation(profile, given: float) -> str:
+    """Say what an elevation profile found, for points already raised by ``given`` degrees (``--lidar-elevation``)."""
+    gains = ", ".join(f"{d:+.1f}: {1e3 * g:+.2f}" for d, g in zip(profile.degrees, profile.gains, strict=True))
+    lines = [f"LiDAR elevation offset (deg: score gain x 1e-3 over none, the pose searched again at each): {gains}"]
+    if profile.best_deg != 0.0 and profile.significant:
+        lines.append(
+            f"the scan fits better with its elevation raised by {profile.best_deg:+.1f} deg more (significant over "
+            f"the frames): calibrate again with --lidar-elevation {given + profile.best_deg:g}"
+        )
+    else:
+        lines.append(f"no elevation offset fits significantly better (best {profile.best_deg:+.1f} deg)")
+    return "\n".join(lines)
 
 
 def _print_refinement(result) -> None:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import torch
 
+from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
 from kcalib.geometry.lidar import raise_elevation
 from kcalib.refine.landscape import perturb
@@ -46,9 +47,15 @@ class ElevationProfile:
     significant: bool
 
     @property
+    def gains(self) -> list[float]:
+        """Each offset's score minus the score at no offset."""
+        none = self.scores[self.degrees.index(0.0)]
+        return [score - none for score in self.scores]
+
+    @property
     def gain(self) -> float:
         """Score at the best offset minus the score at no offset."""
-        return self.scores[self.degrees.index(self.best_deg)] - self.scores[self.degrees.index(0.0)]
+        return self.gains[self.degrees.index(self.best_deg)]
 
     def to_dict(self) -> dict:
         """Return a JSON-ready record."""
@@ -76,8 +83,8 @@ def elevation_profile(
     Args:
         frames: frames of one rig (as for :func:`kcalib.refine.calibrate_rig`), points ``(N, 4)`` in the LiDAR
             frame with z up.
-        T_cam_lidar: ``(4, 4)`` the extrinsic to search about (the reference camera's with ``mounts``), e.g. a rig
-            calibration.
+        T_cam_lidar: ``(4, 4)`` the extrinsic to search about, LiDAR -> camera (``p_cam = T @ p_lidar``; the
+            reference camera's with ``mounts``), e.g. a rig calibration.
         mounts: ``(F, 4, 4)`` for cameras of one rig (:func:`kcalib.refine.camera_rig`); ``None``: one camera.
         degrees: the offsets to try; must include 0.
         stage: the search at each offset (the same random draws for every offset, so the profile is smooth).
@@ -101,6 +108,9 @@ def elevation_profile(
         raise ValueError(f"degrees must include 0 (the scan as it is), got {degrees}")
     if len(frames) == 0:
         raise ValueError("frames is empty")
+    check_transform(T_cam_lidar, "T_cam_lidar")
+    if T_cam_lidar.shape != (4, 4):
+        raise ValueError(f"T_cam_lidar must be one (4, 4) transform, got {tuple(T_cam_lidar.shape)}")
     mounts = rig_mounts(mounts, len(frames))
     T = T_cam_lidar.detach().float()
     bound = torch.tensor([max_trans_m] * 3 + [math.radians(max_rot_deg)] * 3, dtype=torch.float64)

@@ -642,7 +642,8 @@ def calibrate_rig(
     # The axes the result keeps at the start, each with the reason. Only the result with them held can be
     # returned, so only that one is tested (testing the 6-D result first kept the start whenever its discarded
     # translation moves did not pay).
-    held = {a: "held as given" for a in TRANSLATION_AXES if a in hold}
+    given = [a for a in TRANSLATION_AXES if a in hold]
+    held = dict.fromkeys(given, "held as given")
     if keep_translation:
         held.update({a: "fewer than 3 frames" for a in TRANSLATION_AXES if a not in held})
     elif keep_unobservable and len(held) < 3:
@@ -678,7 +679,9 @@ def calibrate_rig(
     if vetoed:
         winner += " (the search result's depth edges fit the image worse than the start's)"
     if accepted and frozen:
-        reasons = {why: [a for a in frozen if held[a] == why] for why in dict.fromkeys(held[a] for a in frozen)}
+        reasons: dict[str, list[str]] = {}
+        for axis in frozen:
+            reasons.setdefault(held[axis], []).append(axis)
         winner += " (" + "; ".join(f"{', '.join(axes)} kept at the start: {why}" for why, axes in reasons.items()) + ")"
     seconds = time.perf_counter() - start_time
     around = fine if accepted else wide  # the local point set was chosen around the search result
@@ -704,5 +707,5 @@ def calibrate_rig(
         gains,
         T_start.to(T_init.dtype),
         repeated_names,
-        [a for a in TRANSLATION_AXES if a in hold],
+        given,
     )
