@@ -35,6 +35,9 @@ from kornia.filters import gaussian_blur2d
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
 
+POSE_POINT_BUDGET = 250_000
+"""Poses times points scored in one batch (see :meth:`RigObjective.scores`)."""
+
 
 def _entropy(p: torch.Tensor) -> torch.Tensor:
     return -(p * torch.log(p.clamp_min(1e-12))).sum(-1)
@@ -293,8 +296,6 @@ class RigObjective:
         columns = []
         poses = T
         for i, fold in ((i, k) for i in range(len(self.frames)) for k in range(folds)):
-            T = self.mounts[i] @ poses
-            frame = self.frames[i]
             pts, rbins = self._active[i]
             seen = None if self._masks is None else self._masks[i]
             if folds > 1 and partition == "interleaved":
@@ -303,51 +304,87 @@ class RigObjective:
             elif folds > 1:
                 strip = (self._column_positions()[i] * folds).long() == fold
                 pts, rbins = pts[:, strip], rbins[strip]
-            h, w = frame.image_size
-            if self._lenses[i] is None:
-                # K and the pixel -> grid_sample normalisation folded into one matrix: q = M (R p + t),
-                # grid = q_xy / q_z.
-                M = self._to_grid[i]
-                q = torch.matmul(M @ T[:, :3, :3], pts) + M @ T[:, :3, 3:]  # (P, 3, N): 5x faster than (N, 3)
-                z = q[:, 2]
-                depth = z.clamp_min(0.5)
-                gx, gy = q[:, 0] / depth, q[:, 1] / depth
-                valid = z > 0.5
-            else:
-                cam = torch.matmul(T[:, :3, :3], pts) + T[:, :3, 3:]
-                uv, z, valid = self._lenses[i].project(cam.transpose(1, 2))
-                gx, gy = (uv[..., 0] + 0.5) * (2.0 / w) - 1.0, (uv[..., 1] + 0.5) * (2.0 / h) - 1.0
-                valid = valid & (z > 0.5)
-            inside = valid & (gx.abs() < 1.0 - 1.0 / w) & (gy.abs() < 1.0 - 1.0 / h)
-            if seen is not None:
-                inside = inside & seen
-            grid = torch.stack([gx, gy], -1)[None]  # (1, P, N, 2): one image for every pose, not P copies of it
-            gray = self.gray(i, blur_px)
-            g = F.grid_sample(gray[None, None], grid, align_corners=False)[0, 0]
-            weight = inside.to(g.dtype)
-            level = g.clamp(0, 1) * (self.bins - 1)
-            low = level.detach().floor().clamp_(0, self.bins - 2)
-            frac = level - low
-            index = low.long().mul_(self.bins).add_(rbins)
-            upper = frac * weight
-            hist = torch.zeros(len(T), self.bins * self.bins, dtype=g.dtype)
-            hist = hist.scatter_add(1, index, weight - upper).scatter_add(1, index + self.bins, upper)
-            count = hist.sum(1, keepdim=True)
-            p = hist / count.clamp_min(1e-9)
-            joint = p.view(-1, self.bins, self.bins)
-            marginals = _entropy(joint.sum(2)) + _entropy(joint.sum(1))
-            # Miller-Madow: a histogram of n samples underestimates entropy by (occupied bins - 1) / 2n, most of
-            # all the joint one; without it, poses that push points out of the image score higher.
-            n = count[:, 0].clamp_min(1.0)
-            occupied = lambda q: (q > 0).sum(-1).to(q.dtype) - 1  # noqa: E731
-            marginals = marginals + (occupied(joint.sum(2)) + occupied(joint.sum(1))) / (2 * n)
-            nmi = marginals / (_entropy(p) + occupied(p) / (2 * n)).clamp_min(1e-9)
             reference = self.coverage * float(self.reference_counts[i]) / folds
-            share = (count[:, 0] / max(1.0, reference)).clamp(max=1.0)
-            nmi = 1.0 + (nmi - 1.0) * share
-            columns.append(torch.where(count[:, 0] >= self.min_points, nmi, torch.ones_like(nmi)))
+            # Poses a few dozen at a time: the (poses x points) intermediates of larger batches outgrow the CPU's
+            # caches, and a pose then costs up to 3 times as much (benchmarks/rig_objective.py).
+            step = max(1, POSE_POINT_BUDGET // max(1, pts.shape[1]))
+            columns.append(
+                torch.cat(
+                    [
+                        self._frame_scores(
+                            i,
+                            self.mounts[i] @ poses[k : k + step],
+                            pts,
+                            rbins,
+                            None if seen is None else seen[k : k + step],
+                            blur_px,
+                            reference,
+                        )
+                        for k in range(0, len(poses), step)
+                    ]
+                )
+            )
         out = torch.stack(columns, dim=1)
         return out[0] if single else out
+
+    def _frame_scores(
+        self,
+        i: int,
+        T: torch.Tensor,
+        pts: torch.Tensor,
+        rbins: torch.Tensor,
+        seen: torch.Tensor | None,
+        blur_px: float,
+        reference: float,
+    ) -> torch.Tensor:
+        """NMI ``(P,)`` of frame ``i`` at its camera poses ``T (P, 4, 4)``, on points ``(3, N)`` with their bins.
+
+        ``seen`` ``(P, N)`` marks the points visible from each pose's own reference; ``reference`` is the point
+        count at which a frame's excess NMI is no longer scaled down (see the module docstring).
+        """
+        frame = self.frames[i]
+        h, w = frame.image_size
+        if self._lenses[i] is None:
+            # K and the pixel -> grid_sample normalisation folded into one matrix: q = M (R p + t),
+            # grid = q_xy / q_z.
+            M = self._to_grid[i]
+            q = torch.matmul(M @ T[:, :3, :3], pts) + M @ T[:, :3, 3:]  # (P, 3, N): 5x faster than (N, 3)
+            z = q[:, 2]
+            depth = z.clamp_min(0.5)
+            gx, gy = q[:, 0] / depth, q[:, 1] / depth
+            valid = z > 0.5
+        else:
+            cam = torch.matmul(T[:, :3, :3], pts) + T[:, :3, 3:]
+            uv, z, valid = self._lenses[i].project(cam.transpose(1, 2))
+            gx, gy = (uv[..., 0] + 0.5) * (2.0 / w) - 1.0, (uv[..., 1] + 0.5) * (2.0 / h) - 1.0
+            valid = valid & (z > 0.5)
+        inside = valid & (gx.abs() < 1.0 - 1.0 / w) & (gy.abs() < 1.0 - 1.0 / h)
+        if seen is not None:
+            inside = inside & seen
+        grid = torch.stack([gx, gy], -1)[None]  # (1, P, N, 2): one image for every pose, not P copies of it
+        gray = self.gray(i, blur_px)
+        g = F.grid_sample(gray[None, None], grid, align_corners=False)[0, 0]
+        weight = inside.to(g.dtype)
+        level = g.clamp(0, 1) * (self.bins - 1)
+        low = level.detach().floor().clamp_(0, self.bins - 2)
+        frac = level - low
+        index = low.long().mul_(self.bins).add_(rbins)
+        upper = frac * weight
+        hist = torch.zeros(len(T), self.bins * self.bins, dtype=g.dtype)
+        hist = hist.scatter_add(1, index, weight - upper).scatter_add(1, index + self.bins, upper)
+        count = hist.sum(1, keepdim=True)
+        p = hist / count.clamp_min(1e-9)
+        joint = p.view(-1, self.bins, self.bins)
+        marginals = _entropy(joint.sum(2)) + _entropy(joint.sum(1))
+        # Miller-Madow: a histogram of n samples underestimates entropy by (occupied bins - 1) / 2n, most of
+        # all the joint one; without it, poses that push points out of the image score higher.
+        n = count[:, 0].clamp_min(1.0)
+        occupied = lambda q: (q > 0).sum(-1).to(q.dtype) - 1  # noqa: E731
+        marginals = marginals + (occupied(joint.sum(2)) + occupied(joint.sum(1))) / (2 * n)
+        nmi = marginals / (_entropy(p) + occupied(p) / (2 * n)).clamp_min(1e-9)
+        share = (count[:, 0] / max(1.0, reference)).clamp(max=1.0)
+        nmi = 1.0 + (nmi - 1.0) * share
+        return torch.where(count[:, 0] >= self.min_points, nmi, torch.ones_like(nmi))
 
     def __len__(self) -> int:
         return len(self.frames)

@@ -41,6 +41,26 @@ def test_scores_are_differentiable_wrt_the_pose(frame):
     assert torch.isfinite(r.grad).all() and r.grad.abs().sum() > 0
 
 
+def test_poses_scored_in_chunks_score_as_in_one_batch(frame, monkeypatch):
+    import kcalib.refine.rig_objective as rig_objective
+    from kcalib.refine.landscape import perturb
+
+    xi = torch.randn(7, 6, generator=torch.Generator().manual_seed(0)) * torch.tensor([0.05] * 3 + [0.02] * 3)
+    poses = perturb(frame.T_cam_lidar, xi).requires_grad_(True)
+    objective = RigObjective([frame, frame], frame.T_cam_lidar)
+    outputs = []
+    for budget in (10**12, 2 * len(objective.points[0])):  # one batch; then two or three poses at a time
+        monkeypatch.setattr(rig_objective, "POSE_POINT_BUDGET", budget)
+        poses.grad = None
+        values = [objective.scores(poses, 2.0), objective.scores(poses, 1.0, folds=4)]
+        values[0].sum().backward()
+        outputs.append(values + [poses.grad.clone()])
+    # Equal up to float rounding: batched products and gradient sums run in another order.
+    for whole, chunked in zip(outputs[0][:2], outputs[1][:2], strict=True):
+        assert torch.allclose(whole, chunked, rtol=0, atol=1e-6)
+    assert torch.allclose(outputs[0][2], outputs[1][2], rtol=1e-3, atol=1e-5)
+
+
 def test_occlusion_test_drops_the_hidden_point():
     K = torch.tensor([[100.0, 0.0, 31.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
     wall = torch.stack(torch.meshgrid(torch.linspace(-1, 1, 30), torch.linspace(-1, 1, 30), indexing="ij"), -1)
