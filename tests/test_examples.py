@@ -199,7 +199,9 @@ def test_check_uncertainty_example_compares_each_axis_error_with_its_uncertainty
     lines = done.stdout.splitlines()
     run = lines[2].split()[1:]
     pairs = [tuple(float(v) for v in cell.split("/")) for cell in run]
-    medians = [float(v) for v in lines[-2].split()]
+    reported = next(i for i, line in enumerate(lines) if line.startswith("the uncertainty reported"))
+    medians = [float(v) for v in lines[reported + 1].split()]
+    assert any(line.startswith("the spread with the other axes held") for line in lines[reported:])
     assert len(pairs) == 6 and all(u > 0 for _, u in pairs)
     # One run: the median ratio is that run's abs(error) / uncertainty on each axis (both printed to 0.01).
     for (e, u), median in zip(pairs, medians, strict=True):

@@ -13,13 +13,15 @@ axis gets its peak offset, the width of its peak, an uncertainty from a bootstra
 
 The pairs ``(tx, ry)``, ``(ty, rx)`` and ``(tz, rx)`` (a sideways shift against yaw, a vertical shift against pitch,
 a forward shift against pitch) are scored on 2-D grids, because a ridge along a pair cannot be seen one axis at a
-time.
+time. Each axis of a pair also gets ``profiled_uncertainty``: the bootstrap spread of its peak when, at every offset,
+its partner takes its best value (the profile along the ridge; for rx the larger over its two pairs).
 
-The uncertainty is the spread of the frames about the peak along one axis with the others held. It does not see an
-error that the frames share, nor one along a ridge. Started from +-2 deg / +-10 cm on the 5 KITTI development frames,
-the rig result was off along tx, rx and ry by a median 7.6, 5.7 and 9.3 times its uncertainty: tx +2.4 to +4.4 cm
-in 7 of 8 runs against +-0.3 to 0.9. That error lies along the tx-ry ridge, where the mean score peaks at tx +3 cm,
-ry -0.2 deg. Along tz the uncertainty (+-5 to 7 cm) was larger than the error. Read it as a lower bound
+``uncertainty`` (the spread with the other axes held) decides the verdicts; it does not see an error along a ridge.
+Started from +-2 deg / +-10 cm on the 5 KITTI development frames, the rig result was off along tx, rx and ry by a
+median 7.6, 5.7 and 9.3 times it (tx +2.4 to +4.4 cm in 7 of 8 runs against +-0.3 to 0.9), along the tx-ry ridge.
+The larger of the two spreads (:attr:`kcalib.refine.RigCalibration.uncertainty`) brings those medians to 2.8, 0.8
+and 3.9, and on the six nuScenes cameras as one rig (report data) ty from 7.2 to 2.0. Neither sees an error that
+all the frames share (the 5 frames lean the same way along tx-ry), so read it as a lower bound still
 (``examples/check_uncertainty.py`` measures it on your frames).
 """
 
@@ -75,6 +77,7 @@ class AxisCheck:
     at_sweep_end: bool
     verdict: str
     frames_needed: int | None = None  # see frames_needed(); None where the axis is observable or only 1 frame was given
+    profiled_uncertainty: float | None = None  # the same with its pair partner free (None: no pair; see landscape())
 
 
 @dataclass
@@ -114,7 +117,13 @@ class Landscape:
             lines = ["no axis is off, but not every axis is observable from these frames"]
         for a in self.axes.values():
             more = f" (about {a.frames_needed} frames like these would make it observable)" if a.frames_needed else ""
-            peak = f"peak {a.peak:+.2f} {a.unit} (+-{a.uncertainty:.2f}, width {a.width:.2f})"
+            free = ""
+            if a.profiled_uncertainty is not None:
+                partners = " or ".join(
+                    p["axes"][1 - p["axes"].index(a.axis)] for p in self.pairs.values() if a.axis in p["axes"]
+                )
+                free = f"; +-{a.profiled_uncertainty:.2f} with {partners} free"
+            peak = f"peak {a.peak:+.2f} {a.unit} (+-{a.uncertainty:.2f}{free}, width {a.width:.2f})"
             lines.append(f"{a.axis}: {peak} -> {a.verdict}{more}")
         return "\n".join(lines)
 
@@ -171,6 +180,24 @@ def _width(offsets: torch.Tensor, values: torch.Tensor) -> float:
     return float(above.max() - above.min()) if len(above) else 0.0
 
 
+def _profiled_spread(
+    per_frame: torch.Tensor, offsets: torch.Tensor, bootstrap: int, generator: torch.Generator
+) -> float:
+    """Bootstrap std over frames of the peak along the first dimension of ``per_frame`` ``(A, B, F)``, the second free.
+
+    For every offset along the first axis the best score over the second is taken (the profile along a ridge); one
+    frame has no spread to resample, and a quarter of the profile's width stands in, as for one axis.
+    """
+    frames = per_frame.shape[-1]
+    if frames < 2 or bootstrap < 2:
+        return _width(offsets, per_frame.mean(2).max(1).values) / 4
+    peaks = []
+    for _ in range(bootstrap):
+        pick = torch.randint(frames, (frames,), generator=generator)
+        peaks.append(_peak(offsets, per_frame[:, :, pick].mean(2).max(1).values)[0])
+    return float(torch.tensor(peaks).std())
+
+
 def frames_needed(uncertainty: float, limit: float, frames: int) -> int | None:
     """About how many frames would bring an axis' bootstrap spread over frames from ``uncertainty`` under ``limit``.
 
@@ -220,7 +247,7 @@ def landscape(
     trans_step_m: float = 0.01,
     rot_range_deg: float = 2.0,
     rot_step_deg: float = 0.1,
-    pair_steps: int = 11,
+    pair_steps: int = 21,
     bootstrap: int = 200,
     tolerances: CheckTolerances | None = None,
     seed: int = 0,
@@ -233,7 +260,9 @@ def landscape(
         blur_px: pyramid level of the sweep.
         trans_range_m, trans_step_m: translation sweep ``[-range, range]`` and step, metres.
         rot_range_deg, rot_step_deg: rotation sweep and step, degrees.
-        pair_steps: grid points per side of each 2-D pair (over the same ranges); 0 skips the pairs.
+        pair_steps: grid points per side of each 2-D pair (the translation sweep's range, half the rotation
+            sweep's: a ridge within +-20 cm of a frame 9 m deep spans +-1.3 deg); 0 skips the pairs and the
+            profiled uncertainties.
         bootstrap: resamples of the frames for the peak's uncertainty.
         tolerances: limits of the verdicts.
         seed: seed of the bootstrap.
@@ -308,20 +337,28 @@ def landscape(
             for first, second in PAIRS:
                 grids = []
                 for axis in (first, second):
-                    span = trans_range_m if axis[0] == "t" else math.radians(rot_range_deg)
+                    span = trans_range_m if axis[0] == "t" else math.radians(rot_range_deg) / 2
                     grids.append(torch.linspace(-span, span, pair_steps))
                 a, b = torch.meshgrid(grids[0], grids[1], indexing="ij")
                 xi = torch.zeros(a.numel(), 6)
                 xi[:, AXES.index(first)] = a.reshape(-1)
                 xi[:, AXES.index(second)] = b.reshape(-1)
-                grid = objective.scores(perturb(T_cam_lidar, xi), blur_px).mean(1).view(pair_steps, pair_steps)
+                per_frame = objective.scores(perturb(T_cam_lidar, xi), blur_px).view(pair_steps, pair_steps, -1)
+                grid = per_frame.mean(2)
                 i, j = divmod(int(grid.argmax()), pair_steps)
                 fa, fb = UNITS[first[0]][1], UNITS[second[0]][1]
+                shown = (grids[0].double() * fa, grids[1].double() * fb)
+                spreads = {}
+                for k, axis in enumerate((first, second)):
+                    spreads[axis] = _profiled_spread(per_frame.movedim(k, 0), shown[k], bootstrap, generator)
+                    known = axes[axis].profiled_uncertainty
+                    axes[axis].profiled_uncertainty = max(spreads[axis], known or 0.0)
                 pairs[f"{first}-{second}"] = {
                     "axes": [first, second],
-                    "offsets": [(grids[0] * fa).tolist(), (grids[1] * fb).tolist()],
+                    "offsets": [shown[0].tolist(), shown[1].tolist()],
                     "score": grid.tolist(),
-                    "peak": [float(grids[0][i] * fa), float(grids[1][j] * fb)],
+                    "peak": [float(shown[0][i]), float(shown[1][j])],
+                    "profiled_uncertainty": spreads,
                 }
     frames = [f.name for f in objective.frames]
     return Landscape(T_cam_lidar.detach().double().cpu(), frames, float(blur_px), axes, pairs)

@@ -147,10 +147,13 @@ class RigCalibration:
     def uncertainty(self) -> dict[str, float]:
         """Per-axis uncertainty of the result (cm, deg) from the check's bootstrap over frames (empty without).
 
-        A lower bound: it is blind to errors the frames share and to ridges between axes (see
+        The larger of the axis' spread with the other axes held and with its pair partner free (a ridge), so an
+        error along the tx-ry or ty-rx ridge shows. Blind to errors the frames share (see
         :mod:`kcalib.refine.landscape`).
         """
-        return {} if self.check is None else {k: a.uncertainty for k, a in self.check.axes.items()}
+        if self.check is None:
+            return {}
+        return {k: max(a.uncertainty, a.profiled_uncertainty or 0.0) for k, a in self.check.axes.items()}
 
     def to_dict(self) -> dict:
         """Return a JSON-ready record of how the result was reached (for the calibration file); no tensors."""

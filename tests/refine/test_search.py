@@ -57,6 +57,8 @@ def test_calibrate_rig_ranks_the_network_and_keeps_a_start_nothing_beats(kitti):
     if not result.accepted:
         assert torch.equal(result.T_cam_lidar, T) and result.winner == "start"
     assert set(result.uncertainty) == {"tx", "ty", "tz", "rx", "ry", "rz"}
+    for name, axis in result.check.axes.items():  # the larger of the two spreads
+        assert result.uncertainty[name] == max(axis.uncertainty, axis.profiled_uncertainty or 0.0)
     with pytest.raises(TypeError, match="calibrate"):
         calibrate_rig(kitti, T, model=object())
     with pytest.raises(ValueError, match="stages"):
