@@ -1,7 +1,8 @@
 """NMI of LiDAR reflectance and image intensity over the frames of one rig, batched over candidate poses.
 
 The search (:mod:`kcalib.refine.search`) and the health check (:mod:`kcalib.refine.landscape`) score hundreds of
-candidate extrinsics per step, so this objective scores ``P`` poses on ``F`` frames in one pass:
+candidate extrinsics per step, so this objective scores ``P`` poses on ``F`` frames in one call (the poses a few
+dozen at a time, ``POSE_POINT_BUDGET``: larger batches outgrow the CPU's caches):
 
 - **Reflectance bins by rank.** Each cloud's intensity is binned by its own quantiles, so 0-1, 0-255 and 0-65535
   intensities (KITTI, nuScenes, Ouster) give the same histogram; a cloud whose intensity is constant carries no
