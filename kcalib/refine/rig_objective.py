@@ -321,7 +321,7 @@ class RigObjective:
                             blur_px,
                             reference,
                         )
-                        for k in range(0, len(poses), step)
+                        for k in range(0, max(1, len(poses)), step)  # no poses: one empty chunk, (0,) scores
                     ]
                 )
             )

@@ -59,6 +59,7 @@ def test_poses_scored_in_chunks_score_as_in_one_batch(frame, monkeypatch):
     for whole, chunked in zip(outputs[0][:2], outputs[1][:2], strict=True):
         assert torch.allclose(whole, chunked, rtol=0, atol=1e-6)
     assert torch.allclose(outputs[0][2], outputs[1][2], rtol=1e-3, atol=1e-5)
+    assert objective.scores(torch.empty(0, 4, 4)).shape == (0, 2)
 
 
 def test_occlusion_test_drops_the_hidden_point():
