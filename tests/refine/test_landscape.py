@@ -42,10 +42,10 @@ class _RidgeFrames:
         return len(self.frames)
 
     def scores(self, T, blur_px=1.0):
-        from kcalib.geometry import extrinsic_change
+        from kornia.geometry.conversions import rotation_matrix_to_axis_angle
 
-        xi = torch.stack([torch.tensor([extrinsic_change(torch.eye(4), t)[a] for a in ("tx", "ry")]) for t in T])
-        tx, ry = xi[:, 0:1] / 100, torch.deg2rad(xi[:, 1:2])
+        # The poses' change from the identity, as kcalib.geometry.extrinsic_change reads it, for all poses at once.
+        tx, ry = T[:, 0:1, 3], rotation_matrix_to_axis_angle(T[:, :3, :3])[:, 1:2]
         across = torch.exp(-(((tx - 9.0 * ry - 0.01) / 0.02) ** 2))
         return 1.0 + 0.1 * across + 0.002 * torch.exp(-(((tx - self.along[None]) / 0.1) ** 2))
 
