@@ -4,6 +4,7 @@ from kcalib.eval.check import CheckMove, CheckReport, evaluate_check, format_che
 from kcalib.eval.evaluate import EvalReport, evaluate, format_table, save_report
 from kcalib.eval.figures import (
     depth_overlay,
+    paint_dots,
     plot_edge_check,
     plot_error_histograms,
     plot_error_vs_miscalibration,
@@ -40,6 +41,7 @@ __all__ = [
     "format_table",
     "group_by_calibration",
     "miss_cause",
+    "paint_dots",
     "plot_edge_check",
     "plot_error_histograms",
     "plot_error_vs_miscalibration",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib.patches
@@ -14,6 +15,10 @@ from kcalib.eval.evaluate import EvalReport
 
 # Figures are drawn on matplotlib.figure.Figure, never through pyplot, so importing kcalib leaves the user's
 # matplotlib backend and open figures alone.
+
+# Pictures of camera images barely compress: zlib's fastest level writes a KITTI overlay in 0.5 s instead of 1.8 s, for
+# 16% more bytes.
+_PHOTO_PNG = {"compress_level": 1}
 
 
 def _refuse_overwrite(path: Path, overwrite: bool) -> Path:
@@ -42,6 +47,44 @@ def depth_overlay(image: torch.Tensor, depth: torch.Tensor, max_depth: float = 5
     return (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
 
 
+def paint_dots(canvas: np.ndarray, v: np.ndarray, u: np.ndarray, colors: np.ndarray, side: int) -> np.ndarray:
+    """Paint square dots of ``side`` pixels on ``canvas`` in place, later dots over earlier ones where they overlap.
+
+    Painting into the image and showing it once is what makes a picture of 20k returns take a fraction of a second;
+    a matplotlib scatter of them took 2-3 s to draw and encode per overlay.
+
+    Args:
+        canvas: ``(H, W, 3)`` float RGB in ``[0, 1]``.
+        v, u: ``(N,)`` integer pixel rows and columns of the dots' centres (outside the canvas: left out).
+        colors: ``(N, 3)`` RGB in ``[0, 1]``, or one ``(3,)`` colour for all.
+        side: the dots' side in pixels (at least 1).
+
+    Returns:
+        ``canvas``.
+
+    Example:
+        >>> canvas = paint_dots(np.zeros((4, 4, 3)), np.array([1]), np.array([1]), np.ones(3), side=2)
+        >>> int(canvas[..., 0].sum())
+        4
+    """
+    if side < 1:
+        raise ValueError(f"side must be at least 1 pixel, got {side}")
+    height, width = canvas.shape[:2]
+    colors = np.broadcast_to(np.asarray(colors, dtype=canvas.dtype), (len(v), 3))
+    steps = np.arange(side) - (side - 1) // 2
+    rows = (np.asarray(v)[:, None, None] + steps[None, :, None]).repeat(side, 2).reshape(-1)
+    cols = (np.asarray(u)[:, None, None] + steps[None, None, :]).repeat(side, 1).reshape(-1)
+    owner = np.arange(len(v)).repeat(side * side)
+    inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
+    rows, cols, owner = rows[inside], cols[inside], owner[inside]
+    # Where dots overlap the last one painted wins: keep each pixel's last occurrence.
+    pixel = rows * width + cols
+    _, last = np.unique(pixel[::-1], return_index=True)
+    last = len(pixel) - 1 - last
+    canvas[rows[last], cols[last]] = colors[owner[last]]
+    return canvas
+
+
 def plot_overlays(
     image: torch.Tensor,
     depths: dict[str, torch.Tensor],
@@ -52,9 +95,9 @@ def plot_overlays(
 ) -> Path:
     """Draw the paper's Figure 4 for a person to judge: the image, then each named depth map over it.
 
-    Every LiDAR return is a dot sized to the image (about 2 px on a 1242-px-wide KITTI image, more on wider ones),
-    coloured by depth (turbo, with a colour bar in metres), over the image dimmed to half brightness, so that the
-    start, the result and the truth can be compared panel by panel.
+    Every LiDAR return is a dot sized to the image (2 px on a 1242-px-wide KITTI image, more on wider ones), coloured
+    by depth (turbo, with a colour bar in metres; near dots over far ones), over the image dimmed to half brightness,
+    so that the start, the result and the truth can be compared panel by panel.
 
     Args:
         image: RGB ``(3, H, W)`` in ``[0, 1]``.
@@ -64,38 +107,51 @@ def plot_overlays(
         max_depth: the colour bar's top; default the 95th percentile of the depths shown.
         title: a line over the figure (e.g. :func:`pose_error_title` or the check's verdict).
     """
+    import matplotlib.cm
+    import matplotlib.colors
+
     path = _refuse_overwrite(path, overwrite)
-    rgb = image.detach().permute(1, 2, 0).cpu().numpy()
+    rgb = image.detach().permute(1, 2, 0).cpu().numpy().astype(np.float64)
     height, width = rgb.shape[:2]
     hits = {name: d.detach()[0].cpu().numpy() for name, d in depths.items()}
     values = np.concatenate([d[d > 0] for d in hits.values()] or [np.ones(1)])
-    top = max_depth or float(np.percentile(values, 95)) if values.size else 50.0
-    fig_width, dpi = 12.0, 110
-    panels = 1 + len(hits)
-    fig = Figure(figsize=(fig_width, fig_width * height / width * panels + 0.35 * panels + (0.3 if title else 0.0)))
-    axes = fig.subplots(panels, 1, squeeze=False)
-    axes = axes[:, 0]
-    axes[0].imshow(rgb)
-    axes[0].set_title("RGB input", fontsize=9)
-    radius_px = max(1.0, width / 1242.0)  # dot radius in image pixels
-    size = (2 * radius_px * fig_width * dpi / width * 72.0 / dpi) ** 2  # matplotlib marker area in points^2
-    scatter = None
-    for ax, (name, d) in zip(axes[1:], hits.items(), strict=True):
-        ax.imshow(rgb * 0.5)
+    depth_top = max_depth or float(np.percentile(values, 95)) if values.size else 50.0
+    side = max(2, round(2 * width / 1242.0))
+    turbo = colormaps["turbo"]
+    panels, names = [rgb], ["RGB input"]
+    for name, d in hits.items():
         v, u = np.nonzero(d > 0)
-        scatter = ax.scatter(u, v, c=d[v, u], s=size, cmap="turbo", vmin=0.0, vmax=top, linewidths=0, marker="o")
-        ax.set_title(f"{name} ({len(u)} returns in view)", fontsize=9)
-    for ax in axes:
-        ax.set_xlim(-0.5, width - 0.5)
-        ax.set_ylim(height - 0.5, -0.5)
-        ax.axis("off")
+        far_first = np.argsort(-d[v, u], kind="stable")
+        v, u = v[far_first], u[far_first]
+        panels.append(paint_dots(rgb * 0.5, v, u, turbo(np.clip(d[v, u] / depth_top, 0.0, 1.0))[:, :3], side))
+        names.append(f"{name} ({len(u)} returns in view)")
+    # One picture at one image pixel per screen pixel: the panels stacked under a strip for each title, and a colour
+    # bar to the right. Laid out by hand, so matplotlib draws it once (no resampling, no layout passes).
+    dpi, strip, bar_px = 100, 24, 90
+    columns = width + bar_px
+    # About 7 px a character at 10 pt: a title wider than the picture goes on more lines.
+    title = textwrap.fill(title, max(20, columns // 7)) if title else None
+    heading = 16 * (title.count("\n") + 1) + 14 if title else 0
+    strip_tops = [heading + k * (strip + height) for k in range(len(panels))]
+    rows = strip_tops[-1] + strip + height
+    canvas = np.ones((rows, width, 3))
+    fig = Figure(figsize=(columns / dpi, rows / dpi), dpi=dpi)
+    for strip_top, panel, name in zip(strip_tops, panels, names, strict=True):
+        canvas[strip_top + strip : strip_top + strip + height] = panel
+        fig.text(
+            0.5 * width / columns, 1.0 - (strip_top + strip / 2) / rows, name, ha="center", va="center", fontsize=9
+        )
+    picture = fig.add_axes((0.0, 0.0, width / columns, 1.0))
+    picture.imshow(np.clip(canvas, 0.0, 1.0), interpolation="nearest", aspect="auto")
+    picture.axis("off")
     if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - (0.35 / fig.get_figheight() if title else 0.0)))
-    if scatter is not None:
-        bar = fig.colorbar(scatter, ax=list(axes), fraction=0.02, pad=0.01)
-        bar.set_label("depth (m)")
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+        fig.text(0.5, 1.0 - heading / 2 / rows, title, ha="center", va="center", fontsize=10)
+    if hits:
+        depth_rows = rows - strip_tops[1] - strip  # the bar spans the middle 80% of the depth panels
+        bar = fig.add_axes(((width + 10) / columns, 0.1 * depth_rows / rows, 14 / columns, 0.8 * depth_rows / rows))
+        scale = matplotlib.cm.ScalarMappable(matplotlib.colors.Normalize(0.0, depth_top), turbo)
+        fig.colorbar(scale, cax=bar).set_label("depth (m)")
+    fig.savefig(path, dpi=dpi, pil_kwargs=_PHOTO_PNG)
     return path
 
 
@@ -209,7 +265,7 @@ def plot_edge_check(
     axes[-1].legend(loc="lower right", fontsize=8, markerscale=2, framealpha=0.7)
     fig.suptitle((title + "\n" if title else "") + f"crop {crop[1]}x{crop[0]} px at ({left}, {top})", fontsize=9)
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - (0.5 if title else 0.3) / fig.get_figheight()))
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    fig.savefig(path, dpi=dpi, bbox_inches="tight", pil_kwargs=_PHOTO_PNG)
     return path
 
 

@@ -1,9 +1,11 @@
 import numpy as np
 import pytest
 import torch
+from matplotlib import colormaps
 
 from kcalib.data import SimulatorConfig, SyntheticFrames
 from kcalib.eval import (
+    paint_dots,
     plot_edge_check,
     plot_error_histograms,
     plot_error_vs_miscalibration,
@@ -32,6 +34,33 @@ def test_figures(report, tmp_path):
     assert picture.shape[0] > 2.5 * picture.shape[1] * SIZE[0] / SIZE[1]  # three panels stacked
     # The dots are drawn in colour (turbo at 12 of 20 m: orange-yellow) on the grey image: some pixels are not grey.
     assert (picture.max(-1) - picture.min(-1) > 60).mean() > 0.002
+
+
+def test_paint_dots_paints_centred_squares_the_last_on_top_and_leaves_out_what_falls_outside():
+    canvas = paint_dots(np.zeros((6, 6, 3)), np.array([2, 3, 0]), np.array([2, 3, 5]), np.eye(3), side=3)
+    red, green, blue = (canvas[..., c] == 1 for c in range(3))
+    assert red[1:4, 1:4].sum() == 5  # the first dot, where the second does not cover it
+    assert green[2:5, 2:5].all() and green.sum() == 9  # the second over the first
+    assert blue.sum() == 4 and blue[0:2, 4:6].all()  # the third, clipped at the corner
+    assert (canvas.sum(-1) <= 1).all()
+    even = paint_dots(np.zeros((4, 4, 3)), np.array([1]), np.array([1]), np.ones(3), side=2)
+    assert even[..., 0].sum() == 4 and even[1:3, 1:3, 0].all()
+    with pytest.raises(ValueError, match="side"):
+        paint_dots(np.zeros((4, 4, 3)), np.array([1]), np.array([1]), np.ones(3), side=0)
+
+
+def test_overlay_puts_near_returns_over_far_ones(tmp_path):
+    from skimage import io
+
+    size = (40, 80)
+    depth = torch.zeros(1, *size)
+    depth[0, 20, 40], depth[0, 20, 41] = 1.0, 30.0  # a near and a far return whose 2-px dots overlap
+    path = plot_overlays(torch.zeros(3, *size), {"depth": depth}, tmp_path / "o.png", max_depth=30.0)
+    picture = io.imread(path)[..., :3].astype(int)
+    turbo = [np.array(colormaps["turbo"](x)[:3]) * 255 for x in (1 / 30, 1.0)]
+    near, far = ((np.abs(picture - colour).sum(-1) < 10).sum() for colour in turbo)
+    # The near dot stays whole (4 pixels); of the far one only what the near one does not cover shows (2).
+    assert near == 4 and far == 2
 
 
 def test_edge_check_picture_draws_both_edge_kinds_on_the_busiest_crop(tmp_path):
