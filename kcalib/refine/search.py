@@ -469,6 +469,64 @@ def _edge_scores(frames: Sequence[Frame], mounts: torch.Tensor, poses: Sequence[
         )
 
 
+def _without_repeated_scenes(
+    frames: Sequence[Frame], mounts: torch.Tensor
+) -> tuple[list[Frame], torch.Tensor, list[str]]:
+    """Leave out the frames (and mounts) whose image repeats an earlier frame's, with a warning naming them."""
+    repeats = repeated_scenes(frames, mounts=mounts)
+    names = [frames[i].name or f"frame {i}" for i in repeats]
+    if not repeats:
+        return list(frames), mounts, names
+    warnings.warn(
+        f"{len(repeats)} of {len(frames)} frames repeat an earlier frame's scene and are left out (not "
+        f"independent samples): {', '.join(names[:5])}" + (" ..." if len(repeats) > 5 else ""),
+        stacklevel=3,
+    )
+    kept = [i for i in range(len(frames)) if i not in repeats]
+    return [frames[i] for i in kept], mounts[kept], names
+
+
+def _held_axes(
+    given: Sequence[str],
+    keep_translation: bool,
+    keep_unobservable: bool,
+    objective: RigObjective,
+    T: torch.Tensor,
+    blur_px: float,
+    seed: int,
+) -> dict[str, str]:
+    """Return the translation axes the result keeps at the start, each with the reason (see :func:`calibrate_rig`)."""
+    held = dict.fromkeys(given, "held as given")
+    if keep_translation:
+        held.update({a: "fewer than 3 frames" for a in TRANSLATION_AXES if a not in held})
+    elif keep_unobservable and len(held) < 3:
+        # An axis the frames cannot see stays where the start put it: the search would only have moved it by noise.
+        probe = landscape(objective, T, blur_px=blur_px, pair_steps=0, bootstrap=100, seed=seed)
+        held.update(
+            {
+                a: "not observable"
+                for a in TRANSLATION_AXES
+                if a not in held and probe.axes[a].verdict.startswith("not observable")
+            }
+        )
+    return held
+
+
+def _winner_text(best: str, accepted: bool, one_sided: bool, vetoed: bool, held: Mapping[str, str]) -> str:
+    """Say which candidate the search went on from, or why the start stayed (:attr:`RigCalibration.winner`)."""
+    winner = f"{best} -> search" if accepted else "start"
+    if one_sided:
+        winner += " (the search result scores below the start on one half of the image)"
+    if vetoed:
+        winner += " (the search result's depth edges fit the image worse than the start's)"
+    if accepted and held:
+        reasons: dict[str, list[str]] = {}
+        for axis in (a for a in TRANSLATION_AXES if a in held):
+            reasons.setdefault(held[axis], []).append(axis)
+        winner += " (" + "; ".join(f"{', '.join(axes)} kept at the start: {why}" for why, axes in reasons.items()) + ")"
+    return winner
+
+
 def calibrate_rig(
     frames: Sequence[Frame],
     T_init: torch.Tensor,
@@ -580,16 +638,9 @@ def calibrate_rig(
     if unknown or isinstance(hold, str):
         raise ValueError(f"hold must be a sequence of translation axes {TRANSLATION_AXES}, got {hold!r}")
     mounts = rig_mounts(mounts, len(frames))
-    repeats = repeated_scenes(frames, mounts=mounts) if distinct_scenes else []
-    repeated_names = [frames[i].name or f"frame {i}" for i in repeats]
-    if repeats:
-        warnings.warn(
-            f"{len(repeats)} of {len(frames)} frames repeat an earlier frame's scene and are left out (not "
-            f"independent samples): {', '.join(repeated_names[:5])}" + (" ..." if len(repeats) > 5 else ""),
-            stacklevel=2,
-        )
-        kept = [i for i in range(len(frames)) if i not in repeats]
-        frames, mounts = [frames[i] for i in kept], mounts[kept]
+    repeated_names: list[str] = []
+    if distinct_scenes:
+        frames, mounts, repeated_names = _without_repeated_scenes(frames, mounts)
     if grid_candidates is None:
         grid_candidates = 3 if cameras_look_around(mounts) else 0
     if grid_candidates < 0:
@@ -646,19 +697,7 @@ def calibrate_rig(
     # returned, so only that one is tested (testing the 6-D result first kept the start whenever its discarded
     # translation moves did not pay).
     given = [a for a in TRANSLATION_AXES if a in hold]
-    held = dict.fromkeys(given, "held as given")
-    if keep_translation:
-        held.update({a: "fewer than 3 frames" for a in TRANSLATION_AXES if a not in held})
-    elif keep_unobservable and len(held) < 3:
-        # An axis the frames cannot see stays where the start put it: the search would only have moved it by noise.
-        probe = landscape(fine, T, blur_px=last_blur, pair_steps=0, bootstrap=100, seed=seed)
-        held.update(
-            {
-                a: "not observable"
-                for a in TRANSLATION_AXES
-                if a not in held and probe.axes[a].verdict.startswith("not observable")
-            }
-        )
+    held = _held_axes(given, keep_translation, keep_unobservable, fine, T, last_blur, seed)
     frozen = [a for a in TRANSLATION_AXES if a in held]
     if frozen:
         T = _hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
@@ -676,16 +715,7 @@ def calibrate_rig(
         vetoed = edge_scores[0] < edge_scores[1]
         accepted = not vetoed
     result_T = T if accepted else T_start
-    winner = f"{best_name} -> search" if accepted else "start"
-    if one_sided:
-        winner += " (the search result scores below the start on one half of the image)"
-    if vetoed:
-        winner += " (the search result's depth edges fit the image worse than the start's)"
-    if accepted and frozen:
-        reasons: dict[str, list[str]] = {}
-        for axis in frozen:
-            reasons.setdefault(held[axis], []).append(axis)
-        winner += " (" + "; ".join(f"{', '.join(axes)} kept at the start: {why}" for why, axes in reasons.items()) + ")"
+    winner = _winner_text(best_name, accepted, one_sided, vetoed, held)
     seconds = time.perf_counter() - start_time
     around = fine if accepted else wide  # the local point set was chosen around the search result
     if check:
