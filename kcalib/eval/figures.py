@@ -5,7 +5,6 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
-import matplotlib.patches
 import numpy as np
 import torch
 from matplotlib import colormaps
@@ -19,6 +18,7 @@ from kcalib.eval.evaluate import EvalReport
 # Pictures of camera images barely compress: zlib's fastest level writes a KITTI overlay in 0.5 s instead of 1.8 s, for
 # 16% more bytes.
 _PHOTO_PNG = {"compress_level": 1}
+_CYAN, _RED = np.array([0.0, 0.9, 1.0]), np.array([1.0, 0.165, 0.165])
 
 
 def _refuse_overwrite(path: Path, overwrite: bool) -> Path:
@@ -85,6 +85,41 @@ def paint_dots(canvas: np.ndarray, v: np.ndarray, u: np.ndarray, colors: np.ndar
     return canvas
 
 
+def _pixel_figure(canvas: np.ndarray, margin_px: int = 0, dpi: int = 100) -> Figure:
+    """Show ``canvas`` ``(rows, columns, 3)`` in a figure at one pixel per pixel, ``margin_px`` blank columns right.
+
+    Laid out by hand, so matplotlib draws the picture once (no resampling, no layout passes: with subplots, a
+    scatter and a tight bounding box a KITTI overlay took 2.6 s). Text and axes go on it in canvas pixels
+    (:func:`_pixel_text`, :func:`_pixel_box`).
+    """
+    rows, columns = canvas.shape[:2]
+    fig = Figure(figsize=((columns + margin_px) / dpi, rows / dpi), dpi=dpi)
+    picture = fig.add_axes(_pixel_box(fig, 0, 0, columns, rows))
+    picture.imshow(np.clip(canvas, 0.0, 1.0), interpolation="nearest", aspect="auto")
+    picture.axis("off")
+    return fig
+
+
+def _pixel_box(fig: Figure, left: float, top: float, width: float, height: float) -> tuple[float, ...]:
+    """Return the figure-fraction rectangle of a box given in pixels from the figure's top left corner."""
+    columns, rows = fig.get_figwidth() * fig.dpi, fig.get_figheight() * fig.dpi
+    return (left / columns, 1.0 - (top + height) / rows, width / columns, height / rows)
+
+
+def _pixel_text(fig: Figure, x: float, y: float, text: str, **style) -> None:
+    """Centre ``text`` on the pixel ``(x, y)`` from the figure's top left corner."""
+    left, bottom, _, _ = _pixel_box(fig, x, y, 0, 0)
+    fig.text(left, bottom, text, ha="center", va="center", **style)
+
+
+def _wrapped(title: str | None, columns: int) -> tuple[str | None, int]:
+    """``title`` wrapped to a picture ``columns`` pixels wide (about 7 px a character at 10 pt), and its height."""
+    if not title:
+        return None, 0
+    title = "\n".join(textwrap.fill(line, max(20, columns // 7)) for line in title.splitlines())
+    return title, 16 * (title.count("\n") + 1) + 14
+
+
 def plot_overlays(
     image: torch.Tensor,
     depths: dict[str, torch.Tensor],
@@ -125,33 +160,24 @@ def plot_overlays(
         v, u = v[far_first], u[far_first]
         panels.append(paint_dots(rgb * 0.5, v, u, turbo(np.clip(d[v, u] / depth_top, 0.0, 1.0))[:, :3], side))
         names.append(f"{name} ({len(u)} returns in view)")
-    # One picture at one image pixel per screen pixel: the panels stacked under a strip for each title, and a colour
-    # bar to the right. Laid out by hand, so matplotlib draws it once (no resampling, no layout passes).
-    dpi, strip, bar_px = 100, 24, 90
-    columns = width + bar_px
-    # About 7 px a character at 10 pt: a title wider than the picture goes on more lines.
-    title = textwrap.fill(title, max(20, columns // 7)) if title else None
-    heading = 16 * (title.count("\n") + 1) + 14 if title else 0
+    # The panels stacked, each under a strip for its name, and a colour bar to the right.
+    strip, bar_px = 24, 90
+    title, heading = _wrapped(title, width + bar_px)
     strip_tops = [heading + k * (strip + height) for k in range(len(panels))]
-    rows = strip_tops[-1] + strip + height
-    canvas = np.ones((rows, width, 3))
-    fig = Figure(figsize=(columns / dpi, rows / dpi), dpi=dpi)
-    for strip_top, panel, name in zip(strip_tops, panels, names, strict=True):
+    canvas = np.ones((strip_tops[-1] + strip + height, width, 3))
+    for strip_top, panel in zip(strip_tops, panels, strict=True):
         canvas[strip_top + strip : strip_top + strip + height] = panel
-        fig.text(
-            0.5 * width / columns, 1.0 - (strip_top + strip / 2) / rows, name, ha="center", va="center", fontsize=9
-        )
-    picture = fig.add_axes((0.0, 0.0, width / columns, 1.0))
-    picture.imshow(np.clip(canvas, 0.0, 1.0), interpolation="nearest", aspect="auto")
-    picture.axis("off")
+    fig = _pixel_figure(canvas, bar_px)
+    for strip_top, name in zip(strip_tops, names, strict=True):
+        _pixel_text(fig, width / 2, strip_top + strip / 2, name, fontsize=9)
     if title:
-        fig.text(0.5, 1.0 - heading / 2 / rows, title, ha="center", va="center", fontsize=10)
+        _pixel_text(fig, (width + bar_px) / 2, heading / 2, title, fontsize=10)
     if hits:
-        depth_rows = rows - strip_tops[1] - strip  # the bar spans the middle 80% of the depth panels
-        bar = fig.add_axes(((width + 10) / columns, 0.1 * depth_rows / rows, 14 / columns, 0.8 * depth_rows / rows))
+        depth_top_row, depth_rows = strip_tops[1] + strip, len(canvas) - strip_tops[1] - strip
+        bar = fig.add_axes(_pixel_box(fig, width + 10, depth_top_row + 0.1 * depth_rows, 14, 0.8 * depth_rows))
         scale = matplotlib.cm.ScalarMappable(matplotlib.colors.Normalize(0.0, depth_top), turbo)
         fig.colorbar(scale, cax=bar).set_label("depth (m)")
-    fig.savefig(path, dpi=dpi, pil_kwargs=_PHOTO_PNG)
+    fig.savefig(path, pil_kwargs=_PHOTO_PNG)
     return path
 
 
@@ -242,30 +268,42 @@ def plot_edge_check(
         red[name] = mask
     top, left = _edge_crop(list(red.values())[-1], cyan, crop)
     window = (slice(top, top + crop[0]), slice(left, left + crop[1]))
-    rgb = image.detach().permute(1, 2, 0).cpu().numpy()
-    fig_width, dpi = 5.0 * len(poses), 110
-    fig = Figure(figsize=(fig_width, 5.0 * crop[0] / crop[1] + 0.6 + (0.3 if title else 0.0)))
-    axes = fig.subplots(1, len(poses), squeeze=False)[0]
-    radius_px = max(0.6, crop[1] / 500.0)
-    size = (2 * radius_px * 5.0 * dpi / crop[1] * 72.0 / dpi) ** 2
-    for ax, (name, edges) in zip(axes, red.items(), strict=True):
-        ax.imshow(rgb[window] * 0.45)
+    rgb = image.detach().permute(1, 2, 0).cpu().numpy().astype(np.float64)
+    # The crops side by side, each at the whole zoom nearest 500 px wide under a strip for its name; a legend below.
+    zoom = max(1, round(500 / crop[1]))
+    panel_h, panel_w = zoom * crop[0], zoom * crop[1]
+    gap, strip, legend = 12, 24, 26
+    title, heading = _wrapped(
+        (title + "\n" if title else "") + f"crop {crop[1]}x{crop[0]} px at ({left}, {top})",
+        len(poses) * (panel_w + gap),
+    )
+    canvas = np.ones((heading + strip + panel_h + legend, len(poses) * (panel_w + gap) - gap, 3))
+    lefts = [k * (panel_w + gap) for k in range(len(poses))]
+    rows = slice(heading + strip, heading + strip + panel_h)
+    for x, edges in zip(lefts, red.values(), strict=True):
+        panel = (rgb[window] * 0.45).repeat(zoom, 0).repeat(zoom, 1)
         v, u = np.nonzero(cyan[window])
-        ax.scatter(u, v, s=size * 0.5, c="#00e5ff", linewidths=0, marker="s", label="image edges")
+        paint_dots(panel, zoom * v + zoom // 2, zoom * u + zoom // 2, _CYAN, zoom)  # one image pixel each
         v, u = np.nonzero(edges[window])
-        ax.scatter(u, v, s=size * 2.0, c="#ff2a2a", linewidths=0, marker="o", label="LiDAR depth edges")
-        ax.set_title(f"{name}: {int(edges.sum())} depth-edge returns", fontsize=9)
-        ax.set_xlim(-0.5, crop[1] - 0.5)
-        ax.set_ylim(crop[0] - 0.5, -0.5)
-        ax.axis("off")
-    inset = axes[0].inset_axes((0.0, 0.0, 0.3, 0.3 * crop[1] / crop[0] * height / width))
-    inset.imshow(rgb)
-    inset.add_patch(matplotlib.patches.Rectangle((left, top), crop[1], crop[0], fill=False, color="yellow", lw=1))
-    inset.axis("off")
-    axes[-1].legend(loc="lower right", fontsize=8, markerscale=2, framealpha=0.7)
-    fig.suptitle((title + "\n" if title else "") + f"crop {crop[1]}x{crop[0]} px at ({left}, {top})", fontsize=9)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - (0.5 if title else 0.3) / fig.get_figheight()))
-    fig.savefig(path, dpi=dpi, bbox_inches="tight", pil_kwargs=_PHOTO_PNG)
+        paint_dots(panel, zoom * v + zoom // 2, zoom * u + zoom // 2, _RED, 2 * zoom)  # two: they are sparse
+        canvas[rows, x : x + panel_w] = panel
+    # Where the crop lies: the whole image, a third of the first panel wide, in its corner, the crop framed in yellow.
+    step = max(1, int(np.ceil(width / (panel_w * 0.3))))
+    thumb = rgb[::step, ::step].copy()
+    y0, x0, y1, x1 = top // step, left // step, (top + crop[0] - 1) // step, (left + crop[1] - 1) // step
+    thumb[y0, x0 : x1 + 1] = thumb[y1, x0 : x1 + 1] = thumb[y0 : y1 + 1, x0] = thumb[y0 : y1 + 1, x1] = (1.0, 1.0, 0.0)
+    thumb = thumb[:panel_h, :panel_w]
+    canvas[rows.stop - len(thumb) : rows.stop, : thumb.shape[1]] = thumb
+    fig = _pixel_figure(canvas)
+    for x, (name, edges) in zip(lefts, red.items(), strict=True):
+        _pixel_text(
+            fig, x + panel_w / 2, heading + strip / 2, f"{name}: {int(edges.sum())} depth-edge returns", fontsize=9
+        )
+    _pixel_text(fig, canvas.shape[1] / 2, heading / 2, title, fontsize=9)
+    below = heading + strip + panel_h + legend / 2
+    _pixel_text(fig, canvas.shape[1] / 2 - 90, below, "image edges (Canny)", fontsize=9, color="#00a5bb")
+    _pixel_text(fig, canvas.shape[1] / 2 + 90, below, "LiDAR depth edges", fontsize=9, color="#e01b1b")
+    fig.savefig(path, pil_kwargs=_PHOTO_PNG)
     return path
 
 
