@@ -15,8 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from kcalib.data.frame import Frame
-from kcalib.refine.landscape import AXES, landscape, perturb
-from kcalib.refine.rig_objective import RigObjective
+from kcalib.refine.landscape import AXES, check_objective, landscape, perturb
 
 _NOT_OBSERVABLE = "not observable"
 
@@ -140,7 +139,7 @@ def evaluate_check(
             )
 
     def check_at(pose: torch.Tensor):
-        objective = RigObjective(frames, pose, seed=seed, mounts=mounts)
+        objective = check_objective(frames, pose, mounts=mounts, seed=seed)
         return landscape(objective, pose, blur_px=blur_px, pair_steps=0, bootstrap=bootstrap, seed=seed)
 
     truth = check_at(T)

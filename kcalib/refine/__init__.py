@@ -1,7 +1,7 @@
 """Training-free calibration of a rig from several frames: objectives, search, refinement and the health check."""
 
 from kcalib.refine.elevation import ElevationProfile, elevation_profile
-from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, frames_needed, landscape
+from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, check_objective, frames_needed, landscape
 from kcalib.refine.objectives import OBJECTIVES, edge_alignment, prepare_frame, score
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
 from kcalib.refine.rig_objective import RigObjective, camera_rig, reflectance_bins
@@ -26,6 +26,7 @@ __all__ = [
     "calibrate_rig",
     "camera_rig",
     "cameras_look_around",
+    "check_objective",
     "elevation_profile",
     "frames_needed",
     "landscape",

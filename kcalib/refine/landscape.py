@@ -28,17 +28,27 @@ all the frames share (the 5 frames lean the same way along tx-ry), so read it as
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import torch
 from kornia.geometry.liegroup import Se3
 
 from kcalib._checks import check_transform
+from kcalib.data.frame import Frame
 from kcalib.refine.rig_objective import RigObjective
 
 AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
 PAIRS = (("tx", "ry"), ("ty", "rx"), ("tz", "rx"))
 UNITS = {"t": ("cm", 100.0), "r": ("deg", 180.0 / math.pi)}
+# The check scores the points that its sweeps (2 deg, 20 cm) can bring into view, with a margin: within 4 deg of the
+# view of a camera moved by up to 25 cm. At the calibration of the 5 KITTI development frames that keeps 29k points
+# a frame where RigObjective's default (15 deg, rotation only, meant for searches from far) keeps 36k, for the same
+# peaks within 0.2 cm / 0.01 deg, and `kcalib eval-check` there takes 24 s instead of 36 s. The rotation margin alone
+# (24k points, what calibrate_rig's check used before) leaves out near points a move of the camera brings into view:
+# its tx peak moved 0.6 cm, and the tz peak of the 2 report frames of that rig 11 cm.
+CHECK_MARGIN_DEG = 4.0
+CHECK_REACH_M = 0.25
 
 
 @dataclass
@@ -141,6 +151,32 @@ class Landscape:
             "axes": {name: vars(a) for name, a in self.axes.items()},
             "pairs": self.pairs,
         }
+
+
+def check_objective(
+    frames: Sequence[Frame], T_cam_lidar: torch.Tensor, mounts: torch.Tensor | None = None, seed: int = 0
+) -> RigObjective:
+    """Build the multi-frame objective that checks ``T_cam_lidar``: the points its sweeps can bring into view.
+
+    Args:
+        frames: the frames of one rig.
+        T_cam_lidar: ``(4, 4)`` extrinsic to check (LiDAR -> camera; the reference camera's with ``mounts``).
+        mounts: ``(F, 4, 4)`` for cameras of one rig around one LiDAR (:func:`kcalib.refine.camera_rig`), or ``None``.
+        seed: seed of the point subsets.
+
+    Returns:
+        :class:`~kcalib.refine.rig_objective.RigObjective` with its occlusion seen from ``T_cam_lidar``.
+
+    Example:
+        >>> from kcalib.data import Frame
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> len(check_objective([Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))], torch.eye(4)))
+        1
+    """
+    return RigObjective(
+        frames, T_cam_lidar, margin_deg=CHECK_MARGIN_DEG, reach_m=CHECK_REACH_M, seed=seed, mounts=mounts
+    )
 
 
 def perturb(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:

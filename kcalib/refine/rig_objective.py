@@ -81,9 +81,11 @@ class RigObjective:
         frames: frames of one rig (their own ``T_cam_lidar`` is ignored); image ``(3, H, W)`` in ``[0, 1]``, points
             ``(N, 4)`` with intensity in any unit.
         T_ref: ``(4, 4)`` extrinsic (LiDAR -> camera) around which poses will be scored; points that cannot reach
-            the image within ``margin_deg`` of it are dropped once, here.
+            the image within ``margin_deg`` and ``reach_m`` of it are dropped once, here.
         bins: histogram bins per axis.
         margin_deg: angular margin around the field of view for that preselection.
+        reach_m: how far the poses scored may shift the camera from ``T_ref`` along any axis, metres (0: rotation
+            only): a near point outside the view at ``T_ref`` enters it when the camera backs away or steps aside.
         max_points: at most this many points per frame are kept (a fixed random subset; ``None`` keeps all).
         occlusion_window: window (pixels, odd) of the visibility test; 0 disables it.
         seed: seed of the subsets.
@@ -114,6 +116,7 @@ class RigObjective:
         min_points: int = 32,
         coverage: float = 0.5,
         mounts: torch.Tensor | None = None,
+        reach_m: float = 0.0,
     ) -> None:
         if len(frames) == 0:
             raise ValueError("frames is empty")
@@ -123,6 +126,8 @@ class RigObjective:
         self.mounts = rig_mounts(mounts, len(frames))
         if bins < 2:
             raise ValueError(f"bins must be >= 2, got {bins}")
+        if not reach_m >= 0:
+            raise ValueError(f"reach_m must be >= 0, got {reach_m}")
         if occlusion_window < 0 or (occlusion_window and occlusion_window % 2 == 0):
             raise ValueError(f"occlusion_window must be 0 or an odd number of pixels, got {occlusion_window}")
         self.frames = list(frames)
@@ -142,7 +147,7 @@ class RigObjective:
                     f"{name} have no intensity column (shape {tuple(frame.points.shape)}); NMI needs "
                     "it and no substitute works without it (see reflectance_bins)"
                 )
-            keep = self._within_view(frame, self.mounts[i] @ T_ref.float(), margin_deg)
+            keep = self._within_view(frame, self.mounts[i] @ T_ref.float(), margin_deg, reach_m)
             pts = frame.points[keep].float()
             if max_points is not None and len(pts) > max_points:
                 pts = pts[torch.randperm(len(pts), generator=generator)[:max_points]]
@@ -161,16 +166,18 @@ class RigObjective:
         self.reference_counts = self.in_image_counts(T_ref)
 
     @staticmethod
-    def _within_view(frame: Frame, T: torch.Tensor, margin_deg: float) -> torch.Tensor:
+    def _within_view(frame: Frame, T: torch.Tensor, margin_deg: float, reach_m: float = 0.0) -> torch.Tensor:
+        """Mark the points that can be in view from a camera turned by up to ``margin_deg``, moved by ``reach_m``."""
         cam = frame.points[:, :3].float() @ T[:3, :3].T + T[:3, 3]
         h, w = frame.image_size
         K = frame.K.float()
         half_u = math.atan(max(float(K[0, 2]), w - float(K[0, 2])) / float(K[0, 0])) + math.radians(margin_deg)
         half_v = math.atan(max(float(K[1, 2]), h - float(K[1, 2])) / float(K[1, 1])) + math.radians(margin_deg)
-        z = cam[:, 2]
+        # The smallest angle off the axis a move within reach_m per axis can give: nearer the axis, farther ahead.
+        z = cam[:, 2] + reach_m
         ok = z > 0.5
-        lateral = torch.atan2(cam[:, 0].abs(), z).abs() < min(half_u, math.radians(89))
-        vertical = torch.atan2(cam[:, 1].abs(), z).abs() < min(half_v, math.radians(89))
+        lateral = torch.atan2((cam[:, 0].abs() - reach_m).clamp_min(0.0), z) < min(half_u, math.radians(89))
+        vertical = torch.atan2((cam[:, 1].abs() - reach_m).clamp_min(0.0), z) < min(half_v, math.radians(89))
         return ok & lateral & vertical
 
     def set_reference(self, T_cam_lidar: torch.Tensor, relative_depth: float = 0.1) -> None:

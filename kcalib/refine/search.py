@@ -39,7 +39,7 @@ from kcalib._checks import check_transform
 from kcalib.data.frame import Frame, repeated_scenes
 from kcalib.geometry.se3 import extrinsic_change
 from kcalib.models.calibrator import Calibrator
-from kcalib.refine.landscape import Landscape, landscape, perturb
+from kcalib.refine.landscape import Landscape, check_objective, landscape, perturb
 from kcalib.refine.objectives import edge_alignment, prepare_frame
 from kcalib.refine.rig_objective import RigObjective, rig_mounts
 
@@ -717,10 +717,8 @@ def calibrate_rig(
     result_T = T if accepted else T_start
     winner = _winner_text(best_name, accepted, one_sided, vetoed, held)
     seconds = time.perf_counter() - start_time
-    around = fine if accepted else wide  # the local point set was chosen around the search result
-    if check:
-        around.set_reference(result_T)
-    health = landscape(around, result_T, blur_px=last_blur) if check else None
+    # The check `kcalib check` would make of the result, on the points its sweeps can bring into view.
+    health = landscape(check_objective(frames, result_T, mounts, seed), result_T, blur_px=last_blur) if check else None
     score = float((new_scores if accepted else old_scores).mean())
     gains = {
         (f.name or f"frame {i}"): float(g) for i, (f, g) in enumerate(zip(frames, new_scores - old_scores, strict=True))

@@ -1,14 +1,14 @@
 import pytest
 import torch
 
-from kcalib.refine import RigObjective, frames_needed, landscape
-from kcalib.refine.landscape import AxisCheck, Landscape
+from kcalib.refine import RigObjective, check_objective, frames_needed, landscape
+from kcalib.refine.landscape import CHECK_MARGIN_DEG, AxisCheck, Landscape
 from tests.refine.conftest import rotated
 
 
 def test_landscape_judges_each_axis_on_real_frames(kitti):
     T = kitti[0].T_cam_lidar
-    check = landscape(RigObjective(kitti, T), T, pair_steps=5)
+    check = landscape(check_objective(kitti, T), T, pair_steps=5)
     assert set(check.axes) == {"tx", "ty", "tz", "rx", "ry", "rz"} and len(check.pairs) == 3
     for axis in ("rx", "ry", "rz"):
         assert check.axes[axis].verdict == "ok", check.summary()
@@ -22,12 +22,41 @@ def test_landscape_judges_each_axis_on_real_frames(kitti):
     assert all(check.axes[a].profiled_uncertainty > 0 for a in ("tx", "ty", "tz", "rx", "ry"))
     assert "with ry free" in check.summary() and "with ty or tz free" in check.summary()
     moved = rotated(T, 1, 1.0)  # 1 deg about the camera's vertical axis (yaw)
-    check = landscape(RigObjective(kitti, moved), moved, pair_steps=0)
+    check = landscape(check_objective(kitti, moved), moved, pair_steps=0)
     assert check.worst_axis == "ry" and -1.3 < check.axes["ry"].peak < -0.7, check.summary()
     record = check.to_dict()
     assert record["worst_axis"] == "ry" and len(record["axes"]["tz"]["per_frame"]) == 3
     with pytest.raises(ValueError, match="trans_step_m"):
         landscape(RigObjective(kitti, T), T, trans_step_m=0.0)
+
+
+def test_check_objective_scores_the_points_near_the_view_only(kitti):
+    T = kitti[0].T_cam_lidar
+    near, wide = check_objective(kitti[:1], T), RigObjective(kitti[:1], T)  # RigObjective keeps 15 deg around it
+    assert 0 < len(near.points[0]) < len(wide.points[0])
+    assert len(RigObjective(kitti[:1], T, margin_deg=CHECK_MARGIN_DEG).points[0]) <= len(near.points[0])
+    # Within the check's sweeps the two score alike: what the margin leaves out hardly reaches the image there
+    # (5e-5 apart on 000001, where 2 deg of yaw costs 5e-3).
+    poses = torch.stack([T, rotated(T, 1, 2.0)])
+    near_scores, wide_scores = near.scores(poses), wide.scores(poses)
+    assert (near_scores[0] - near_scores[1]).min() > 2e-3
+    assert torch.allclose(near_scores, wide_scores, atol=2e-4)
+
+
+def test_check_objective_keeps_a_near_point_that_a_move_of_the_camera_brings_into_view():
+    from kcalib.data import Frame
+
+    K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])  # 33 deg to the image's side
+    g = torch.Generator().manual_seed(0)
+    pts = torch.rand(3000, 4, generator=g) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+    aside = torch.tensor([[1.0, 0.0, 1.0, 0.5]])  # 45 deg off the axis, 1 m ahead: beyond the margin of 4 deg
+    frame = Frame(torch.rand(3, 64, 128, generator=g), torch.cat([pts, aside]), K, torch.eye(4))
+    held = RigObjective([frame], torch.eye(4), margin_deg=CHECK_MARGIN_DEG)
+    near = check_objective([frame], torch.eye(4))
+    assert not (held.points[0] == aside[0, :3]).all(1).any() and (near.points[0] == aside[0, :3]).all(1).any()
+    # The camera 25 cm back and 25 cm to the right (the check's reach) sees it: u = 63.5 + 100 * 0.75 / 1.25.
+    x, _, z = (aside[0, :3] + torch.tensor([-0.25, 0.0, 0.25])).tolist()
+    assert 0 <= 63.5 + 100 * x / z < 128
 
 
 class _RidgeFrames:

@@ -136,6 +136,8 @@ def test_rig_objective_argument_errors(frame):
         RigObjective([frame], torch.eye(3))
     with pytest.raises(ValueError, match="occlusion_window"):
         RigObjective([frame], frame.T_cam_lidar, occlusion_window=4)
+    with pytest.raises(ValueError, match="reach_m"):
+        RigObjective([frame], frame.T_cam_lidar, reach_m=-0.1)
     no_intensity = Frame(frame.image, frame.points[:, :3], frame.K, frame.T_cam_lidar, name="xyz")
     with pytest.raises(ValueError, match="'xyz'.*intensity"):
         RigObjective([no_intensity], frame.T_cam_lidar)
