@@ -1,10 +1,11 @@
-"""Time the overlay picture `kcalib calibrate` writes per frame: dots painted into the image against a scatter plot.
+"""Time the pictures `kcalib calibrate` writes per frame: dots painted into the image against scatter plots.
 
 `kcalib calibrate` writes an overlay (image, start, result) and an edge picture for up to 8 frames; on 7 KITTI
-frames the pictures took longer than the calibration. ``kcalib.eval.plot_overlays`` paints the returns into the
-image (:func:`kcalib.eval.paint_dots`) and writes the PNG at zlib's fastest level. The baseline, in the same process,
-draws the same returns as a matplotlib scatter of dots and writes the PNG at the default level (the code before
-December 21).
+frames the pictures took longer than the calibration. ``kcalib.eval.plot_overlays`` and ``plot_edge_check`` paint
+the returns into the image (:func:`kcalib.eval.paint_dots`), lay the panels out by hand and write the PNG at zlib's
+fastest level. The baselines, in the same process, draw the same returns as matplotlib scatters of dots on subplots
+with a tight layout and write the PNG at the default level (the code before December 21); the edge baseline finds
+the edges and the crop as ``plot_edge_check`` does.
 
     python benchmarks/pictures.py [--repeats 3] [--json FILE]
 """
@@ -22,7 +23,7 @@ from _common import timed_ms
 from matplotlib.figure import Figure
 
 from kcalib.data import KittiObjectFrames
-from kcalib.eval import plot_overlays
+from kcalib.eval import plot_edge_check, plot_overlays
 from kcalib.refine.landscape import perturb
 from kcalib.render import depth_map
 
@@ -54,6 +55,44 @@ def scatter_overlay(image: torch.Tensor, depths: dict[str, torch.Tensor], path: 
     fig.savefig(path, dpi=dpi, bbox_inches="tight")
 
 
+def scatter_edges(image: torch.Tensor, points: torch.Tensor, K: torch.Tensor, poses: dict, path: Path) -> None:
+    """The baseline edge picture: Canny and LiDAR depth edges as scatters on the crop, one subplot per pose."""
+    from kcalib.eval.figures import _edge_crop
+    from kcalib.geometry import lidar_to_pixels
+    from kcalib.render import image_edges, lidar_edge_points
+
+    height, width = image.shape[-2:]
+    crop = (min(height, max(160, height // 2)), min(width, max(160, width // 3)))
+    cyan = image_edges(image[None].float())[0, 0].numpy()
+    edge_points = lidar_edge_points(points)
+    red = []
+    for T in poses.values():
+        uv, _, valid = lidar_to_pixels(edge_points[None], K, T[None].to(edge_points.dtype))
+        u, v = (uv[0] + 0.5).floor().long().unbind(-1)
+        keep = valid[0] & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        mask = np.zeros((height, width), dtype=bool)
+        mask[v[keep].numpy(), u[keep].numpy()] = True
+        red.append(mask)
+    top, left = _edge_crop(red[-1], cyan, crop)
+    window = (slice(top, top + crop[0]), slice(left, left + crop[1]))
+    rgb = image.permute(1, 2, 0).numpy()
+    fig = Figure(figsize=(5.0 * len(poses), 5.0 * crop[0] / crop[1] + 0.9))
+    axes = fig.subplots(1, len(poses), squeeze=False)[0]
+    size = (2 * max(0.6, crop[1] / 500.0) * 5.0 / crop[1] * 72.0) ** 2
+    for ax, edges in zip(axes, red, strict=True):
+        ax.imshow(rgb[window] * 0.45)
+        v, u = np.nonzero(cyan[window])
+        ax.scatter(u, v, s=size * 0.5, c="#00e5ff", linewidths=0, marker="s")
+        v, u = np.nonzero(edges[window])
+        ax.scatter(u, v, s=size * 2.0, c="#ff2a2a", linewidths=0, marker="o")
+        ax.axis("off")
+    inset = axes[0].inset_axes((0.0, 0.0, 0.3, 0.3 * crop[1] / crop[0] * height / width))
+    inset.imshow(rgb)
+    inset.axis("off")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", default=str(DATA))
@@ -69,19 +108,36 @@ def main() -> None:
         for name, pose in (("start", start), ("result", T))
     }
     device = torch.device("cpu")
+    poses = {"start": start, "result": T}
+    times, sizes = {}, {}
     with tempfile.TemporaryDirectory() as folder:
-        painted_png, scatter_png = Path(folder) / "painted.png", Path(folder) / "scatter.png"
-        painted = timed_ms(
-            lambda: plot_overlays(frame.image, depths, painted_png, overwrite=True), device, args.repeats
-        )
-        scatter = timed_ms(lambda: scatter_overlay(frame.image, depths, scatter_png), device, args.repeats)
-        sizes = painted_png.stat().st_size / 1e6, scatter_png.stat().st_size / 1e6
+        runs = {
+            "overlay": (
+                lambda p: plot_overlays(frame.image, depths, p, overwrite=True),
+                lambda p: scatter_overlay(frame.image, depths, p),
+            ),
+            "edges": (
+                lambda p: plot_edge_check(frame.image, frame.points, frame.camera, poses, p, overwrite=True),
+                lambda p: scatter_edges(frame.image, frame.points, frame.camera, poses, p),
+            ),
+        }
+        for name, (painted, scatter) in runs.items():
+            for kind, draw in (("painted", painted), ("scatter", scatter)):
+                png = Path(folder) / f"{name}_{kind}.png"
+                times[name, kind] = timed_ms(lambda draw=draw, png=png: draw(png), device, args.repeats)
+                sizes[name, kind] = png.stat().st_size / 1e6
     returns = [int((d > 0).sum()) for d in depths.values()]
     print(f"KITTI {args.id}, {frame.image_size[1]}x{frame.image_size[0]} px, {returns} returns in view")
-    print(f"{'overlay':>8} {'painted ms':>11} {'scatter ms':>11} {'ratio':>6} {'MB painted / scatter':>21}")
-    print(f"{'':>8} {painted:11.0f} {scatter:11.0f} {painted / scatter:6.2f} {sizes[0]:10.2f} / {sizes[1]:.2f}")
+    print(f"{'picture':>8} {'painted ms':>11} {'scatter ms':>11} {'ratio':>6} {'MB painted / scatter':>21}")
+    report = {}
+    for name in runs:
+        painted, scatter = times[name, "painted"], times[name, "scatter"]
+        print(
+            f"{name:>8} {painted:11.0f} {scatter:11.0f} {painted / scatter:6.2f} "
+            f"{sizes[name, 'painted']:10.2f} / {sizes[name, 'scatter']:.2f}"
+        )
+        report[name] = {"painted_ms": painted, "scatter_ms": scatter, "painted_mb": sizes[name, "painted"]}
     if args.json:
-        report = {"painted_ms": painted, "scatter_ms": scatter, "painted_mb": sizes[0], "scatter_mb": sizes[1]}
         Path(args.json).write_text(json.dumps(report, indent=2))
 
 
