@@ -18,10 +18,10 @@ its partner takes its best value (the profile along the ridge; for rx the larger
 
 ``uncertainty`` (the spread with the other axes held) decides the verdicts; it does not see an error along a ridge.
 Started from +-2 deg / +-10 cm on the 5 KITTI development frames, the rig result was off along tx, rx and ry by a
-median 7.6, 5.7 and 9.3 times it (tx +2.4 to +4.4 cm in 7 of 8 runs against +-0.3 to 0.9), along the tx-ry ridge.
-The larger of the two spreads (:attr:`kcalib.refine.RigCalibration.uncertainty`) brings those medians to 2.8, 0.8
-and 3.9, and on the six nuScenes cameras as one rig (report data) ty from 7.2 to 2.0. Neither sees an error that
-all the frames share (the 5 frames lean the same way along tx-ry), so read it as a lower bound still
+median 6.9, 5.5 and 9.9 times it (tx +2.4 to +4.4 cm in 7 of 8 runs), along the tx-ry ridge. The larger of the two
+spreads (:attr:`kcalib.refine.RigCalibration.uncertainty`) brings those medians to 2.6, 0.7 and 3.8, and on the six
+nuScenes cameras as one rig (report data, December 19) ty from 7.2 to 2.0. Neither sees an error that all the frames
+share (the 5 frames lean the same way along tx-ry), so read it as a lower bound still
 (``examples/check_uncertainty.py`` measures it on your frames).
 """
 
