@@ -243,7 +243,8 @@ def frames_needed(uncertainty: float, limit: float, frames: int) -> int | None:
     If the frames' peaks scatter as noise, the spread of their mean's peak falls as ``1 / sqrt(frames)``, so
     ``frames * (uncertainty / limit) ** 2`` frames like them reach the limit. Measured on the 7 KITTI frames of one rig,
     the rig score's Z error fell that way (11 cm for one frame, 3 cm for 7; ``examples/z_bias.py --subsets``), and the
-    Z spread gives the same answer from 5 of them as from all 7 (23 and 24 frames).
+    Z spread gave about the same answer from 5 of them as from all 7 (23 and 24 frames; 22 and 16 on the points of
+    :func:`check_objective`): a rough estimate.
 
     Returns:
         The number of frames, or ``None`` when the spread is already within the limit or ``frames < 2`` (one frame
