@@ -5,7 +5,7 @@ frames the pictures took longer than the calibration. ``kcalib.eval.plot_overlay
 the returns into the image (:func:`kcalib.eval.paint_dots`), lay the panels out by hand and write the PNG at zlib's
 fastest level. The baselines, in the same process, draw the same returns as matplotlib scatters of dots on subplots
 with a tight layout and write the PNG at the default level (the code before December 21); the edge baseline finds
-the edges and the crop as ``plot_edge_check`` does.
+the edges (:func:`kcalib.eval.figures.edge_masks`) and the crop as ``plot_edge_check`` does.
 
     python benchmarks/pictures.py [--repeats 3] [--json FILE]
 """
@@ -57,22 +57,13 @@ def scatter_overlay(image: torch.Tensor, depths: dict[str, torch.Tensor], path: 
 
 def scatter_edges(image: torch.Tensor, points: torch.Tensor, K: torch.Tensor, poses: dict, path: Path) -> None:
     """The baseline edge picture: Canny and LiDAR depth edges as scatters on the crop, one subplot per pose."""
+    from kcalib.eval import edge_masks
     from kcalib.eval.figures import _edge_crop
-    from kcalib.geometry import lidar_to_pixels
-    from kcalib.render import image_edges, lidar_edge_points
 
     height, width = image.shape[-2:]
     crop = (min(height, max(160, height // 2)), min(width, max(160, width // 3)))
-    cyan = image_edges(image[None].float())[0, 0].numpy()
-    edge_points = lidar_edge_points(points)
-    red = []
-    for T in poses.values():
-        uv, _, valid = lidar_to_pixels(edge_points[None], K, T[None].to(edge_points.dtype))
-        u, v = (uv[0] + 0.5).floor().long().unbind(-1)
-        keep = valid[0] & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-        mask = np.zeros((height, width), dtype=bool)
-        mask[v[keep].numpy(), u[keep].numpy()] = True
-        red.append(mask)
+    cyan, lidar = edge_masks(image, points, K, poses)
+    red = list(lidar.values())
     top, left = _edge_crop(red[-1], cyan, crop)
     window = (slice(top, top + crop[0]), slice(left, left + crop[1]))
     rgb = image.permute(1, 2, 0).numpy()

@@ -4,6 +4,7 @@ from kcalib.eval.check import CheckMove, CheckReport, evaluate_check, format_che
 from kcalib.eval.evaluate import EvalReport, evaluate, format_table, save_report
 from kcalib.eval.figures import (
     depth_overlay,
+    edge_masks,
     paint_dots,
     plot_edge_check,
     plot_error_histograms,
@@ -32,6 +33,7 @@ __all__ = [
     "SUCCESS_THRESHOLDS",
     "concat_errors",
     "depth_overlay",
+    "edge_masks",
     "evaluate",
     "evaluate_check",
     "evaluate_refinement",

@@ -217,6 +217,45 @@ def _edge_crop(lidar: np.ndarray, image: np.ndarray, crop: tuple[int, int]) -> t
     return 8 * row, 8 * col
 
 
+def edge_masks(
+    image: torch.Tensor, points: torch.Tensor, K: torch.Tensor, poses: dict[str, torch.Tensor]
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Find the two kinds of edge :func:`plot_edge_check` draws, as pixel masks of the image.
+
+    Args:
+        image: RGB ``(3, H, W)`` in ``[0, 1]``.
+        points: ``(N, 3|4)`` LiDAR points.
+        K: ``(3, 3)`` camera matrix, or a :class:`~kcalib.geometry.Camera` (with distortion).
+        poses: name -> ``T_cam_lidar (4, 4)`` (LiDAR -> camera).
+
+    Returns:
+        ``(H, W)`` bool Canny edges of the image, and name -> ``(H, W)`` bool pixels hit by the scan's depth-edge
+        points (:func:`kcalib.render.lidar_edge_points`) projected with that pose.
+
+    Example:
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> image_mask, lidar = edge_masks(torch.rand(3, 64, 128), pts, K, {"start": torch.eye(4)})
+        >>> image_mask.shape, lidar["start"].shape
+        ((64, 128), (64, 128))
+    """
+    from kcalib.geometry import lidar_to_pixels
+    from kcalib.render import image_edges, lidar_edge_points
+
+    height, width = image.shape[-2:]
+    image_mask = image_edges(image[None].detach().float())[0, 0].cpu().numpy().astype(bool)
+    edge_points = lidar_edge_points(points)
+    lidar = {}
+    for name, T in poses.items():
+        uv, _, valid = lidar_to_pixels(edge_points[None], K, T[None].to(edge_points.dtype))
+        u, v = (uv[0] + 0.5).floor().long().unbind(-1)
+        keep = valid[0] & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        mask = np.zeros((height, width), dtype=bool)
+        mask[v[keep].cpu().numpy(), u[keep].cpu().numpy()] = True
+        lidar[name] = mask
+    return image_mask, lidar
+
+
 def plot_edge_check(
     image: torch.Tensor,
     points: torch.Tensor,
@@ -246,9 +285,6 @@ def plot_edge_check(
             its width (at least 160 px).
         title: a line over the figure.
     """
-    from kcalib.geometry import lidar_to_pixels
-    from kcalib.render import image_edges, lidar_edge_points
-
     path = _refuse_overwrite(path, overwrite)
     if not poses:
         raise ValueError("poses must name at least one T_cam_lidar")
@@ -256,16 +292,7 @@ def plot_edge_check(
     crop = crop or (min(height, max(160, height // 2)), min(width, max(160, width // 3)))
     if not (0 < crop[0] <= height and 0 < crop[1] <= width):
         raise ValueError(f"crop {crop} must fit the {height}x{width} image")
-    cyan = image_edges(image[None].detach().float())[0, 0].cpu().numpy()
-    edge_points = lidar_edge_points(points)
-    red = {}
-    for name, T in poses.items():
-        uv, _, valid = lidar_to_pixels(edge_points[None], K, T[None].to(edge_points.dtype))
-        u, v = (uv[0] + 0.5).floor().long().unbind(-1)
-        keep = valid[0] & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-        mask = np.zeros((height, width), dtype=bool)
-        mask[v[keep].numpy(), u[keep].numpy()] = True
-        red[name] = mask
+    cyan, red = edge_masks(image, points, K, poses)
     top, left = _edge_crop(list(red.values())[-1], cyan, crop)
     window = (slice(top, top + crop[0]), slice(left, left + crop[1]))
     rgb = image.detach().permute(1, 2, 0).cpu().numpy().astype(np.float64)
