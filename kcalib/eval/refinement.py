@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -138,14 +139,22 @@ def evaluate_refinement(
 def winner_kind(winner: str) -> str:
     """Return the winner of :func:`kcalib.refine.calibrate_rig` without the frame a network estimate came from.
 
-    The per-frame network candidates are counted together, whichever frame's estimate won.
+    The per-frame network candidates are counted together, whichever frame's estimate won, and the small moves that
+    too few frames preferred together, whatever their size.
 
     Example:
         >>> winner_kind("network on training/000004 -> search")
         'network on a frame -> search'
         >>> winner_kind("rotation grid 0 -> search")
         'rotation grid 0 -> search'
+        >>> winner_kind("start (a move of 0.21 deg / 4.6 cm that only 4 of 5 frames prefer)")
+        'start (a small move that too few frames prefer)'
     """
+    winner = re.sub(
+        r"a move of [\d.]+ deg / [\d.]+ cm that only \d+ of \d+ frames prefer",
+        "a small move that too few frames prefer",
+        winner,
+    )
     if not winner.startswith("network on "):
         return winner
     _, arrow, rest = winner.partition(" -> ")

@@ -17,11 +17,12 @@
    translation was no better than the start's on average, and every run it made worse came from it), and the
    rotation is searched again around it. The result then replaces the start only when its score at the finest
    level beats the start's by more than one standard error of the paired gains over frames, or, with one or two
-   frames, four over disjoint point subsets of them (8 in all). A result that passes from one or two frames is
-   still refused when it does not also score above the start on the left and on the right half of the images
-   (halves share no structure; a false maximum aligns one side at the other's expense), or when its LiDAR depth
-   edges fit the image edges worse than the start's (:func:`~kcalib.refine.edge_alignment`, mean over frames):
-   independent evidence against NMI's false maxima.
+   frames, four over disjoint point subsets of them (8 in all). With 3 or more frames a move of less than 1 deg and
+   10 cm must also gain on most frames (a sign test): a good start is not nudged by the objective's scatter. A
+   result that passes from one or two frames is still refused when it does not also score above the start on the
+   left and on the right half of the images (halves share no structure; a false maximum aligns one side at the
+   other's expense), or when its LiDAR depth edges fit the image edges worse than the start's
+   (:func:`~kcalib.refine.edge_alignment`, mean over frames): independent evidence against NMI's false maxima.
 """
 
 from __future__ import annotations
@@ -258,6 +259,21 @@ def _significantly_better(new: torch.Tensor, old: torch.Tensor, errors: float) -
     return float(gain.mean()) > 0 and float(gain.mean()) > errors * float(gain.std()) / math.sqrt(len(gain))
 
 
+def _most_frames_gain(gains: torch.Tensor, level: float = 0.05) -> bool:
+    """Whether every one of the paired gains ``(F,)`` is positive, or so many are that chance would give it ``< level``.
+
+    The second is a one-sided sign test; it decides from 8 frames on (7 of them must gain), where it lets some
+    frames lose. Below that every frame must gain (3 or 4 frames cannot reach 5% by signs alone).
+
+    Example:
+        >>> _most_frames_gain(torch.tensor([1.0, 2, 3, 4, 5])), _most_frames_gain(torch.tensor([1.0, 2, 3, 4, -5]))
+        (True, False)
+    """
+    frames, gaining = len(gains), int((gains > 0).sum())
+    chance = sum(math.comb(frames, k) for k in range(gaining, frames + 1)) / 2**frames
+    return gaining == frames or chance < level
+
+
 def _gains_on_both_sides(objective: RigObjective, T: torch.Tensor, T_start: torch.Tensor, blur_px: float) -> bool:
     """Whether ``T`` scores above ``T_start`` on the left and on the right half of the images (means over frames)."""
     halves = objective.scores(torch.stack([T, T_start]), blur_px, folds=2, partition="columns")  # (2, F * 2)
@@ -421,19 +437,30 @@ class _NeverWorse:
     folds: int
     errors: float
     both_sides: bool
+    consensus_within: tuple[float, float] | None = None
 
-    def __call__(self, T: torch.Tensor) -> tuple[bool, bool]:
-        """Whether ``T`` beats the start (the NMI test, then the halves test), and whether the halves refused it."""
+    def __call__(self, T: torch.Tensor) -> tuple[bool, str]:
+        """Whether ``T`` beats the start, and why not when it passed the NMI test (else ``""``).
+
+        The reasons: the halves test refused it, or it is a small move (``consensus_within``: deg, m) that too few
+        frames prefer (a one-sided sign test over the frames at 5%).
+        """
         with torch.no_grad():
-            better = _significantly_better(
-                self.objective.scores(T, self.blur_px, self.folds),
-                self.objective.scores(self.T_start, self.blur_px, self.folds),
-                self.errors,
-            )
-            one_sided = (
-                better and self.both_sides and not _gains_on_both_sides(self.objective, T, self.T_start, self.blur_px)
-            )
-        return better and not one_sided, one_sided
+            new = self.objective.scores(T, self.blur_px, self.folds)
+            old = self.objective.scores(self.T_start, self.blur_px, self.folds)
+            if not _significantly_better(new, old, self.errors):
+                return False, ""
+            if self.both_sides and not _gains_on_both_sides(self.objective, T, self.T_start, self.blur_px):
+                return False, "the search result scores below the start on one half of the image"
+        if self.consensus_within is not None:
+            move = extrinsic_change(self.T_start, T)
+            small = move["angle"] < self.consensus_within[0] and move["translation"] < 100 * self.consensus_within[1]
+            if small and not _most_frames_gain(new - old):
+                return False, (
+                    f"a move of {move['angle']:.2f} deg / {move['translation']:.1f} cm that only "
+                    f"{int((new > old).sum())} of {len(new)} frames prefer"
+                )
+        return True, ""
 
 
 def _hold_translation(
@@ -512,11 +539,11 @@ def _held_axes(
     return held
 
 
-def _winner_text(best: str, accepted: bool, one_sided: bool, vetoed: bool, held: Mapping[str, str]) -> str:
+def _winner_text(best: str, accepted: bool, refusal: str, vetoed: bool, held: Mapping[str, str]) -> str:
     """Say which candidate the search went on from, or why the start stayed (:attr:`RigCalibration.winner`)."""
     winner = f"{best} -> search" if accepted else "start"
-    if one_sided:
-        winner += " (the search result scores below the start on one half of the image)"
+    if refusal:
+        winner += f" ({refusal})"
     if vetoed:
         winner += " (the search result's depth edges fit the image worse than the start's)"
     if accepted and held:
@@ -548,6 +575,7 @@ def calibrate_rig(
     check: bool = True,
     edge_veto: bool | None = None,
     both_sides: bool | None = None,
+    consensus_within: tuple[float, float] | None = (1.0, 0.1),
     mounts: torch.Tensor | None = None,
     distinct_scenes: bool = True,
     seed: int = 0,
@@ -603,6 +631,13 @@ def calibrate_rig(
             one side at the other's expense; ``None`` (default): only with fewer than 3 frames (on single development
             frames from +-2 deg / +-10 cm it refused two of the three 6-8 deg results and no improvement; with 5
             frames it changed nothing).
+        consensus_within: ``(deg, m)``: with 3 or more frames, a result that lies within this angle and translation
+            of the start also needs most frames to prefer it (every frame up to 7, then a one-sided sign test at
+            5%: all but one of 8-10, all but two of 11-13, ...); ``None``: the mean gain alone decides. A move that
+            small is the size of the objective's own scatter. Started at the truth, the 5 development frames moved
+            0.21 deg / 4.6 cm with 4 of them gaining, and stay with it. From +-2 deg / +-10 cm and from the paper's
+            range nothing changed; from +-0.5 deg / +-5 cm it kept the start in 3 of 16 runs (0.14 deg / 2.83 cm,
+            never worse 56%, against 2.88 cm and 44%).
         mounts: ``(F, 4, 4)`` for the cameras of one rig around one LiDAR (:func:`kcalib.refine.camera_rig`):
             frame ``i`` is seen through ``mounts[i] @ T``, and ``T_init`` and the result are the reference camera's
             extrinsic; ``None``: frames of one camera.
@@ -692,6 +727,7 @@ def calibrate_rig(
         folds=8 // len(frames) if few else 1,
         errors=4.0 if few else 1.0,
         both_sides=both_sides,
+        consensus_within=None if few else consensus_within,
     )
     # The axes the result keeps at the start, each with the reason. Only the result with them held can be
     # returned, so only that one is tested (testing the 6-D result first kept the start whenever its discarded
@@ -705,7 +741,7 @@ def calibrate_rig(
     with torch.no_grad():
         new_scores = wide.scores(T, last_blur)
         old_scores = wide.scores(T_start, last_blur)
-    accepted, one_sided = accepts(T)
+    accepted, refusal = accepts(T)
     vetoed = False
     edge_scores: tuple[float, float] | None = None
     if accepted and edge_veto:
@@ -715,7 +751,7 @@ def calibrate_rig(
         vetoed = edge_scores[0] < edge_scores[1]
         accepted = not vetoed
     result_T = T if accepted else T_start
-    winner = _winner_text(best_name, accepted, one_sided, vetoed, held)
+    winner = _winner_text(best_name, accepted, refusal, vetoed, held)
     seconds = time.perf_counter() - start_time
     # The check `kcalib check` would make of the result, on the points its sweeps can bring into view.
     health = landscape(check_objective(frames, result_T, mounts, seed), result_T, blur_px=last_blur) if check else None

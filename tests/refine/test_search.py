@@ -55,7 +55,7 @@ def test_calibrate_rig_ranks_the_network_and_keeps_a_start_nothing_beats(kitti):
     assert result.disagreeing_frames == [n for n, g in result.frame_gains.items() if g < 0]
     assert result.score >= result.start_score
     if not result.accepted:
-        assert torch.equal(result.T_cam_lidar, T) and result.winner == "start"
+        assert torch.equal(result.T_cam_lidar, T) and result.winner.split(" (")[0] == "start"
     assert set(result.uncertainty) == {"tx", "ty", "tz", "rx", "ry", "rz"}
     for name, axis in result.check.axes.items():  # the larger of the two spreads
         assert result.uncertainty[name] == max(axis.uncertainty, axis.profiled_uncertainty or 0.0)
@@ -119,7 +119,7 @@ def test_with_the_translation_held_only_the_held_result_is_tested(frame, monkeyp
 
     def only_held(self, pose):  # a stand-in test that no pose with a moved translation passes
         tested.append(pose.clone())
-        return bool(torch.equal(pose[:3, 3], self.T_start[:3, 3])), False
+        return bool(torch.equal(pose[:3, 3], self.T_start[:3, 3])), ""
 
     monkeypatch.setattr(search._NeverWorse, "__call__", only_held)
     quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
@@ -129,6 +129,62 @@ def test_with_the_translation_held_only_the_held_result_is_tested(frame, monkeyp
     assert result.accepted and result.kept_axes == ["tx", "ty", "tz"]
     searched = calibrate_rig([frame], start, keep_translation=False, keep_unobservable=False, edge_veto=False, **quick)
     assert not searched.accepted and torch.equal(searched.T_cam_lidar, start)
+
+
+class _FixedScores:
+    """A stand-in objective: the per-frame scores of the start and of every other pose are given."""
+
+    def __init__(self, start, at_start, elsewhere):
+        self.start, self.at_start, self.elsewhere = start, torch.tensor(at_start), torch.tensor(elsewhere)
+
+    def scores(self, T, blur_px, folds=1):
+        return self.at_start if torch.equal(T, self.start) else self.elsewhere
+
+
+def test_a_small_move_replaces_the_start_only_when_most_frames_prefer_it():
+    from kcalib.refine.search import _NeverWorse
+
+    start = torch.eye(4)
+    small = vec_to_transform(torch.tensor([0.003, 0.0, 0.0]), torch.tensor([0.0, 0.02, 0.03]))  # 0.17 deg, 3.6 cm
+    large = vec_to_transform(torch.tensor([0.03, 0.0, 0.0]), torch.tensor([0.0, 0.02, 0.03]))  # 1.7 deg
+    one_loses = _FixedScores(start, [1.0] * 5, [1.002, 1.002, 1.002, 1.002, 0.999])  # mean gain > 1 std. error
+    accepts = _NeverWorse(one_loses, start, 1.0, folds=1, errors=1.0, both_sides=False, consensus_within=(1.0, 0.1))
+    accepted, refusal = accepts(small)
+    assert not accepted and refusal == "a move of 0.17 deg / 3.6 cm that only 4 of 5 frames prefer"
+    assert accepts(large) == (True, "")  # beyond 1 deg the mean gain decides
+    accepts.consensus_within = None
+    assert accepts(small) == (True, "")
+    every = _FixedScores(start, [1.0] * 5, [1.002, 1.002, 1.002, 1.002, 1.0005])
+    assert _NeverWorse(every, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (True, "")
+    losing = _FixedScores(start, [1.0] * 5, [0.999] * 5)  # the NMI test refuses first, with no reason to add
+    assert _NeverWorse(losing, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (False, "")
+
+
+def test_most_frames_gain_is_every_frame_up_to_seven_then_a_sign_test():
+    from kcalib.refine.search import _most_frames_gain
+
+    assert _most_frames_gain(torch.tensor([1.0] * 7 + [-1.0]))  # 7 of 8 by chance: 9 / 256
+    assert not _most_frames_gain(torch.tensor([1.0] * 6 + [-1.0] * 2))  # 6 of 8: 37 / 256
+    assert _most_frames_gain(torch.tensor([1.0, 1.0, 1.0]))  # every frame: too few for a sign test at 5%
+    assert not _most_frames_gain(torch.tensor([1.0] * 6 + [-1.0]))  # 6 of 7: 8 / 128
+    assert not _most_frames_gain(torch.tensor([0.0] * 6))  # no gain is not a gain
+
+
+def test_calibrate_rig_asks_most_frames_only_with_three_or_more(frame, monkeypatch):
+    import kcalib.refine.search as search
+
+    T = frame.T_cam_lidar
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    asked = []
+    monkeypatch.setattr(search, "_most_frames_gain", lambda gains: asked.append(gains) or False)
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    wide = dict(consensus_within=(5.0, 0.2), distinct_scenes=False, **quick)  # every move here counts as small
+    result = calibrate_rig([frame] * 3, start, **wide)
+    assert len(asked) == 1 and asked[0].shape == (3,)
+    assert not result.accepted and torch.equal(result.T_cam_lidar, start)
+    assert result.winner.startswith("start (a move of") and "frames prefer" in result.winner
+    assert calibrate_rig([frame] * 3, start, **{**wide, "consensus_within": None}).accepted
+    assert calibrate_rig([frame] * 2, start, **wide).accepted and len(asked) == 1  # point folds: not asked
 
 
 def test_held_axes_keep_the_start_and_the_others_are_searched(frame):
