@@ -19,9 +19,10 @@ import torch
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
 from kcalib.geometry.lidar import raise_elevation
+from kcalib.refine.acceptance import significantly_better
 from kcalib.refine.landscape import perturb
 from kcalib.refine.rig_objective import RigObjective, rig_mounts
-from kcalib.refine.search import SearchStage, _cross_entropy_stage, _significantly_better
+from kcalib.refine.search import SearchStage, _cross_entropy_stage
 
 PROFILE_STAGE = SearchStage(1.0, 0.2, 0.02, generations=6, population=32, coarse=False)
 """The search at each offset: a short cross-entropy search at 1 px of blur about the given extrinsic."""
@@ -130,6 +131,6 @@ def elevation_profile(
     significant = (
         len(frames) >= 3
         and best_index != zero
-        and _significantly_better(per_frame[best_index], per_frame[zero], errors=1.0)
+        and significantly_better(per_frame[best_index], per_frame[zero], errors=1.0)
     )
     return ElevationProfile(degrees, scores, torch.stack(poses), degrees[best_index], bool(significant))

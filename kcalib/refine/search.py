@@ -22,7 +22,8 @@
    result that passes from one or two frames is still refused when it does not also score above the start on the
    left and on the right half of the images (halves share no structure; a false maximum aligns one side at the
    other's expense), or when its LiDAR depth edges fit the image edges worse than the start's
-   (:func:`~kcalib.refine.edge_alignment`, mean over frames): independent evidence against NMI's false maxima.
+   (:func:`~kcalib.refine.edge_alignment`, mean over frames): independent evidence against NMI's false maxima. The
+   tests live in :mod:`kcalib.refine.acceptance`.
 """
 
 from __future__ import annotations
@@ -40,8 +41,8 @@ from kcalib._checks import check_transform
 from kcalib.data.frame import Frame, repeated_scenes
 from kcalib.geometry.se3 import extrinsic_change
 from kcalib.models.calibrator import Calibrator
+from kcalib.refine.acceptance import NeverWorse, mean_edge_alignment
 from kcalib.refine.landscape import Landscape, check_objective, landscape, perturb
-from kcalib.refine.objectives import edge_alignment, prepare_frame
 from kcalib.refine.rig_objective import RigObjective, rig_mounts
 
 
@@ -253,34 +254,6 @@ def _ascend(objective, T_start, xi, blurs, steps, lr, bound, translation_scale=1
     return xi, values
 
 
-def _significantly_better(new: torch.Tensor, old: torch.Tensor, errors: float) -> bool:
-    """Paired scores ``(K,)`` (frames, or point folds of few frames): higher on average by > ``errors`` std. errors."""
-    gain = (new - old).double()
-    return float(gain.mean()) > 0 and float(gain.mean()) > errors * float(gain.std()) / math.sqrt(len(gain))
-
-
-def _most_frames_gain(gains: torch.Tensor, level: float = 0.05) -> bool:
-    """Whether every one of the paired gains ``(F,)`` is positive, or so many are that chance would give it ``< level``.
-
-    The second is a one-sided sign test; it decides from 8 frames on (7 of them must gain), where it lets some
-    frames lose. Below that every frame must gain (3 or 4 frames cannot reach 5% by signs alone).
-
-    Example:
-        >>> _most_frames_gain(torch.tensor([1.0, 2, 3, 4, 5])), _most_frames_gain(torch.tensor([1.0, 2, 3, 4, -5]))
-        (True, False)
-    """
-    frames, gaining = len(gains), int((gains > 0).sum())
-    chance = sum(math.comb(frames, k) for k in range(gaining, frames + 1)) / 2**frames
-    return gaining == frames or chance < level
-
-
-def _gains_on_both_sides(objective: RigObjective, T: torch.Tensor, T_start: torch.Tensor, blur_px: float) -> bool:
-    """Whether ``T`` scores above ``T_start`` on the left and on the right half of the images (means over frames)."""
-    halves = objective.scores(torch.stack([T, T_start]), blur_px, folds=2, partition="columns")  # (2, F * 2)
-    gain = (halves[0] - halves[1]).view(-1, 2).mean(0)
-    return bool((gain > 0).all())
-
-
 def _candidate_pool(
     frames: Sequence[Frame],
     T_start: torch.Tensor,
@@ -423,46 +396,6 @@ def _local_search(
     return xi, history
 
 
-@dataclass
-class _NeverWorse:
-    """The test a search result must pass to replace the start (see the module docstring, step 3).
-
-    ``objective`` scores both poses with the occlusion seen from the result (set by the caller); ``folds`` point
-    subsets per frame are the samples of the paired gains, ``errors`` the standard errors their mean must exceed.
-    """
-
-    objective: RigObjective
-    T_start: torch.Tensor
-    blur_px: float
-    folds: int
-    errors: float
-    both_sides: bool
-    consensus_within: tuple[float, float] | None = None
-
-    def __call__(self, T: torch.Tensor) -> tuple[bool, str]:
-        """Whether ``T`` beats the start, and why not when it passed the NMI test (else ``""``).
-
-        The reasons: the halves test refused it, or it is a small move (``consensus_within``: deg, m) that too few
-        frames prefer (a one-sided sign test over the frames at 5%).
-        """
-        with torch.no_grad():
-            new = self.objective.scores(T, self.blur_px, self.folds)
-            old = self.objective.scores(self.T_start, self.blur_px, self.folds)
-            if not _significantly_better(new, old, self.errors):
-                return False, ""
-            if self.both_sides and not _gains_on_both_sides(self.objective, T, self.T_start, self.blur_px):
-                return False, "the search result scores below the start on one half of the image"
-        if self.consensus_within is not None:
-            move = extrinsic_change(self.T_start, T)
-            small = move["angle"] < self.consensus_within[0] and move["translation"] < 100 * self.consensus_within[1]
-            if small and not _most_frames_gain(new - old):
-                return False, (
-                    f"a move of {move['angle']:.2f} deg / {move['translation']:.1f} cm that only "
-                    f"{int((new > old).sum())} of {len(new)} frames prefer"
-                )
-        return True, ""
-
-
 def _hold_translation(
     fine: RigObjective,
     T: torch.Tensor,
@@ -484,16 +417,6 @@ def _hold_translation(
         fine, T, torch.zeros(6, dtype=torch.float64), stage, 2 * bound, generator, free=free, poses=_decoupled
     )
     return _decoupled(T, xi[None])[0]
-
-
-def _edge_scores(frames: Sequence[Frame], mounts: torch.Tensor, poses: Sequence[torch.Tensor]) -> tuple[float, ...]:
-    """:func:`~kcalib.refine.edge_alignment` of each pose, mean over the frames."""
-    prepared = [prepare_frame(f) for f in frames]
-    with torch.no_grad():
-        return tuple(
-            float(torch.stack([edge_alignment(p, m @ pose) for p, m in zip(prepared, mounts, strict=True)]).mean())
-            for pose in poses
-        )
 
 
 def _without_repeated_scenes(
@@ -720,7 +643,7 @@ def calibrate_rig(
     # of one image share its structure, so their spread understates the noise: a stricter bar (4; on single
     # development frames it halved the moves away from the truth).
     # Judged on the points around the start (wide margin), so the start is not scored on the winner's point set.
-    accepts = _NeverWorse(
+    accepts = NeverWorse(
         wide,
         T_start,
         last_blur,
@@ -747,7 +670,7 @@ def calibrate_rig(
     if accepted and edge_veto:
         # NMI's false maxima on few frames can outscore the truth (on 2 development frames, poses 10-12 deg off
         # scored above it while depth edges preferred the truth); a second, independent cue must not disagree.
-        edge_scores = _edge_scores(frames, mounts, (T, T_start))  # type: ignore[assignment]
+        edge_scores = mean_edge_alignment(frames, mounts, (T, T_start))  # type: ignore[assignment]
         vetoed = edge_scores[0] < edge_scores[1]
         accepted = not vetoed
     result_T = T if accepted else T_start

@@ -3,6 +3,7 @@ import math
 import pytest
 import torch
 
+import kcalib.refine.acceptance as acceptance
 from kcalib.data import Frame
 from kcalib.geometry import pose_errors, vec_to_transform
 from kcalib.refine import RigObjective, SearchStage, calibrate_rig, cameras_look_around, rotation_grid
@@ -66,12 +67,10 @@ def test_calibrate_rig_ranks_the_network_and_keeps_a_start_nothing_beats(kitti):
 
 
 def test_calibrate_rig_keeps_the_start_when_the_depth_edges_disagree(frame, monkeypatch):
-    import kcalib.refine.search as search
-
     T = frame.T_cam_lidar
     start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
     # A stand-in edge cue that rates every pose below the start: the NMI winner must then be refused.
-    monkeypatch.setattr(search, "edge_alignment", lambda obj, pose: -(pose - start).abs().sum())
+    monkeypatch.setattr(acceptance, "edge_alignment", lambda obj, pose: -(pose - start).abs().sum())
     quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
     result = calibrate_rig([frame], start, **quick)
     assert not result.accepted and torch.equal(result.T_cam_lidar, start)
@@ -81,13 +80,11 @@ def test_calibrate_rig_keeps_the_start_when_the_depth_edges_disagree(frame, monk
 
 
 def test_calibrate_rig_keeps_the_start_when_one_half_of_the_image_disagrees(frame, monkeypatch):
-    import kcalib.refine.search as search
-
     T = frame.T_cam_lidar
     start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
     calls = []
     # A stand-in for the halves' verdict: the NMI winner must be refused and the reason reported.
-    monkeypatch.setattr(search, "_gains_on_both_sides", lambda *args: calls.append(args) or False)
+    monkeypatch.setattr(acceptance, "gains_on_both_sides", lambda *args: calls.append(args) or False)
     quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
     result = calibrate_rig([frame], start, **quick)
     assert calls and not result.accepted and torch.equal(result.T_cam_lidar, start)
@@ -111,8 +108,6 @@ def test_two_frames_hold_the_translation_unless_told_otherwise(frame):
 
 
 def test_with_the_translation_held_only_the_held_result_is_tested(frame, monkeypatch):
-    import kcalib.refine.search as search
-
     T = frame.T_cam_lidar
     start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
     tested = []
@@ -121,7 +116,7 @@ def test_with_the_translation_held_only_the_held_result_is_tested(frame, monkeyp
         tested.append(pose.clone())
         return bool(torch.equal(pose[:3, 3], self.T_start[:3, 3])), ""
 
-    monkeypatch.setattr(search._NeverWorse, "__call__", only_held)
+    monkeypatch.setattr(acceptance.NeverWorse, "__call__", only_held)
     quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
     result = calibrate_rig([frame], start, edge_veto=False, **quick)
     # The 6-D result's translation is thrown away, so its test would only keep the start for the wrong reason.
@@ -131,52 +126,11 @@ def test_with_the_translation_held_only_the_held_result_is_tested(frame, monkeyp
     assert not searched.accepted and torch.equal(searched.T_cam_lidar, start)
 
 
-class _FixedScores:
-    """A stand-in objective: the per-frame scores of the start and of every other pose are given."""
-
-    def __init__(self, start, at_start, elsewhere):
-        self.start, self.at_start, self.elsewhere = start, torch.tensor(at_start), torch.tensor(elsewhere)
-
-    def scores(self, T, blur_px, folds=1):
-        return self.at_start if torch.equal(T, self.start) else self.elsewhere
-
-
-def test_a_small_move_replaces_the_start_only_when_most_frames_prefer_it():
-    from kcalib.refine.search import _NeverWorse
-
-    start = torch.eye(4)
-    small = vec_to_transform(torch.tensor([0.003, 0.0, 0.0]), torch.tensor([0.0, 0.02, 0.03]))  # 0.17 deg, 3.6 cm
-    large = vec_to_transform(torch.tensor([0.03, 0.0, 0.0]), torch.tensor([0.0, 0.02, 0.03]))  # 1.7 deg
-    one_loses = _FixedScores(start, [1.0] * 5, [1.002, 1.002, 1.002, 1.002, 0.999])  # mean gain > 1 std. error
-    accepts = _NeverWorse(one_loses, start, 1.0, folds=1, errors=1.0, both_sides=False, consensus_within=(1.0, 0.1))
-    accepted, refusal = accepts(small)
-    assert not accepted and refusal == "a move of 0.17 deg / 3.6 cm that only 4 of 5 frames prefer"
-    assert accepts(large) == (True, "")  # beyond 1 deg the mean gain decides
-    accepts.consensus_within = None
-    assert accepts(small) == (True, "")
-    every = _FixedScores(start, [1.0] * 5, [1.002, 1.002, 1.002, 1.002, 1.0005])
-    assert _NeverWorse(every, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (True, "")
-    losing = _FixedScores(start, [1.0] * 5, [0.999] * 5)  # the NMI test refuses first, with no reason to add
-    assert _NeverWorse(losing, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (False, "")
-
-
-def test_most_frames_gain_is_every_frame_up_to_seven_then_a_sign_test():
-    from kcalib.refine.search import _most_frames_gain
-
-    assert _most_frames_gain(torch.tensor([1.0] * 7 + [-1.0]))  # 7 of 8 by chance: 9 / 256
-    assert not _most_frames_gain(torch.tensor([1.0] * 6 + [-1.0] * 2))  # 6 of 8: 37 / 256
-    assert _most_frames_gain(torch.tensor([1.0, 1.0, 1.0]))  # every frame: too few for a sign test at 5%
-    assert not _most_frames_gain(torch.tensor([1.0] * 6 + [-1.0]))  # 6 of 7: 8 / 128
-    assert not _most_frames_gain(torch.tensor([0.0] * 6))  # no gain is not a gain
-
-
 def test_calibrate_rig_asks_most_frames_only_with_three_or_more(frame, monkeypatch):
-    import kcalib.refine.search as search
-
     T = frame.T_cam_lidar
     start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
     asked = []
-    monkeypatch.setattr(search, "_most_frames_gain", lambda gains: asked.append(gains) or False)
+    monkeypatch.setattr(acceptance, "most_frames_gain", lambda gains: asked.append(gains) or False)
     quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
     wide = dict(consensus_within=(5.0, 0.2), distinct_scenes=False, **quick)  # every move here counts as small
     result = calibrate_rig([frame] * 3, start, **wide)
@@ -212,18 +166,6 @@ def test_evaluate_rig_starts_known_axes_at_the_truth(frame):
     report = evaluate_rig([frame], samples=2, single_frame=False, hold=("tz",), **quick)
     assert all(run["start"]["z_cm"] == 0.0 and run["result"]["z_cm"] == 0.0 for run in report.runs)
     assert all(run["start"]["x_cm"] != 0.0 for run in report.runs)
-
-
-def test_the_halves_test_refuses_a_pose_that_gains_on_one_side_only(frame):
-    from kcalib.refine import RigObjective
-    from kcalib.refine.search import _gains_on_both_sides
-    from tests.refine.conftest import rotated
-
-    T = frame.T_cam_lidar
-    objective = RigObjective([frame], T)
-    start = rotated(T, 1, 1.0)  # a yaw error: the truth is better on both sides
-    assert _gains_on_both_sides(objective, T, start, 1.0)
-    assert not _gains_on_both_sides(objective, start, T, 1.0)
 
 
 def test_cameras_look_around_by_the_angle_between_their_optical_axes():

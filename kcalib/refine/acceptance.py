@@ -1,0 +1,110 @@
+"""Whether a search result may replace the start: the tests behind "never a pose the frames rate worse".
+
+:func:`kcalib.refine.calibrate_rig` returns its search result only when :class:`NeverWorse` passes it: a mean gain
+over the frames (or point subsets of one or two frames) above a number of standard errors, a small move that most
+frames prefer, and with one or two frames a gain on both halves of the image. :func:`mean_edge_alignment` is the
+depth-edge cue it checks a result of one or two frames against.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+from kcalib.data.frame import Frame
+from kcalib.geometry.se3 import extrinsic_change
+from kcalib.refine.objectives import edge_alignment, prepare_frame
+from kcalib.refine.rig_objective import RigObjective
+
+
+def significantly_better(new: torch.Tensor, old: torch.Tensor, errors: float) -> bool:
+    """Whether ``new`` beats ``old`` by more than ``errors`` standard errors of their mean paired difference.
+
+    ``new`` and ``old`` are ``(K,)`` paired scores: one per frame, or per point fold of one or two frames.
+
+    Example:
+        >>> old = torch.ones(4)
+        >>> significantly_better(old + torch.tensor([1.0, 2, 3, 4]), old, 1.0), significantly_better(old, old, 1.0)
+        (True, False)
+    """
+    gain = (new - old).double()
+    return float(gain.mean()) > 0 and float(gain.mean()) > errors * float(gain.std()) / math.sqrt(len(gain))
+
+
+def most_frames_gain(gains: torch.Tensor, level: float = 0.05) -> bool:
+    """Whether every one of the paired gains ``(F,)`` is positive, or so many are that chance would give it ``< level``.
+
+    The second is a one-sided sign test; it decides from 8 frames on (7 of them must gain), where it lets some
+    frames lose. Below that every frame must gain (3 or 4 frames cannot reach 5% by signs alone).
+
+    Example:
+        >>> most_frames_gain(torch.tensor([1.0, 2, 3, 4, 5])), most_frames_gain(torch.tensor([1.0, 2, 3, 4, -5]))
+        (True, False)
+    """
+    frames, gaining = len(gains), int((gains > 0).sum())
+    chance = sum(math.comb(frames, k) for k in range(gaining, frames + 1)) / 2**frames
+    return gaining == frames or chance < level
+
+
+def gains_on_both_sides(objective: RigObjective, T: torch.Tensor, T_start: torch.Tensor, blur_px: float) -> bool:
+    """Whether ``T`` scores above ``T_start`` on the left and on the right half of the images (means over frames)."""
+    halves = objective.scores(torch.stack([T, T_start]), blur_px, folds=2, partition="columns")  # (2, F * 2)
+    gain = (halves[0] - halves[1]).view(-1, 2).mean(0)
+    return bool((gain > 0).all())
+
+
+@dataclass
+class NeverWorse:
+    """The test a search result must pass to replace the start (:func:`kcalib.refine.calibrate_rig`, step 3).
+
+    ``objective`` scores both poses with the occlusion seen from the result (set by the caller); ``folds`` point
+    subsets per frame are the samples of the paired gains, ``errors`` the standard errors their mean must exceed.
+    ``T_start`` is ``(4, 4)``; ``both_sides`` asks for :func:`gains_on_both_sides` too, and ``consensus_within``
+    ``(deg, m)`` for :func:`most_frames_gain` on moves smaller than that.
+    """
+
+    objective: RigObjective
+    T_start: torch.Tensor
+    blur_px: float
+    folds: int
+    errors: float
+    both_sides: bool
+    consensus_within: tuple[float, float] | None = None
+
+    def __call__(self, T: torch.Tensor) -> tuple[bool, str]:
+        """Whether ``T`` beats the start, and why not when it passed the NMI test (else ``""``).
+
+        ``T`` is ``(4, 4)``. The reasons: the halves test refused it, or it is a small move (``consensus_within``)
+        that too few frames prefer.
+        """
+        with torch.no_grad():
+            new = self.objective.scores(T, self.blur_px, self.folds)
+            old = self.objective.scores(self.T_start, self.blur_px, self.folds)
+            if not significantly_better(new, old, self.errors):
+                return False, ""
+            if self.both_sides and not gains_on_both_sides(self.objective, T, self.T_start, self.blur_px):
+                return False, "the search result scores below the start on one half of the image"
+        if self.consensus_within is not None:
+            move = extrinsic_change(self.T_start, T)
+            small = move["angle"] < self.consensus_within[0] and move["translation"] < 100 * self.consensus_within[1]
+            if small and not most_frames_gain(new - old):
+                return False, (
+                    f"a move of {move['angle']:.2f} deg / {move['translation']:.1f} cm that only "
+                    f"{int((new > old).sum())} of {len(new)} frames prefer"
+                )
+        return True, ""
+
+
+def mean_edge_alignment(
+    frames: Sequence[Frame], mounts: torch.Tensor, poses: Sequence[torch.Tensor]
+) -> tuple[float, ...]:
+    """:func:`~kcalib.refine.edge_alignment` of each pose ``(4, 4)`` through ``mounts (F, 4, 4)``, mean over frames."""
+    prepared = [prepare_frame(f) for f in frames]
+    with torch.no_grad():
+        return tuple(
+            float(torch.stack([edge_alignment(p, m @ pose) for p, m in zip(prepared, mounts, strict=True)]).mean())
+            for pose in poses
+        )

@@ -1,0 +1,49 @@
+import torch
+
+from kcalib.geometry import vec_to_transform
+from kcalib.refine import RigObjective
+from kcalib.refine.acceptance import NeverWorse, gains_on_both_sides, most_frames_gain
+from tests.refine.conftest import rotated
+
+
+class _FixedScores:
+    """A stand-in objective: the per-frame scores of the start and of every other pose are given."""
+
+    def __init__(self, start, at_start, elsewhere):
+        self.start, self.at_start, self.elsewhere = start, torch.tensor(at_start), torch.tensor(elsewhere)
+
+    def scores(self, T, blur_px, folds=1):
+        return self.at_start if torch.equal(T, self.start) else self.elsewhere
+
+
+def test_a_small_move_replaces_the_start_only_when_most_frames_prefer_it():
+    start = torch.eye(4)
+    small = vec_to_transform(torch.tensor([0.003, 0.0, 0.0]), torch.tensor([0.0, 0.02, 0.03]))  # 0.17 deg, 3.6 cm
+    large = vec_to_transform(torch.tensor([0.03, 0.0, 0.0]), torch.tensor([0.0, 0.02, 0.03]))  # 1.7 deg
+    one_loses = _FixedScores(start, [1.0] * 5, [1.002, 1.002, 1.002, 1.002, 0.999])  # mean gain > 1 std. error
+    accepts = NeverWorse(one_loses, start, 1.0, folds=1, errors=1.0, both_sides=False, consensus_within=(1.0, 0.1))
+    accepted, refusal = accepts(small)
+    assert not accepted and refusal == "a move of 0.17 deg / 3.6 cm that only 4 of 5 frames prefer"
+    assert accepts(large) == (True, "")  # beyond 1 deg the mean gain decides
+    accepts.consensus_within = None
+    assert accepts(small) == (True, "")
+    every = _FixedScores(start, [1.0] * 5, [1.002, 1.002, 1.002, 1.002, 1.0005])
+    assert NeverWorse(every, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (True, "")
+    losing = _FixedScores(start, [1.0] * 5, [0.999] * 5)  # the NMI test refuses first, with no reason to add
+    assert NeverWorse(losing, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (False, "")
+
+
+def test_most_frames_gain_is_every_frame_up_to_seven_then_a_sign_test():
+    assert most_frames_gain(torch.tensor([1.0] * 7 + [-1.0]))  # 7 of 8 by chance: 9 / 256
+    assert not most_frames_gain(torch.tensor([1.0] * 6 + [-1.0] * 2))  # 6 of 8: 37 / 256
+    assert most_frames_gain(torch.tensor([1.0, 1.0, 1.0]))  # every frame: too few for a sign test at 5%
+    assert not most_frames_gain(torch.tensor([1.0] * 6 + [-1.0]))  # 6 of 7: 8 / 128
+    assert not most_frames_gain(torch.tensor([0.0] * 6))  # no gain is not a gain
+
+
+def test_the_halves_test_refuses_a_pose_that_gains_on_one_side_only(frame):
+    T = frame.T_cam_lidar
+    objective = RigObjective([frame], T)
+    start = rotated(T, 1, 1.0)  # a yaw error: the truth is better on both sides
+    assert gains_on_both_sides(objective, T, start, 1.0)
+    assert not gains_on_both_sides(objective, start, T, 1.0)
