@@ -180,7 +180,8 @@ def evaluate_rig(
     is the fraction of runs whose result is no farther from the truth than the start in both rotation angle and
     translation norm, ``summary["winners"]`` counts which candidate each multi-frame run kept, and
     ``summary["misses"]`` counts the multi-frame runs outside 1 deg / 5 cm by cause (:func:`miss_cause`, scored at
-    the search's finest blur); ``report.runs`` has every multi-frame run.
+    the search's finest blur); ``report.runs`` has every multi-frame run, and with ``single_frame`` each frame's
+    result alone from the same start (``"single_frame"``: its error, winner and whether it is never worse).
 
     Args:
         frames: frames sharing one ``T_cam_lidar`` (the ground truth of the measurement).
@@ -240,7 +241,7 @@ def evaluate_rig(
         )
         runs = {"multi_frame": [result.T_cam_lidar]}
         if single_frame:
-            runs["single_frame"] = [
+            alone = [
                 calibrate_rig(
                     [f],
                     T_init,
@@ -250,15 +251,25 @@ def evaluate_rig(
                     hold=hold,
                     seed=seed + i,
                     **search_kwargs,
-                ).T_cam_lidar
+                )
                 for j, f in enumerate(frames)
             ]
+            runs["single_frame"] = [r.T_cam_lidar for r in alone]
         for key, estimates in runs.items():
             errors = pose_errors(torch.stack(estimates), T_gt.expand(len(estimates), 4, 4))
             rows[key].append(errors)
-            never_worse[key].append(
-                (errors.angle <= start.angle + 1e-6) & (errors.translation <= start.translation + 1e-6)
-            )
+            kept = (errors.angle <= start.angle + 1e-6) & (errors.translation <= start.translation + 1e-6)
+            never_worse[key].append(kept)
+            if key == "single_frame":
+                records[-1]["single_frame"] = [
+                    {
+                        "frame": f.name or f"frame {j}",
+                        "result": _error_record(PoseErrors(*(field[j] for field in errors))),
+                        "winner": r.winner,
+                        "never_worse": bool(kept[j]),
+                    }
+                    for j, (f, r) in enumerate(zip(frames, alone, strict=True))
+                ]
     summary: dict = {key: summarize_errors(concat_errors(value)) for key, value in rows.items()}
     for key, flags in never_worse.items():
         if flags:

@@ -159,6 +159,20 @@ def test_held_axes_keep_the_start_and_the_others_are_searched(frame):
             calibrate_rig([frame], start, hold=wrong, **quick)
 
 
+def test_evaluate_rig_records_each_frame_alone(frame):
+    from kcalib.eval import evaluate_rig
+
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), ascent_steps=0)
+    other = Frame(frame.image.flip(-1), frame.points, frame.K, frame.T_cam_lidar, "other")
+    report = evaluate_rig([frame, other], samples=2, **quick)
+    alone = [entry for run in report.runs for entry in run["single_frame"]]
+    assert [e["frame"] for e in alone] == [frame.name or "frame 0", "other"] * 2
+    assert report.summary["single_frame"]["never_worse"] == sum(e["never_worse"] for e in alone) / 4
+    for entry in alone:
+        assert set(entry["result"]) >= {"angle_deg", "z_cm"} and entry["winner"].startswith("start")
+    assert "single_frame" not in evaluate_rig([frame], samples=1, single_frame=False, **quick).runs[0]
+
+
 def test_evaluate_rig_starts_known_axes_at_the_truth(frame):
     from kcalib.eval import evaluate_rig
 
