@@ -603,6 +603,8 @@ def calibrate_rig(
         grid_candidates = 3 if cameras_look_around(mounts) else 0
     if grid_candidates < 0:
         raise ValueError(f"grid_candidates must be >= 0, got {grid_candidates}")
+    if consensus_within is not None and (len(consensus_within) != 2 or min(consensus_within) <= 0):
+        raise ValueError(f"consensus_within must be None or (deg, m), both > 0, got {consensus_within!r}")
     start_time = time.perf_counter()
     generator = torch.Generator().manual_seed(seed)
     T_start = T_init.detach().float()

@@ -139,6 +139,9 @@ def test_calibrate_rig_asks_most_frames_only_with_three_or_more(frame, monkeypat
     assert result.winner.startswith("start (a move of") and "frames prefer" in result.winner
     assert calibrate_rig([frame] * 3, start, **{**wide, "consensus_within": None}).accepted
     assert calibrate_rig([frame] * 2, start, **wide).accepted and len(asked) == 1  # point folds: not asked
+    for wrong in ((1.0,), (1.0, -0.1), (0.0, 0.1)):
+        with pytest.raises(ValueError, match="consensus_within must be None or"):
+            calibrate_rig([frame], start, consensus_within=wrong, **quick)
 
 
 def test_held_axes_keep_the_start_and_the_others_are_searched(frame):
