@@ -50,7 +50,20 @@ def most_frames_gain(gains: torch.Tensor, level: float = 0.05) -> bool:
 
 
 def gains_on_both_sides(objective: RigObjective, T: torch.Tensor, T_start: torch.Tensor, blur_px: float) -> bool:
-    """Whether ``T`` scores above ``T_start`` on the left and on the right half of the images (means over frames)."""
+    """Whether ``T`` scores above ``T_start`` on the left and on the right half of the images (means over frames).
+
+    ``T`` and ``T_start`` are ``(4, 4)`` extrinsics (LiDAR -> camera) scored by ``objective`` at ``blur_px``.
+
+    Example:
+        >>> from kcalib.data import Frame
+        >>> from kcalib.geometry import vec_to_transform
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> objective = RigObjective([Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))], torch.eye(4))
+        >>> turned = vec_to_transform(torch.tensor([0.0, 0.02, 0.0]), torch.zeros(3))
+        >>> isinstance(gains_on_both_sides(objective, torch.eye(4), turned, 1.0), bool)
+        True
+    """
     halves = objective.scores(torch.stack([T, T_start]), blur_px, folds=2, partition="columns")  # (2, F * 2)
     gain = (halves[0] - halves[1]).view(-1, 2).mean(0)
     return bool((gain > 0).all())
@@ -101,7 +114,19 @@ class NeverWorse:
 def mean_edge_alignment(
     frames: Sequence[Frame], mounts: torch.Tensor, poses: Sequence[torch.Tensor]
 ) -> tuple[float, ...]:
-    """:func:`~kcalib.refine.edge_alignment` of each pose ``(4, 4)`` through ``mounts (F, 4, 4)``, mean over frames."""
+    """:func:`~kcalib.refine.edge_alignment` of each pose, mean over the frames.
+
+    Each pose is a ``(4, 4)`` extrinsic (LiDAR -> reference camera); frame ``i`` is seen through ``mounts[i] @ pose``
+    (``mounts``: ``(F, 4, 4)``, identities for frames of one camera). Returns one float per pose.
+
+    Example:
+        >>> from kcalib.data import Frame
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> frame = Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))
+        >>> len(mean_edge_alignment([frame], torch.eye(4)[None], [torch.eye(4), torch.eye(4)]))
+        2
+    """
     prepared = [prepare_frame(f) for f in frames]
     with torch.no_grad():
         return tuple(

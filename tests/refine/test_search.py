@@ -127,6 +127,8 @@ def test_with_the_translation_held_only_the_held_result_is_tested(frame, monkeyp
 
 
 def test_calibrate_rig_asks_most_frames_only_with_three_or_more(frame, monkeypatch):
+    from kcalib.eval import winner_kind
+
     T = frame.T_cam_lidar
     start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
     asked = []
@@ -137,6 +139,7 @@ def test_calibrate_rig_asks_most_frames_only_with_three_or_more(frame, monkeypat
     assert len(asked) == 1 and asked[0].shape == (3,)
     assert not result.accepted and torch.equal(result.T_cam_lidar, start)
     assert result.winner.startswith("start (a move of") and "frames prefer" in result.winner
+    assert winner_kind(result.winner) == "start (a small move that too few frames prefer)"  # eval-refine's count
     assert calibrate_rig([frame] * 3, start, **{**wide, "consensus_within": None}).accepted
     assert calibrate_rig([frame] * 2, start, **wide).accepted and len(asked) == 1  # point folds: not asked
     for wrong in ((1.0,), (1.0, -0.1), (0.0, 0.1)):
