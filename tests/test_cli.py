@@ -551,6 +551,13 @@ def test_calibrate_names_the_frames_that_disagree_with_the_result_and_the_move(c
     assert "moved from the start by 0.00 deg / 2.24 cm (tx -1.00, ty +0.00, tz +2.00 cm; rx" in capsys.readouterr().out
     print_rig(RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start", False, 1.0, frame_gains={"a": -0.1}), 1, None)
     assert "below the start" not in capsys.readouterr().out  # one frame has nothing to disagree with
+    # The start kept: what the search had found, and was not taken, is said (and recorded).
+    refused = RigCalibration(start, 1.1, 1.1, {}, "start", False, 1.0, T_init=start, T_searched=torch.eye(4))
+    print_rig(refused, 3, None)
+    out = capsys.readouterr().out
+    assert "kept the start; the search's result, not taken, lay 0.00 deg / 2.24 cm (tx -1.00," in out
+    assert "moved from the start" not in out
+    assert refused.to_dict()["search_result_from_start_cm_deg"]["tz"] == pytest.approx(2.0, abs=1e-4)
 
 
 def test_data_frames_spread_by_max_frames(capsys):

@@ -141,6 +141,16 @@ def _say_pictures(drawn: int, count: int) -> None:
         print(f"pictures of {drawn} of {count} frames (--pictures N for more; each costs a few seconds)")
 
 
+def _say_move(move: dict[str, float]) -> str:
+    """``move`` (:func:`kcalib.geometry.extrinsic_change`) as ``size (per axis)`` in cm and deg, camera axes."""
+    translation = ", ".join(f"{axis} {move[axis]:+.2f}" for axis in ("tx", "ty", "tz"))
+    rotation = ", ".join(f"{axis} {move[axis]:+.3f}" for axis in ("rx", "ry", "rz"))
+    return (
+        f"{move['angle']:.2f} deg / {move['translation']:.2f} cm "
+        f"({translation} cm; {rotation} deg; camera axes: x right, y down, z forward)"
+    )
+
+
 def print_rig(result, count: int, checkpoint) -> None:
     source = f"start and network {checkpoint} on every frame" if checkpoint else "start only (no network)"
     grid = sum(name.startswith("rotation grid") for name in result.candidates)
@@ -152,11 +162,12 @@ def print_rig(result, count: int, checkpoint) -> None:
     print(f"winner: {result.winner}; score {result.start_score:.5f} -> {result.score:.5f} in {result.seconds:.1f} s")
     move = result.correction
     if result.accepted and move:
-        translation = ", ".join(f"{axis} {move[axis]:+.2f}" for axis in ("tx", "ty", "tz"))
-        rotation = ", ".join(f"{axis} {move[axis]:+.3f}" for axis in ("rx", "ry", "rz"))
+        print(f"moved from the start by {_say_move(move)}")
+    proposed = result.searched_correction
+    if not result.accepted and proposed and proposed["angle"] + proposed["translation"] > 0:
         print(
-            f"moved from the start by {move['angle']:.2f} deg / {move['translation']:.2f} cm "
-            f"({translation} cm; {rotation} deg; camera axes: x right, y down, z forward)"
+            f"kept the start; the search's result, not taken, lay {_say_move(proposed)} from it "
+            "(search_result_T_cam_lidar in the calibration file)"
         )
     if result.disagreeing_frames and count >= 3:
         print(

@@ -139,8 +139,8 @@ def evaluate_refinement(
 def winner_kind(winner: str) -> str:
     """Return the winner of :func:`kcalib.refine.calibrate_rig` without the frame a network estimate came from.
 
-    The per-frame network candidates are counted together, whichever frame's estimate won, and the small moves that
-    too few frames preferred together, whatever their size.
+    The per-frame network candidates are counted together, whichever frame's estimate won, the small moves that
+    too few frames preferred together, whatever their size, and so are the gains below the acceptance bar.
 
     Example:
         >>> winner_kind("network on training/000004 -> search")
@@ -149,12 +149,17 @@ def winner_kind(winner: str) -> str:
         'rotation grid 0 -> search'
         >>> winner_kind("start (a move of 0.21 deg / 4.6 cm that only 4 of 5 frames prefer)")
         'start (a small move that too few frames prefer)'
+        >>> winner_kind("start (the search result gains +2.5e-04 on average over 8 point subsets of 2 frames: under "
+        ...             "4 standard errors, 2.0e-03)")
+        'start (a gain below the bar)'
     """
     winner = re.sub(
         r"a move of [\d.]+ deg / [\d.]+ cm that only \d+ of \d+ frames prefer",
         "a small move that too few frames prefer",
         winner,
     )
+    winner = re.sub(r"the search result gains [^)]*", "a gain below the bar", winner)
+    winner = re.sub(r"(the search result scores below the start): [^)]*", r"\1", winner)
     if not winner.startswith("network on "):
         return winner
     _, arrow, rest = winner.partition(" -> ")
@@ -181,7 +186,9 @@ def evaluate_rig(
     translation norm, ``summary["winners"]`` counts which candidate each multi-frame run kept, and
     ``summary["misses"]`` counts the multi-frame runs outside 1 deg / 5 cm by cause (:func:`miss_cause`, scored at
     the search's finest blur); ``report.runs`` has every multi-frame run, and with ``single_frame`` each frame's
-    result alone from the same start (``"single_frame"``: its error, winner and whether it is never worse).
+    result alone from the same start (``"single_frame"``: its error, winner and whether it is never worse). Each
+    run's ``"searched"`` is the error of the search's result, whether it replaced the start or not: what the
+    acceptance test refused.
 
     Args:
         frames: frames sharing one ``T_cam_lidar`` (the ground truth of the measurement).
@@ -232,6 +239,7 @@ def evaluate_rig(
                 "seed": seed + i,
                 "start": _error_record(start),
                 "result": _error_record(end),
+                "searched": _searched_record(result, T_gt),
                 "winner": result.winner,
                 "T_cam_lidar": result.T_cam_lidar.tolist(),
                 "result_score": result_score,
@@ -265,6 +273,7 @@ def evaluate_rig(
                     {
                         "frame": f.name or f"frame {j}",
                         "result": _error_record(PoseErrors(*(field[j] for field in errors))),
+                        "searched": _searched_record(r, T_gt),
                         "winner": r.winner,
                         "never_worse": bool(kept[j]),
                     }
@@ -277,6 +286,13 @@ def evaluate_rig(
     summary["winners"] = winners
     summary["misses"] = misses
     return RefineReport(summary, seconds / max(samples, 1), samples, records)
+
+
+def _searched_record(result, T_gt: torch.Tensor) -> dict[str, float] | None:
+    """Return the errors of the search's result (:attr:`kcalib.refine.RigCalibration.T_searched`), kept or not."""
+    if result.T_searched is None:
+        return None
+    return _error_record(pose_errors(result.T_searched[None], T_gt[None]))
 
 
 def _error_record(errors: PoseErrors) -> dict[str, float]:

@@ -34,6 +34,30 @@ def significantly_better(new: torch.Tensor, old: torch.Tensor, errors: float) ->
     return float(gain.mean()) > 0 and float(gain.mean()) > errors * float(gain.std()) / math.sqrt(len(gain))
 
 
+def too_small_a_gain(gains: torch.Tensor, errors: float, folds: int = 1) -> str:
+    """Say why the paired ``gains`` ``(K,)`` do not pass :func:`significantly_better` at ``errors`` standard errors.
+
+    ``folds`` point subsets per frame make the ``K`` samples (1: one per frame).
+
+    Example:
+        >>> too_small_a_gain(torch.tensor([3e-3, -1e-3, 4e-3, 2e-3]), 4.0)
+        'the search result gains +2.0e-03 on average over 4 frames: under 4 standard errors, 4.3e-03'
+        >>> too_small_a_gain(torch.tensor([-1e-3, -2e-3]), 1.0, folds=2)
+        'the search result scores below the start: -1.5e-03 on average over 2 point subsets of 1 frame'
+    """
+    gains = gains.double()
+    frames = len(gains) // folds
+    samples = (
+        f"{len(gains)} frames" if folds == 1 else f"{len(gains)} point subsets of {frames} frame" + "s" * (frames > 1)
+    )
+    mean = float(gains.mean())
+    if mean <= 0:
+        return f"the search result scores below the start: {mean:+.1e} on average over {samples}"
+    bar = errors * float(gains.std()) / math.sqrt(len(gains))
+    unit = "standard error" + "s" * (errors != 1)
+    return f"the search result gains {mean:+.1e} on average over {samples}: under {errors:g} {unit}, {bar:.1e}"
+
+
 def most_frames_gain(gains: torch.Tensor, level: float = 0.05) -> bool:
     """Whether every one of the paired gains ``(F,)`` is positive, or so many are that chance would give it ``< level``.
 
@@ -88,16 +112,16 @@ class NeverWorse:
     consensus_within: tuple[float, float] | None = None
 
     def __call__(self, T: torch.Tensor) -> tuple[bool, str]:
-        """Whether ``T`` beats the start, and why not when it passed the NMI test (else ``""``).
+        """Whether ``T`` beats the start, and why not (``""`` when it does).
 
-        ``T`` is ``(4, 4)``. The reasons: the halves test refused it, or it is a small move (``consensus_within``)
-        that too few frames prefer.
+        ``T`` is ``(4, 4)``. The reasons: its mean gain is below the bar (:func:`too_small_a_gain`), the halves
+        test refused it, or it is a small move (``consensus_within``) that too few frames prefer.
         """
         with torch.no_grad():
             new = self.objective.scores(T, self.blur_px, self.folds)
             old = self.objective.scores(self.T_start, self.blur_px, self.folds)
             if not significantly_better(new, old, self.errors):
-                return False, ""
+                return False, too_small_a_gain(new - old, self.errors, self.folds)
             if self.both_sides and not gains_on_both_sides(self.objective, T, self.T_start, self.blur_px):
                 return False, "the search result scores below the start on one half of the image"
         if self.consensus_within is not None:

@@ -105,6 +105,8 @@ class RigCalibration:
             (``distinct_scenes``).
         held: the translation axes the caller held at the start (``hold``): measured, so the check's verdict on
             them does not make the result unreliable.
+        T_searched: ``(4, 4)`` the search's result (its held translation axes at the start), whether or not it
+            replaced the start: when the start was kept, the move the frames did not support (``None``: not recorded).
     """
 
     T_cam_lidar: torch.Tensor
@@ -122,6 +124,7 @@ class RigCalibration:
     T_init: torch.Tensor | None = None
     repeats: list[str] = field(default_factory=list)
     held: list[str] = field(default_factory=list)
+    T_searched: torch.Tensor | None = None
 
     @property
     def correction(self) -> dict[str, float]:
@@ -132,6 +135,13 @@ class RigCalibration:
         recorded.
         """
         return {} if self.T_init is None else extrinsic_change(self.T_init, self.T_cam_lidar)
+
+    @property
+    def searched_correction(self) -> dict[str, float]:
+        """How far the search's result lies from the start (as :attr:`correction`), whether it was kept or not."""
+        if self.T_init is None or self.T_searched is None:
+            return {}
+        return extrinsic_change(self.T_init, self.T_searched)
 
     @property
     def disagreeing_frames(self) -> list[str]:
@@ -175,6 +185,8 @@ class RigCalibration:
             "frame_gains": self.frame_gains,
             "frames_left_out_repeating_a_scene": self.repeats,
             "correction_from_start_cm_deg": self.correction,
+            "search_result_from_start_cm_deg": self.searched_correction,
+            "search_result_T_cam_lidar": None if self.T_searched is None else self.T_searched.tolist(),
             "verdicts": {k: a.verdict for k, a in self.check.axes.items()} if self.check else None,
             "frames_needed": {k: a.frames_needed for k, a in self.check.axes.items() if a.frames_needed}
             if self.check
@@ -700,4 +712,5 @@ def calibrate_rig(
         T_start.to(T_init.dtype),
         repeated_names,
         given,
+        T.to(T_init.dtype),
     )

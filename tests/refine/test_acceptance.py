@@ -29,8 +29,26 @@ def test_a_small_move_replaces_the_start_only_when_most_frames_prefer_it():
     assert accepts(small) == (True, "")
     every = _FixedScores(start, [1.0] * 5, [1.002, 1.002, 1.002, 1.002, 1.0005])
     assert NeverWorse(every, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (True, "")
-    losing = _FixedScores(start, [1.0] * 5, [0.999] * 5)  # the NMI test refuses first, with no reason to add
-    assert NeverWorse(losing, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (False, "")
+    losing = _FixedScores(start, [1.0] * 5, [0.999] * 5)  # the NMI test refuses first, and says so
+    assert NeverWorse(losing, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (
+        False,
+        "the search result scores below the start: -1.0e-03 on average over 5 frames",
+    )
+
+
+def test_a_gain_below_the_bar_is_refused_with_its_size_and_the_bar():
+    start = torch.eye(4)
+    moved = vec_to_transform(torch.tensor([0.03, 0.0, 0.0]), torch.zeros(3))
+    # 2 frames of 4 point subsets each: a mean gain of 1.5e-3 against a spread of about 2.1e-3.
+    folds = _FixedScores(start, [1.0] * 8, [1.004, 1.003, 1.002, 1.001, 1.002, 1.001, 1.0, 0.999])
+    accepted, refusal = NeverWorse(folds, start, 1.0, folds=4, errors=4.0, both_sides=False)(moved)
+    gains = torch.tensor([4, 3, 2, 1, 2, 1, 0, -1], dtype=torch.float64) * 1e-3
+    bar = 4 * float(gains.std()) / 8**0.5
+    assert not accepted and refusal == (
+        f"the search result gains +1.5e-03 on average over 8 point subsets of 2 frames: under 4 standard errors, "
+        f"{bar:.1e}"
+    )
+    assert NeverWorse(folds, start, 1.0, folds=4, errors=1.0, both_sides=False)(moved) == (True, "")
 
 
 def test_most_frames_gain_is_every_frame_up_to_seven_then_a_sign_test():

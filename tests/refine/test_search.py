@@ -75,6 +75,9 @@ def test_calibrate_rig_keeps_the_start_when_the_depth_edges_disagree(frame, monk
     result = calibrate_rig([frame], start, **quick)
     assert not result.accepted and torch.equal(result.T_cam_lidar, start)
     assert "depth edges" in result.winner and result.edge_scores[0] < result.edge_scores[1]
+    # What the search found is kept on the record, apart from the start returned.
+    assert result.searched_correction["angle"] > 0.1 and result.searched_correction["translation"] == 0.0
+    assert result.to_dict()["search_result_T_cam_lidar"] == result.T_searched.tolist()
     unchecked = calibrate_rig([frame], start, edge_veto=False, **quick)
     assert unchecked.accepted and unchecked.edge_scores is None
 
@@ -176,6 +179,10 @@ def test_evaluate_rig_records_each_frame_alone(frame):
     assert report.summary["single_frame"]["never_worse"] == sum(e["never_worse"] for e in alone) / 4
     for entry in alone:
         assert set(entry["result"]) >= {"angle_deg", "z_cm"} and entry["winner"].startswith("start")
+        if entry["winner"].startswith("start -> search"):  # taken: the search's result is the result
+            assert entry["searched"] == pytest.approx(entry["result"], abs=1e-4)
+    for run in report.runs:  # the search's result, taken or not, is a pose of its own
+        assert set(run["searched"]) == set(run["result"])
     assert "single_frame" not in evaluate_rig([frame], samples=1, single_frame=False, **quick).runs[0]
 
 
