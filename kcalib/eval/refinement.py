@@ -183,7 +183,9 @@ def evaluate_rig(
     Each of ``samples`` perturbations (drawn from ``seed`` as the paper draws them) is calibrated with all frames
     together and, optionally, with each frame alone. Besides the error summaries, ``summary[key]["never_worse"]``
     is the fraction of runs whose result is no farther from the truth than the start in both rotation angle and
-    translation norm, ``summary["winners"]`` counts which candidate each multi-frame run kept, and
+    translation norm, ``summary[key]["start_kept"]`` counts the runs whose search result was refused and
+    ``summary[key]["refused_never_worse"]`` those of them whose refused result was never worse (what the acceptance
+    test cost), ``summary["winners"]`` counts which candidate each multi-frame run kept, and
     ``summary["misses"]`` counts the multi-frame runs outside 1 deg / 5 cm by cause (:func:`miss_cause`, scored at
     the search's finest blur); ``report.runs`` has every multi-frame run, and with ``single_frame`` each frame's
     result alone from the same start (``"single_frame"``: its error, winner and whether it is never worse). Each
@@ -210,6 +212,8 @@ def evaluate_rig(
     if single_frame:
         rows["single_frame"] = []
     never_worse: dict[str, list[torch.Tensor]] = {"multi_frame": [], "single_frame": []}
+    refused: dict[str, list[torch.Tensor]] = {"multi_frame": [], "single_frame": []}
+    refused_never_worse: dict[str, list[torch.Tensor]] = {"multi_frame": [], "single_frame": []}
     winners: dict[str, int] = {}
     misses = dict.fromkeys(MISS_CAUSES, 0)
     records: list[dict] = []
@@ -247,7 +251,7 @@ def evaluate_rig(
                 "miss": cause,
             }
         )
-        runs = {"multi_frame": [result.T_cam_lidar]}
+        runs = {"multi_frame": [result]}
         if single_frame:
             alone = [
                 calibrate_rig(
@@ -262,12 +266,18 @@ def evaluate_rig(
                 )
                 for j, f in enumerate(frames)
             ]
-            runs["single_frame"] = [r.T_cam_lidar for r in alone]
-        for key, estimates in runs.items():
-            errors = pose_errors(torch.stack(estimates), T_gt.expand(len(estimates), 4, 4))
+            runs["single_frame"] = alone
+        for key, results in runs.items():
+            truth = T_gt.expand(len(results), 4, 4)
+            errors = pose_errors(torch.stack([r.T_cam_lidar for r in results]), truth)
             rows[key].append(errors)
-            kept = (errors.angle <= start.angle + 1e-6) & (errors.translation <= start.translation + 1e-6)
+            kept = _no_farther(errors, start)
             never_worse[key].append(kept)
+            start_kept = torch.tensor([not r.accepted for r in results])
+            refused[key].append(start_kept)
+            if start_kept.any():
+                searched = pose_errors(torch.stack([r.T_searched for r in results]), truth)
+                refused_never_worse[key].append(_no_farther(searched, start)[start_kept])
             if key == "single_frame":
                 records[-1]["single_frame"] = [
                     {
@@ -283,9 +293,16 @@ def evaluate_rig(
     for key, flags in never_worse.items():
         if flags:
             summary[key]["never_worse"] = float(torch.cat(flags).double().mean())
+            summary[key]["start_kept"] = int(torch.cat(refused[key]).sum())
+            summary[key]["refused_never_worse"] = int(sum(int(f.sum()) for f in refused_never_worse[key]))
     summary["winners"] = winners
     summary["misses"] = misses
     return RefineReport(summary, seconds / max(samples, 1), samples, records)
+
+
+def _no_farther(errors: PoseErrors, start: PoseErrors) -> torch.Tensor:
+    """``(B,)`` whether each pose is no farther from the truth than the start, in rotation angle and translation."""
+    return (errors.angle <= start.angle + 1e-6) & (errors.translation <= start.translation + 1e-6)
 
 
 def _searched_record(result, T_gt: torch.Tensor) -> dict[str, float] | None:
@@ -339,6 +356,20 @@ def format_refine_table(report: RefineReport) -> str:
             f"multi-frame misses (> 1 deg or > 5 cm): {sum(misses.values())}; the objective's "
             f"{misses['objective']} (the result scores at least as high as the truth), the search's "
             f"{misses['search']}, the start kept {misses['start kept']}"
+        )
+    kept = [(label, s) for label, s in report.summary.items() if isinstance(s, dict) and "start_kept" in s]
+    if kept:
+        lines.append(
+            "start kept (the search's result refused): "
+            + "; ".join(
+                f"{label} {s['start_kept']} of {round(s['samples'])}"
+                + (
+                    f" (its result would have been never worse in {s['refused_never_worse']})"
+                    if s["start_kept"]
+                    else ""
+                )
+                for label, s in kept
+            )
         )
     lines.append(f"{report.seconds_per_refinement:.1f} s per multi-frame calibration")
     return "\n".join(lines)

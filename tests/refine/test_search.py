@@ -169,7 +169,7 @@ def test_held_axes_keep_the_start_and_the_others_are_searched(frame):
 
 
 def test_evaluate_rig_records_each_frame_alone(frame):
-    from kcalib.eval import evaluate_rig
+    from kcalib.eval import evaluate_rig, format_refine_table
 
     quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), ascent_steps=0)
     other = Frame(frame.image.flip(-1), frame.points, frame.K, frame.T_cam_lidar, "other")
@@ -183,6 +183,18 @@ def test_evaluate_rig_records_each_frame_alone(frame):
             assert entry["searched"] == pytest.approx(entry["result"], abs=1e-4)
     for run in report.runs:  # the search's result, taken or not, is a pose of its own
         assert set(run["searched"]) == set(run["result"])
+    # The runs that kept the start are counted, with how many refused results were never worse.
+    single = report.summary["single_frame"]
+    assert single["start_kept"] == sum(" -> search" not in e["winner"] for e in alone)
+    refused = [e for e in alone if " -> search" not in e["winner"]]
+    assert single["refused_never_worse"] == sum(
+        e["searched"]["angle_deg"] <= r["start"]["angle_deg"] + 1e-4
+        and e["searched"]["translation_cm"] <= r["start"]["translation_cm"] + 1e-4
+        for r in report.runs
+        for e in r["single_frame"]
+        if e in refused
+    )
+    assert f"single_frame {single['start_kept']} of 4" in format_refine_table(report)
     assert "single_frame" not in evaluate_rig([frame], samples=1, single_frame=False, **quick).runs[0]
 
 
