@@ -558,6 +558,14 @@ def test_calibrate_names_the_frames_that_disagree_with_the_result_and_the_move(c
     assert "kept the start; the search's result, not taken, lay 0.00 deg / 2.24 cm (tx -1.00," in out
     assert "moved from the start" not in out
     assert refused.to_dict()["search_result_from_start_cm_deg"]["tz"] == pytest.approx(2.0, abs=1e-4)
+    # Its pictures show the start beside what the search proposed; a taken result is drawn as the result.
+    from kcalib.cli._rig import drawn_result
+
+    pose, label = drawn_result(refused)
+    assert torch.equal(pose, torch.eye(4)) and label == "the search's result (not taken)"
+    assert drawn_result(moved) == (moved.T_cam_lidar, "result")
+    unmoved = RigCalibration(start, 1.1, 1.1, {}, "start", False, 1.0, T_init=start, T_searched=start.clone())
+    assert drawn_result(unmoved)[1] == "result"
 
 
 def test_data_frames_spread_by_max_frames(capsys):

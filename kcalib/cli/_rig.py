@@ -126,14 +126,28 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     written.append(write_json(out / "check.json", result.check.to_dict(), args.force))
     written.append(plot_landscape(result.check, out / "check.png", overwrite=args.force))
     verdict = result.check.summary().splitlines()[0]
-    title = f"rig result ({result.winner}): {verdict}"
+    title = f"rig result: {result.winner}; the check: {verdict}"
     drawn = picture_indices([f.name for f in frames], args.pictures, first=result.disagreeing_frames)
+    shown, label = drawn_result(result)
     for i in drawn:
-        start, end = mounts[i] @ T_init, mounts[i] @ result.T_cam_lidar
-        written += pictures(frames[i], start, end, None, out / file_stem(frames[i].name), args.force, title)
+        start, end = mounts[i] @ T_init, mounts[i] @ shown
+        written += pictures(frames[i], start, end, None, out / file_stem(frames[i].name), args.force, title, label)
     print("wrote " + ", ".join(str(p) for p in written))
     _say_pictures(len(drawn), len(frames))
     return 0
+
+
+def drawn_result(result):
+    """Return the pose to draw beside the start and its panel's name: a kept start beside what the search proposed.
+
+    So the user can judge what the frames would not support. ``result`` is a :class:`kcalib.refine.RigCalibration`.
+    """
+    import torch
+
+    searched = result.T_searched
+    if result.accepted or searched is None or result.T_init is None or torch.equal(searched, result.T_init):
+        return result.T_cam_lidar, "result"
+    return searched, "the search's result (not taken)"
 
 
 def _say_pictures(drawn: int, count: int) -> None:

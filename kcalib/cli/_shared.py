@@ -17,12 +17,17 @@ def load_model_option(path: str | None):
     return load_model(path), Path(path) if path else DEFAULT_MODEL
 
 
-def pictures(frame, T_init, T_pred, T_gt, stem: Path, force: bool, title: str | None = None) -> list[Path]:
-    """Write ``{stem}_overlay.png`` (depth over the image) and ``{stem}_edges.png`` (edges on a zoomed crop)."""
+def pictures(
+    frame, T_init, T_pred, T_gt, stem: Path, force: bool, title: str | None = None, label: str = "result"
+) -> list[Path]:
+    """Write ``{stem}_overlay.png`` (depth over the image) and ``{stem}_edges.png`` (edges on a zoomed crop).
+
+    The panels show ``T_init``, ``T_pred`` (named ``label``) and ``T_gt`` when given, each ``(4, 4)``.
+    """
     from kcalib.eval import plot_edge_check, plot_overlays, pose_error_title
     from kcalib.render import depth_map
 
-    poses = {"start (T_init)": T_init, "result": T_pred} | ({"ground truth": T_gt} if T_gt is not None else {})
+    poses = {"start (T_init)": T_init, label: T_pred} | ({"ground truth": T_gt} if T_gt is not None else {})
     if T_gt is not None:
         title = pose_error_title(T_init, T_gt, "start") + "; " + pose_error_title(T_pred, T_gt)
     depths = {name: depth_map(frame.points, frame.camera, T, frame.image_size) for name, T in poses.items()}
