@@ -139,23 +139,23 @@ def evaluate_refinement(
 def winner_kind(winner: str) -> str:
     """Return the winner of :func:`kcalib.refine.calibrate_rig` without the frame a network estimate came from.
 
-    The per-frame network candidates are counted together, whichever frame's estimate won, the small moves that
-    too few frames preferred together, whatever their size, and so are the gains below the acceptance bar.
+    Counted together: the per-frame network candidates, whichever frame's estimate won; the small moves that too
+    few frame halves preferred, whatever their size; the gains below the acceptance bar, whatever their size.
 
     Example:
         >>> winner_kind("network on training/000004 -> search")
         'network on a frame -> search'
         >>> winner_kind("rotation grid 0 -> search")
         'rotation grid 0 -> search'
-        >>> winner_kind("start (a move of 0.21 deg / 4.6 cm that only 4 of 5 frames prefer)")
-        'start (a small move that too few frames prefer)'
+        >>> winner_kind("start (a move of 0.21 deg / 4.6 cm that only 7 of 10 frame halves prefer)")
+        'start (a small move that too few frame halves prefer)'
         >>> winner_kind("start (the search result gains +2.5e-04 on average over 8 point subsets of 2 frames: under "
         ...             "4 standard errors, 2.0e-03)")
         'start (a gain below the bar)'
     """
     winner = re.sub(
-        r"a move of [\d.]+ deg / [\d.]+ cm that only \d+ of \d+ frames prefer",
-        "a small move that too few frames prefer",
+        r"a move of [\d.]+ deg / [\d.]+ cm that only \d+ of \d+ frame halves prefer",
+        "a small move that too few frame halves prefer",
         winner,
     )
     winner = re.sub(r"the search result gains [^)]*", "a gain below the bar", winner)
@@ -212,8 +212,8 @@ def evaluate_rig(
     if single_frame:
         rows["single_frame"] = []
     never_worse: dict[str, list[torch.Tensor]] = {"multi_frame": [], "single_frame": []}
-    refused: dict[str, list[torch.Tensor]] = {"multi_frame": [], "single_frame": []}
-    refused_never_worse: dict[str, list[torch.Tensor]] = {"multi_frame": [], "single_frame": []}
+    start_kept = {"multi_frame": 0, "single_frame": 0}
+    refused_never_worse = {"multi_frame": 0, "single_frame": 0}
     winners: dict[str, int] = {}
     misses = dict.fromkeys(MISS_CAUSES, 0)
     records: list[dict] = []
@@ -273,11 +273,11 @@ def evaluate_rig(
             rows[key].append(errors)
             kept = _no_farther(errors, start)
             never_worse[key].append(kept)
-            start_kept = torch.tensor([not r.accepted for r in results])
-            refused[key].append(start_kept)
-            if start_kept.any():
+            refused = torch.tensor([not r.accepted for r in results])
+            start_kept[key] += int(refused.sum())
+            if refused.any():
                 searched = pose_errors(torch.stack([r.T_searched for r in results]), truth)
-                refused_never_worse[key].append(_no_farther(searched, start)[start_kept])
+                refused_never_worse[key] += int(_no_farther(searched, start)[refused].sum())
             if key == "single_frame":
                 records[-1]["single_frame"] = [
                     {
@@ -293,8 +293,8 @@ def evaluate_rig(
     for key, flags in never_worse.items():
         if flags:
             summary[key]["never_worse"] = float(torch.cat(flags).double().mean())
-            summary[key]["start_kept"] = int(torch.cat(refused[key]).sum())
-            summary[key]["refused_never_worse"] = int(sum(int(f.sum()) for f in refused_never_worse[key]))
+            summary[key]["start_kept"] = start_kept[key]
+            summary[key]["refused_never_worse"] = refused_never_worse[key]
     summary["winners"] = winners
     summary["misses"] = misses
     return RefineReport(summary, seconds / max(samples, 1), samples, records)

@@ -2,8 +2,8 @@
 
 :func:`kcalib.refine.calibrate_rig` returns its search result only when :class:`NeverWorse` passes it: a mean gain
 over the frames (or point subsets of one or two frames) above a number of standard errors, a small move that most
-frames prefer, and with one or two frames a gain on both halves of the image. :func:`mean_edge_alignment` is the
-depth-edge cue it checks a result of one or two frames against.
+halves of the frames' images prefer, and with one or two frames a gain on both halves of the image.
+:func:`mean_edge_alignment` is the depth-edge cue it checks a result of one or two frames against.
 """
 
 from __future__ import annotations
@@ -59,10 +59,11 @@ def too_small_a_gain(gains: torch.Tensor, errors: float, folds: int = 1) -> str:
 
 
 def most_frames_gain(gains: torch.Tensor, level: float = 0.05) -> bool:
-    """Whether every one of the paired gains ``(F,)`` is positive, or so many are that chance would give it ``< level``.
+    """Whether every one of the paired gains ``(K,)`` is positive, or so many are that chance would give it ``< level``.
 
-    The second is a one-sided sign test; it decides from 8 frames on (7 of them must gain), where it lets some
-    frames lose. Below that every frame must gain (3 or 4 frames cannot reach 5% by signs alone).
+    The ``K`` gains are independent samples (frames, or halves of frames). The second is a one-sided sign test; it
+    decides from 8 samples on (7 of them must gain, 9 of 10), where it lets some lose. Below that every sample must
+    gain (3 or 4 cannot reach 5% by signs alone).
 
     Example:
         >>> most_frames_gain(torch.tensor([1.0, 2, 3, 4, 5])), most_frames_gain(torch.tensor([1.0, 2, 3, 4, -5]))
@@ -71,6 +72,17 @@ def most_frames_gain(gains: torch.Tensor, level: float = 0.05) -> bool:
     frames, gaining = len(gains), int((gains > 0).sum())
     chance = sum(math.comb(frames, k) for k in range(gaining, frames + 1)) / 2**frames
     return gaining == frames or chance < level
+
+
+def half_gains(objective: RigObjective, T: torch.Tensor, T_start: torch.Tensor, blur_px: float) -> torch.Tensor:
+    """Return ``(F, 2)``: each frame's gain of ``T`` over ``T_start`` on the left and on the right half of its image.
+
+    ``T`` and ``T_start`` are ``(4, 4)`` extrinsics (LiDAR -> camera) scored by ``objective`` at ``blur_px``; the
+    halves are split where the points land at the objective's reference pose. They share no structure, so they are
+    independent samples of a gain where interleaved point subsets are not.
+    """
+    halves = objective.scores(torch.stack([T, T_start]), blur_px, folds=2, partition="columns")  # (2, F * 2)
+    return (halves[0] - halves[1]).view(-1, 2)
 
 
 def gains_on_both_sides(objective: RigObjective, T: torch.Tensor, T_start: torch.Tensor, blur_px: float) -> bool:
@@ -88,9 +100,7 @@ def gains_on_both_sides(objective: RigObjective, T: torch.Tensor, T_start: torch
         >>> isinstance(gains_on_both_sides(objective, torch.eye(4), turned, 1.0), bool)
         True
     """
-    halves = objective.scores(torch.stack([T, T_start]), blur_px, folds=2, partition="columns")  # (2, F * 2)
-    gain = (halves[0] - halves[1]).view(-1, 2).mean(0)
-    return bool((gain > 0).all())
+    return bool((half_gains(objective, T, T_start, blur_px).mean(0) > 0).all())
 
 
 @dataclass
@@ -100,7 +110,8 @@ class NeverWorse:
     ``objective`` scores both poses with the occlusion seen from the result (set by the caller); ``folds`` point
     subsets per frame are the samples of the paired gains, ``errors`` the standard errors their mean must exceed.
     ``T_start`` is ``(4, 4)``; ``both_sides`` asks for :func:`gains_on_both_sides` too, and ``consensus_within``
-    ``(deg, m)`` for :func:`most_frames_gain` on moves smaller than that.
+    ``(deg, m)`` for :func:`most_frames_gain` over the frames' image halves (:func:`half_gains`) on moves smaller
+    than that.
     """
 
     objective: RigObjective
@@ -115,7 +126,7 @@ class NeverWorse:
         """Whether ``T`` beats the start, and why not (``""`` when it does).
 
         ``T`` is ``(4, 4)``. The reasons: its mean gain is below the bar (:func:`too_small_a_gain`), the halves
-        test refused it, or it is a small move (``consensus_within``) that too few frames prefer.
+        test refused it, or it is a small move (``consensus_within``) that too few frame halves prefer.
         """
         with torch.no_grad():
             new = self.objective.scores(T, self.blur_px, self.folds)
@@ -127,11 +138,14 @@ class NeverWorse:
         if self.consensus_within is not None:
             move = extrinsic_change(self.T_start, T)
             small = move["angle"] < self.consensus_within[0] and move["translation"] < 100 * self.consensus_within[1]
-            if small and not most_frames_gain(new - old):
-                return False, (
-                    f"a move of {move['angle']:.2f} deg / {move['translation']:.1f} cm that only "
-                    f"{int((new > old).sum())} of {len(new)} frames prefer"
-                )
+            if small:
+                with torch.no_grad():
+                    gains = half_gains(self.objective, T, self.T_start, self.blur_px).flatten()
+                if not most_frames_gain(gains):
+                    return False, (
+                        f"a move of {move['angle']:.2f} deg / {move['translation']:.1f} cm that only "
+                        f"{int((gains > 0).sum())} of {len(gains)} frame halves prefer"
+                    )
         return True, ""
 
 

@@ -18,12 +18,12 @@
    rotation is searched again around it. The result then replaces the start only when its score at the finest
    level beats the start's by more than one standard error of the paired gains over frames, or, with one or two
    frames, four over disjoint point subsets of them (8 in all). With 3 or more frames a move of less than 1 deg and
-   10 cm must also gain on most frames (a sign test): a good start is not nudged by the objective's scatter. A
-   result that passes from one or two frames is still refused when it does not also score above the start on the
-   left and on the right half of the images (halves share no structure; a false maximum aligns one side at the
-   other's expense), or when its LiDAR depth edges fit the image edges worse than the start's
-   (:func:`~kcalib.refine.edge_alignment`, mean over frames): independent evidence against NMI's false maxima. The
-   tests live in :mod:`kcalib.refine.acceptance`.
+   10 cm must also gain on most halves of the frames' images (a sign test): a good start is not nudged by the
+   objective's scatter. A result that passes from one or two frames is still refused when it does not also score
+   above the start on the left and on the right half of the images (halves share no structure; a false maximum
+   aligns one side at the other's expense), or when its LiDAR depth edges fit the image edges worse than the
+   start's (:func:`~kcalib.refine.edge_alignment`, mean over frames): independent evidence against NMI's false
+   maxima. The tests live in :mod:`kcalib.refine.acceptance`.
 """
 
 from __future__ import annotations
@@ -567,12 +567,15 @@ def calibrate_rig(
             frames from +-2 deg / +-10 cm it refused two of the three 6-8 deg results and no improvement; with 5
             frames it changed nothing).
         consensus_within: ``(deg, m)``: with 3 or more frames, a result that lies within this angle and translation
-            of the start also needs most frames to prefer it (every frame up to 7, then a one-sided sign test at
-            5%: all but one of 8-10, all but two of 11-13, ...); ``None``: the mean gain alone decides. A move that
-            small is the size of the objective's own scatter. Started at the truth, the 5 development frames moved
-            0.21 deg / 4.6 cm with 4 of them gaining, and stay with it. From +-2 deg / +-10 cm and from the paper's
-            range nothing changed; from +-0.5 deg / +-5 cm it kept the start in 3 of 16 runs (0.14 deg / 2.83 cm,
-            never worse 56%, against 2.88 cm and 44%).
+            of the start also needs most halves of the frames' images (left and right, which share no structure)
+            to prefer it: a one-sided sign test at 5% (every half of 3 frames, 9 of 10 halves of 5 frames, 11 of 14
+            of 7; :func:`kcalib.refine.acceptance.most_frames_gain`); ``None``: the mean gain alone decides. A move
+            that small is the size of the objective's own scatter. Started at the truth, the 5 development frames
+            moved 0.21 deg / 4.6 cm without it, and 0.16 deg / 2.68 cm (Z 6.4) with the network's candidates and
+            the frames counted whole (every frame preferred that move; 7 of 10 halves did); with the halves they
+            stay at it. From +-2 deg / +-10 cm and from the paper's range nothing changed; from +-0.5 deg / +-5 cm
+            it kept the start in 6 of 16 runs (0.16 deg / 2.91 cm, never worse 62%; the frames counted whole 0.14 deg
+            / 2.83 cm, 56%; neither 0.14 deg / 2.88 cm, 44%).
         mounts: ``(F, 4, 4)`` for the cameras of one rig around one LiDAR (:func:`kcalib.refine.camera_rig`):
             frame ``i`` is seen through ``mounts[i] @ T``, and ``T_init`` and the result are the reference camera's
             extrinsic; ``None``: frames of one camera.

@@ -7,13 +7,23 @@ from tests.refine.conftest import rotated
 
 
 class _FixedScores:
-    """A stand-in objective: the per-frame scores of the start and of every other pose are given."""
+    """A stand-in objective: the scores of the start and of every other pose are given, per frame or per sample.
 
-    def __init__(self, start, at_start, elsewhere):
+    ``halves`` (optional): every other pose's scores on the left and right image halves, frame-major; else each
+    frame's score on both.
+    """
+
+    def __init__(self, start, at_start, elsewhere, halves=None):
         self.start, self.at_start, self.elsewhere = start, torch.tensor(at_start), torch.tensor(elsewhere)
+        self.halves = None if halves is None else torch.tensor(halves)
 
-    def scores(self, T, blur_px, folds=1):
-        return self.at_start if torch.equal(T, self.start) else self.elsewhere
+    def scores(self, T, blur_px, folds=1, partition="interleaved"):
+        if T.dim() == 3:
+            return torch.stack([self.scores(pose, blur_px, folds, partition) for pose in T])
+        values = self.at_start if torch.equal(T, self.start) else self.elsewhere
+        if partition == "columns" and self.halves is not None and not torch.equal(T, self.start):
+            return self.halves
+        return values.repeat_interleave(folds) if partition == "columns" else values
 
 
 def test_a_small_move_replaces_the_start_only_when_most_frames_prefer_it():
@@ -23,12 +33,21 @@ def test_a_small_move_replaces_the_start_only_when_most_frames_prefer_it():
     one_loses = _FixedScores(start, [1.0] * 5, [1.002, 1.002, 1.002, 1.002, 0.999])  # mean gain > 1 std. error
     accepts = NeverWorse(one_loses, start, 1.0, folds=1, errors=1.0, both_sides=False, consensus_within=(1.0, 0.1))
     accepted, refusal = accepts(small)
-    assert not accepted and refusal == "a move of 0.17 deg / 3.6 cm that only 4 of 5 frames prefer"
+    assert not accepted and refusal == "a move of 0.17 deg / 3.6 cm that only 8 of 10 frame halves prefer"
     assert accepts(large) == (True, "")  # beyond 1 deg the mean gain decides
     accepts.consensus_within = None
     assert accepts(small) == (True, "")
     every = _FixedScores(start, [1.0] * 5, [1.002, 1.002, 1.002, 1.002, 1.0005])
     assert NeverWorse(every, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (True, "")
+    # Every frame gains, yet half of two frames' images prefer the start: 8 of 10 halves is not most.
+    split = [1.003, 1.001, 1.003, 1.001, 1.003, 1.001, 1.003, 0.9995, 1.002, 0.9995]
+    divided = _FixedScores(start, [1.0] * 5, [1.002, 1.002, 1.002, 1.001, 1.0005], halves=split)
+    assert NeverWorse(divided, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (
+        False,
+        "a move of 0.17 deg / 3.6 cm that only 8 of 10 frame halves prefer",
+    )
+    one_half = _FixedScores(start, [1.0] * 5, [1.002, 1.002, 1.002, 1.001, 1.0005], halves=split[:-1] + [1.001])
+    assert NeverWorse(one_half, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (True, "")  # 9 of 10: a sign test
     losing = _FixedScores(start, [1.0] * 5, [0.999] * 5)  # the NMI test refuses first, and says so
     assert NeverWorse(losing, start, 1.0, 1, 1.0, False, (1.0, 0.1))(small) == (
         False,
