@@ -140,22 +140,25 @@ def winner_kind(winner: str) -> str:
     """Return the winner of :func:`kcalib.refine.calibrate_rig` without the frame a network estimate came from.
 
     Counted together: the per-frame network candidates, whichever frame's estimate won; the small moves that too
-    few frame halves preferred, whatever their size; the gains below the acceptance bar, whatever their size.
+    few frames (or frame halves) preferred, whatever their size; the gains below the acceptance bar, whatever their
+    size.
 
     Example:
         >>> winner_kind("network on training/000004 -> search")
         'network on a frame -> search'
         >>> winner_kind("rotation grid 0 -> search")
         'rotation grid 0 -> search'
-        >>> winner_kind("start (a move of 0.21 deg / 4.6 cm that only 7 of 10 frame halves prefer)")
+        >>> winner_kind("start (a move of 0.21 deg / 4.6 cm that only 4 of 5 frames prefer)")
+        'start (a small move that too few frames prefer)'
+        >>> winner_kind("start (a move of 0.31 deg / 6.5 cm that only 7 of 10 frame halves prefer)")
         'start (a small move that too few frame halves prefer)'
         >>> winner_kind("start (the search result gains +2.5e-04 on average over 8 point subsets of 2 frames: under "
         ...             "4 standard errors, 2.0e-03)")
         'start (a gain below the bar)'
     """
     winner = re.sub(
-        r"a move of [\d.]+ deg / [\d.]+ cm that only \d+ of \d+ frame halves prefer",
-        "a small move that too few frame halves prefer",
+        r"a move of [\d.]+ deg / [\d.]+ cm that only \d+ of \d+ (frames|frame halves) prefer",
+        r"a small move that too few \1 prefer",
         winner,
     )
     winner = re.sub(r"the search result gains [^)]*", "a gain below the bar", winner)

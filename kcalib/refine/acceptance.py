@@ -2,7 +2,7 @@
 
 :func:`kcalib.refine.calibrate_rig` returns its search result only when :class:`NeverWorse` passes it: a mean gain
 over the frames (or point subsets of one or two frames) above a number of standard errors, a small move that most
-halves of the frames' images prefer, and with one or two frames a gain on both halves of the image.
+frames and most halves of their images prefer, and with one or two frames a gain on both halves of the image.
 :func:`mean_edge_alignment` is the depth-edge cue it checks a result of one or two frames against.
 """
 
@@ -110,8 +110,8 @@ class NeverWorse:
     ``objective`` scores both poses with the occlusion seen from the result (set by the caller); ``folds`` point
     subsets per frame are the samples of the paired gains, ``errors`` the standard errors their mean must exceed.
     ``T_start`` is ``(4, 4)``; ``both_sides`` asks for :func:`gains_on_both_sides` too, and ``consensus_within``
-    ``(deg, m)`` for :func:`most_frames_gain` over the frames' image halves (:func:`half_gains`) on moves smaller
-    than that.
+    ``(deg, m)`` for :func:`most_frames_gain` over the frames and over their image halves (:func:`half_gains`) on
+    moves smaller than that.
     """
 
     objective: RigObjective
@@ -126,7 +126,7 @@ class NeverWorse:
         """Whether ``T`` beats the start, and why not (``""`` when it does).
 
         ``T`` is ``(4, 4)``. The reasons: its mean gain is below the bar (:func:`too_small_a_gain`), the halves
-        test refused it, or it is a small move (``consensus_within``) that too few frame halves prefer.
+        test refused it, or it is a small move (``consensus_within``) that too few frames or frame halves prefer.
         """
         with torch.no_grad():
             new = self.objective.scores(T, self.blur_px, self.folds)
@@ -140,12 +140,13 @@ class NeverWorse:
             small = move["angle"] < self.consensus_within[0] and move["translation"] < 100 * self.consensus_within[1]
             if small:
                 with torch.no_grad():
-                    gains = half_gains(self.objective, T, self.T_start, self.blur_px).flatten()
-                if not most_frames_gain(gains):
-                    return False, (
-                        f"a move of {move['angle']:.2f} deg / {move['translation']:.1f} cm that only "
-                        f"{int((gains > 0).sum())} of {len(gains)} frame halves prefer"
-                    )
+                    halves = half_gains(self.objective, T, self.T_start, self.blur_px).flatten()
+                for gains, samples in ((new - old, "frames"), (halves, "frame halves")):
+                    if not most_frames_gain(gains):
+                        return False, (
+                            f"a move of {move['angle']:.2f} deg / {move['translation']:.1f} cm that only "
+                            f"{int((gains > 0).sum())} of {len(gains)} {samples} prefer"
+                        )
         return True, ""
 
 

@@ -18,8 +18,8 @@
    rotation is searched again around it. The result then replaces the start only when its score at the finest
    level beats the start's by more than one standard error of the paired gains over frames, or, with one or two
    frames, four over disjoint point subsets of them (8 in all). With 3 or more frames a move of less than 1 deg and
-   10 cm must also gain on most halves of the frames' images (a sign test): a good start is not nudged by the
-   objective's scatter. A result that passes from one or two frames is still refused when it does not also score
+   10 cm must also gain on most frames and on most halves of their images (sign tests): a good start is not nudged
+   by the objective's scatter. A result that passes from one or two frames is still refused when it does not also score
    above the start on the left and on the right half of the images (halves share no structure; a false maximum
    aligns one side at the other's expense), or when its LiDAR depth edges fit the image edges worse than the
    start's (:func:`~kcalib.refine.edge_alignment`, mean over frames): independent evidence against NMI's false

@@ -26,14 +26,14 @@ class _FixedScores:
         return values.repeat_interleave(folds) if partition == "columns" else values
 
 
-def test_a_small_move_replaces_the_start_only_when_most_frames_prefer_it():
+def test_a_small_move_replaces_the_start_only_when_most_frames_and_most_frame_halves_prefer_it():
     start = torch.eye(4)
     small = vec_to_transform(torch.tensor([0.003, 0.0, 0.0]), torch.tensor([0.0, 0.02, 0.03]))  # 0.17 deg, 3.6 cm
     large = vec_to_transform(torch.tensor([0.03, 0.0, 0.0]), torch.tensor([0.0, 0.02, 0.03]))  # 1.7 deg
     one_loses = _FixedScores(start, [1.0] * 5, [1.002, 1.002, 1.002, 1.002, 0.999])  # mean gain > 1 std. error
     accepts = NeverWorse(one_loses, start, 1.0, folds=1, errors=1.0, both_sides=False, consensus_within=(1.0, 0.1))
     accepted, refusal = accepts(small)
-    assert not accepted and refusal == "a move of 0.17 deg / 3.6 cm that only 8 of 10 frame halves prefer"
+    assert not accepted and refusal == "a move of 0.17 deg / 3.6 cm that only 4 of 5 frames prefer"
     assert accepts(large) == (True, "")  # beyond 1 deg the mean gain decides
     accepts.consensus_within = None
     assert accepts(small) == (True, "")

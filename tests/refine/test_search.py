@@ -139,10 +139,14 @@ def test_calibrate_rig_asks_most_frames_only_with_three_or_more(frame, monkeypat
     quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
     wide = dict(consensus_within=(5.0, 0.2), distinct_scenes=False, **quick)  # every move here counts as small
     result = calibrate_rig([frame] * 3, start, **wide)
-    assert len(asked) == 1 and asked[0].shape == (6,)  # both halves of each of the 3 frames
+    assert len(asked) == 1 and asked[0].shape == (3,)  # the frames first (then both halves of each)
     assert not result.accepted and torch.equal(result.T_cam_lidar, start)
-    assert result.winner.startswith("start (a move of") and "of 6 frame halves prefer" in result.winner
-    assert winner_kind(result.winner) == "start (a small move that too few frame halves prefer)"  # eval-refine's
+    assert result.winner.startswith("start (a move of") and "of 3 frames prefer" in result.winner
+    assert winner_kind(result.winner) == "start (a small move that too few frames prefer)"  # eval-refine's count
+    monkeypatch.setattr(acceptance, "most_frames_gain", lambda gains: asked.append(gains) or len(gains) == 3)
+    halves = calibrate_rig([frame] * 3, start, **wide)
+    assert [len(g) for g in asked[1:]] == [3, 6] and not halves.accepted and "of 6 frame halves" in halves.winner
+    del asked[1:]
     assert calibrate_rig([frame] * 3, start, **{**wide, "consensus_within": None}).accepted
     assert calibrate_rig([frame] * 2, start, **wide).accepted and len(asked) == 1  # point folds: not asked
     for wrong in ((1.0,), (1.0, -0.1), (0.0, 0.1)):
