@@ -567,15 +567,15 @@ def calibrate_rig(
             frames from +-2 deg / +-10 cm it refused two of the three 6-8 deg results and no improvement; with 5
             frames it changed nothing).
         consensus_within: ``(deg, m)``: with 3 or more frames, a result that lies within this angle and translation
-            of the start also needs most halves of the frames' images (left and right, which share no structure)
-            to prefer it: a one-sided sign test at 5% (every half of 3 frames, 9 of 10 halves of 5 frames, 11 of 14
-            of 7; :func:`kcalib.refine.acceptance.most_frames_gain`); ``None``: the mean gain alone decides. A move
-            that small is the size of the objective's own scatter. Started at the truth, the 5 development frames
-            moved 0.21 deg / 4.6 cm without it, and 0.16 deg / 2.68 cm (Z 6.4) with the network's candidates and
-            the frames counted whole (every frame preferred that move; 7 of 10 halves did); with the halves they
-            stay at it. From +-2 deg / +-10 cm and from the paper's range nothing changed; from +-0.5 deg / +-5 cm
-            it kept the start in 6 of 16 runs (0.16 deg / 2.91 cm, never worse 62%; the frames counted whole 0.14 deg
-            / 2.83 cm, 56%; neither 0.14 deg / 2.88 cm, 44%).
+            of the start also needs most frames and most halves of their images (left and right, which share no
+            structure) to prefer it: one-sided sign tests at 5% (:func:`kcalib.refine.acceptance.most_frames_gain`:
+            every frame up to 7, then 7 of 8, 9 of 10, ...; every half of 3 frames, 9 of 10 halves of 5 frames, 11
+            of 14 of 7); ``None``: the mean gain alone decides. A move that small is the size of the objective's
+            own scatter. Started at the truth, the 5 development frames moved 0.21 deg / 4.6 cm without it (4 of 5
+            frames gaining), and with the network's candidates 0.16 deg / 2.68 cm (Z 6.4) that every frame but only
+            7 of 10 halves preferred; they stay at it now. From +-2 deg / +-10 cm and from the paper's range nothing
+            changed; from +-0.5 deg / +-5 cm it kept the start in 6 of 16 runs (0.16 deg / 2.91 cm, never worse 62%,
+            against 0.14 deg / 2.88 cm and 44% without it).
         mounts: ``(F, 4, 4)`` for the cameras of one rig around one LiDAR (:func:`kcalib.refine.camera_rig`):
             frame ``i`` is seen through ``mounts[i] @ T``, and ``T_init`` and the result are the reference camera's
             extrinsic; ``None``: frames of one camera.
