@@ -80,6 +80,15 @@ def half_gains(objective: RigObjective, T: torch.Tensor, T_start: torch.Tensor, 
     ``T`` and ``T_start`` are ``(4, 4)`` extrinsics (LiDAR -> camera) scored by ``objective`` at ``blur_px``; the
     halves are split where the points land at the objective's reference pose. They share no structure, so they are
     independent samples of a gain where interleaved point subsets are not.
+
+    Example:
+        >>> from kcalib.data import Frame
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> objective = RigObjective([Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))] * 2, torch.eye(4))
+        >>> half_gains(objective, torch.eye(4), torch.eye(4), 1.0)  # a pose against itself gains nothing
+        tensor([[0., 0.],
+                [0., 0.]])
     """
     halves = objective.scores(torch.stack([T, T_start]), blur_px, folds=2, partition="columns")  # (2, F * 2)
     return (halves[0] - halves[1]).view(-1, 2)
@@ -135,18 +144,18 @@ class NeverWorse:
                 return False, too_small_a_gain(new - old, self.errors, self.folds)
             if self.both_sides and not gains_on_both_sides(self.objective, T, self.T_start, self.blur_px):
                 return False, "the search result scores below the start on one half of the image"
-        if self.consensus_within is not None:
+            if self.consensus_within is None:
+                return True, ""
             move = extrinsic_change(self.T_start, T)
-            small = move["angle"] < self.consensus_within[0] and move["translation"] < 100 * self.consensus_within[1]
-            if small:
-                with torch.no_grad():
-                    halves = half_gains(self.objective, T, self.T_start, self.blur_px).flatten()
-                for gains, samples in ((new - old, "frames"), (halves, "frame halves")):
-                    if not most_frames_gain(gains):
-                        return False, (
-                            f"a move of {move['angle']:.2f} deg / {move['translation']:.1f} cm that only "
-                            f"{int((gains > 0).sum())} of {len(gains)} {samples} prefer"
-                        )
+            if move["angle"] >= self.consensus_within[0] or move["translation"] >= 100 * self.consensus_within[1]:
+                return True, ""
+            halves = half_gains(self.objective, T, self.T_start, self.blur_px).flatten()
+        for gains, samples in ((new - old, "frames"), (halves, "frame halves")):
+            if not most_frames_gain(gains):
+                return False, (
+                    f"a move of {move['angle']:.2f} deg / {move['translation']:.1f} cm that only "
+                    f"{int((gains > 0).sum())} of {len(gains)} {samples} prefer"
+                )
         return True, ""
 
 

@@ -30,6 +30,7 @@ def test_calibrate_rig_reduces_a_small_error_and_never_returns_a_worse_score(fra
     moved = pose_errors(result.T_cam_lidar[None], start[None])
     assert move["angle"] == pytest.approx(float(moved.angle), abs=1e-3)
     assert result.to_dict()["correction_from_start_cm_deg"] == move
+    assert torch.equal(result.T_searched, result.T_cam_lidar) and result.searched_correction == move  # taken
 
 
 def test_the_correction_is_the_move_from_the_start_along_the_checks_axes():
@@ -183,14 +184,13 @@ def test_evaluate_rig_records_each_frame_alone(frame):
     assert report.summary["single_frame"]["never_worse"] == sum(e["never_worse"] for e in alone) / 4
     for entry in alone:
         assert set(entry["result"]) >= {"angle_deg", "z_cm"} and entry["winner"].startswith("start")
-        if entry["winner"].startswith("start -> search"):  # taken: the search's result is the result
-            assert entry["searched"] == pytest.approx(entry["result"], abs=1e-4)
     for run in report.runs:  # the search's result, taken or not, is a pose of its own
         assert set(run["searched"]) == set(run["result"])
     # The runs that kept the start are counted, with how many refused results were never worse.
     single = report.summary["single_frame"]
     assert single["start_kept"] == sum(" -> search" not in e["winner"] for e in alone)
     refused = [e for e in alone if " -> search" not in e["winner"]]
+    assert refused and all(e["searched"] != e["result"] for e in refused)  # the refused pose, not the start's
     assert single["refused_never_worse"] == sum(
         e["searched"]["angle_deg"] <= r["start"]["angle_deg"] + 1e-4
         and e["searched"]["translation_cm"] <= r["start"]["translation_cm"] + 1e-4
