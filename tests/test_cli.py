@@ -1,5 +1,6 @@
 import json
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -605,6 +606,22 @@ def test_long_frame_lists_are_shortened():
     assert (
         frame_names(names) == "CAM_FRONT__0, CAM_FRONT__1, CAM_FRONT__2, ..., CAM_FRONT__38, CAM_FRONT__39 (40 frames)"
     )
+
+
+def test_the_files_written_are_said_in_one_short_line():
+    from kcalib.cli._shared import say_written
+
+    out = Path("result")
+    frames = ["CAM_FRONT", "CAM_FRONT_LEFT", "CAM_BACK"]
+    shared = [out / n for n in ("T_cam_lidar.json", "T_cam_lidar.yaml", "T_cam_lidar_ros.txt", "check.png")]
+    extrinsics = [out / f"{f}_T_cam_lidar.{s}" for f in frames[1:] for s in ("json", "yaml")]
+    drawn = [out / f"{f}_{kind}.png" for f in frames for kind in ("overlay", "edges")]
+    line = say_written(shared + extrinsics + drawn, frames)
+    assert line == (
+        "wrote 14 files to result/: T_cam_lidar.{json,yaml}, T_cam_lidar_ros.txt, check.png; "
+        "for 2 frames <frame>_T_cam_lidar.{json,yaml}; for 3 frames <frame>_overlay.png, <frame>_edges.png"
+    )  # CAM_FRONT_LEFT's files are not CAM_FRONT's with a "LEFT_..." kind
+    assert say_written([out / "a.json", Path("elsewhere/b.json")]) == "wrote result/a.json, elsewhere/b.json"
 
 
 def test_hold_takes_translation_axes_on_calibrate_and_eval_refine(capsys):

@@ -6,7 +6,15 @@ import argparse
 import time
 from pathlib import Path
 
-from kcalib.cli._shared import camera_mounts, frame_names, load_model_option, pictures, truth_frames, write_json
+from kcalib.cli._shared import (
+    camera_mounts,
+    frame_names,
+    load_model_option,
+    pictures,
+    say_written,
+    truth_frames,
+    write_json,
+)
 
 
 def _test_frames(data: str, count: int, seed: int, image_size: tuple[int, int]):
@@ -66,7 +74,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     refined = f", then per-frame {args.refine} refinement at scales {args.refine_scales}" if args.refine else ""
     print(f"{estimator}{refined}, data {args.data}")
     print(format_table(report))
-    print("wrote " + ", ".join(str(p) for p in written))
+    print(say_written(written))
     return 0
 
 

@@ -17,6 +17,7 @@ from kcalib.cli._shared import (
     pictures,
     require_one_calibration,
     say_repeats,
+    say_written,
     with_lidar_elevation,
     write_json,
 )
@@ -132,7 +133,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     for i in drawn:
         start, end = mounts[i] @ T_init, mounts[i] @ shown
         written += pictures(frames[i], start, end, None, out / file_stem(frames[i].name), args.force, title, label)
-    print("wrote " + ", ".join(str(p) for p in written))
+    print(say_written(written, [file_stem(f.name) for f in frames]))
     _say_pictures(len(drawn), len(frames))
     return 0
 
@@ -265,7 +266,7 @@ def cmd_check(args: argparse.Namespace) -> int:
                 title=verdict,
             )
         )
-    print("wrote " + ", ".join(str(p) for p in written))
+    print(say_written(written, [file_stem(f.name) for f in frames]))
     _say_pictures(len(drawn), len(frames))
     return 0
 
@@ -317,5 +318,5 @@ def cmd_refine(args: argparse.Namespace) -> int:
     quality = {"refinement": {"objective": args.objective, "frames": len(frames), **result.to_dict()}}
     names = {"parent": camera_frame, "child": lidar_frame, "K": frames[0].K}
     written = write_calibration_files(out, result.T_cam_lidar, extra=quality, overwrite=args.force, **names)
-    print("wrote " + ", ".join(str(p) for p in written))
+    print(say_written(written, [file_stem(f.name) for f in frames]))
     return 0

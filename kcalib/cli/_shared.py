@@ -182,3 +182,59 @@ def write_json(path: Path, payload: dict, force: bool) -> Path:
     import json
 
     return write_text(path, json.dumps(payload, indent=2), force)
+
+
+def say_written(paths: Sequence[Path], frame_stems: Sequence[str] = ()) -> str:
+    """One line naming the files a command wrote, short enough to read with dozens of frames.
+
+    Files of one folder are listed once, those that differ only in their suffix braced together
+    (``T_cam_lidar.{json,yaml,txt}``), and the files that start with a frame's stem (:func:`file_stem`) as one
+    pattern per kind of file, ``<frame>_overlay.png``, with how many frames have it.
+
+    Example:
+        >>> say_written([Path("out/T.json"), Path("out/T.yaml"), Path("out/a_edges.png"), Path("out/b_edges.png")],
+        ...             ["a", "b"])
+        'wrote 4 files to out/: T.{json,yaml}; for 2 frames <frame>_edges.png'
+    """
+    paths = [Path(p) for p in paths]
+    folders = {p.parent for p in paths}
+    if len(paths) < 2 or len(folders) > 1:
+        return "wrote " + ", ".join(str(p) for p in paths)
+    stems = sorted(set(frame_stems), key=len, reverse=True)  # "a_b" before "a": the longest prefix is the frame's
+    shared: list[str] = []
+    per_frame: dict[str, int] = {}
+    for p in paths:
+        stem = next((s for s in stems if p.name.startswith(s + "_")), None)
+        if stem is None:
+            shared.append(p.name)
+        else:
+            pattern = "<frame>" + p.name[len(stem) :]
+            per_frame[pattern] = per_frame.get(pattern, 0) + 1
+    parts = []
+    if shared:
+        parts.append(", ".join(_braced(shared)))
+    by_count: dict[int, list[str]] = {}
+    for pattern, count in per_frame.items():
+        by_count.setdefault(count, []).append(pattern)
+    for count, patterns in by_count.items():
+        parts.append(f"for {count} frame{'s' if count > 1 else ''} " + ", ".join(_braced(patterns)))
+    return f"wrote {len(paths)} files to {folders.pop()}/: " + "; ".join(parts)
+
+
+def _braced(names: Sequence[str]) -> list[str]:
+    """``["T.json", "T.yaml", "x.png"]`` -> ``["T.{json,yaml}", "x.png"]``, in the order first seen."""
+    suffixes: dict[str, list[str]] = {}
+    for name in names:
+        stem, dot, suffix = name.rpartition(".")
+        if not dot:  # no suffix: the name stands alone
+            stem, suffix = name, ""
+        suffixes.setdefault(stem, []).append(suffix)
+    braced = []
+    for stem, found in suffixes.items():
+        if found == [""]:
+            braced.append(stem)
+        elif len(found) == 1:
+            braced.append(f"{stem}.{found[0]}")
+        else:
+            braced.append(f"{stem}.{{{','.join(found)}}}")
+    return braced

@@ -13,7 +13,7 @@ from kcalib.eval.figures import (
     plot_overlays,
     pose_error_title,
 )
-from kcalib.eval.metrics import SUCCESS_THRESHOLDS, concat_errors, summarize_errors
+from kcalib.eval.metrics import SUCCESS_THRESHOLDS, concat_errors, rate_interval, summarize_errors
 from kcalib.eval.refinement import (
     RefineReport,
     evaluate_refinement,
@@ -51,6 +51,7 @@ __all__ = [
     "plot_overlays",
     "pose_error_title",
     "pose_sensitivity",
+    "rate_interval",
     "save_report",
     "summarize_errors",
     "winner_kind",

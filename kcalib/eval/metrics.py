@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+from statistics import NormalDist
+
 import torch
 
 from kcalib.geometry import PoseErrors
@@ -56,3 +59,37 @@ def summarize_errors(errors: PoseErrors) -> dict[str, float]:
 def concat_errors(parts: list[PoseErrors]) -> PoseErrors:
     """Concatenate the per-sample fields of several :class:`PoseErrors`."""
     return PoseErrors(*(torch.cat([getattr(p, f) for p in parts]) for f in PoseErrors._fields))
+
+
+def rate_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a rate measured as ``successes`` of ``trials`` (e.g. the success rate of 8 runs).
+
+    A protocol of 8 seeded starts measures a rate to about +-30 points: 7 of 8 and 5 of 8 are not told apart. The
+    Wilson interval stays inside ``[0, 1]`` and is not empty at 0 or ``trials`` successes, where the normal
+    approximation collapses.
+
+    Args:
+        successes: how many of the trials succeeded, ``0 <= successes <= trials``.
+        trials: how many there were (``> 0``).
+        confidence: the interval's coverage, in ``(0, 1)``.
+
+    Returns:
+        ``(low, high)`` as fractions.
+
+    Example:
+        >>> [round(x, 2) for x in rate_interval(7, 8)]
+        [0.53, 0.98]
+        >>> [round(x, 2) for x in rate_interval(8, 8)]
+        [0.68, 1.0]
+    """
+    if trials <= 0:
+        raise ValueError(f"trials must be > 0, got {trials}")
+    if not 0 <= successes <= trials:
+        raise ValueError(f"successes must lie in [0, trials={trials}], got {successes}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
+    rate = successes / trials
+    centre = (rate + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z / (1 + z * z / trials) * math.sqrt(rate * (1 - rate) / trials + z * z / (4 * trials * trials))
+    return max(0.0, centre - half), min(1.0, centre + half)

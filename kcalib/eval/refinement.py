@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import torch
 
 from kcalib.data.frame import Frame
-from kcalib.eval.metrics import concat_errors, summarize_errors
+from kcalib.eval.metrics import concat_errors, rate_interval, summarize_errors
 from kcalib.geometry import PoseErrors, pose_errors, random_miscalibration
 from kcalib.refine.objectives import prepare_frame
 from kcalib.refine.refine import refine, score_frames
@@ -193,7 +193,8 @@ def evaluate_rig(
     the search's finest blur); ``report.runs`` has every multi-frame run, and with ``single_frame`` each frame's
     result alone from the same start (``"single_frame"``: its error, winner and whether it is never worse). Each
     run's ``"searched"`` is the error of the search's result, whether it replaced the start or not: what the
-    acceptance test refused.
+    acceptance test refused. ``success_interval`` and ``never_worse_interval`` are the 95% Wilson intervals of the
+    two rates (:func:`kcalib.eval.metrics.rate_interval`): 8 runs tell a rate only to about +-30 points.
 
     Args:
         frames: frames sharing one ``T_cam_lidar`` (the ground truth of the measurement).
@@ -295,12 +296,21 @@ def evaluate_rig(
     summary: dict = {key: summarize_errors(concat_errors(value)) for key, value in rows.items()}
     for key, flags in never_worse.items():
         if flags:
-            summary[key]["never_worse"] = float(torch.cat(flags).double().mean())
+            kept = torch.cat(flags)
+            summary[key]["never_worse"] = float(kept.double().mean())
+            summary[key]["never_worse_interval"] = list(rate_interval(int(kept.sum()), len(kept)))
+            successes = round(summary[key]["success_1deg_5cm"] * len(kept))
+            summary[key]["success_interval"] = list(rate_interval(successes, len(kept)))
             summary[key]["start_kept"] = start_kept[key]
             summary[key]["refused_never_worse"] = refused_never_worse[key]
     summary["winners"] = winners
     summary["misses"] = misses
     return RefineReport(summary, seconds / max(samples, 1), samples, records)
+
+
+def _percent_range(interval: Sequence[float]) -> str:
+    low, high = interval
+    return f"{low:.0%}-{high:.0%}"
 
 
 def _no_farther(errors: PoseErrors, start: PoseErrors) -> torch.Tensor:
@@ -351,6 +361,14 @@ def format_refine_table(report: RefineReport) -> str:
         lines.append(
             f"{label:>13} " + " ".join(f"{v:6.2f}" for v in values) + f"  {s['success_1deg_5cm']:6.0%} {never:>11}"
         )
+    intervals = [
+        f"{label} ({round(s['samples'])} runs): success {_percent_range(s['success_interval'])}, never worse "
+        f"{_percent_range(s['never_worse_interval'])}"
+        for label, s in report.summary.items()
+        if isinstance(s, dict) and "success_interval" in s
+    ]
+    if intervals:
+        lines.append("95% intervals of the rates (Wilson): " + "; ".join(intervals))
     if "winners" in report.summary:
         lines.append("winners: " + ", ".join(f"{k} {v}" for k, v in report.summary["winners"].items()))
     if "misses" in report.summary:

@@ -32,6 +32,12 @@ def test_evaluate_rig_reports_errors_success_and_winners():
     start, result = report.summary["initial"], report.summary["multi_frame"]
     assert 0.0 < start["mean_rotation_deg"] <= 1.0
     assert {"success_1deg_5cm", "never_worse", "z_m"} <= set(result) and 0.0 <= result["never_worse"] <= 1.0
+    # One run: either rate is 0 or 1, and its 95% interval reaches from there to about 0.21 / 0.79.
+    for rate, interval in (
+        (result["never_worse"], result["never_worse_interval"]),
+        (result["success_1deg_5cm"], result["success_interval"]),
+    ):
+        assert interval == pytest.approx([0.0, 0.7935] if rate == 0 else [0.2065, 1.0], abs=1e-3)
     assert sum(report.summary["winners"].values()) == 1 and report.seconds_per_refinement > 0
     (run,) = report.runs
     assert run["start"]["angle_deg"] == pytest.approx(float(start["angle_mean_deg"]), abs=1e-4)
@@ -67,7 +73,13 @@ def test_refine_table_lists_every_row_with_success_and_winners():
     }
     summary = {
         "initial": row,
-        "multi_frame": {**row, "never_worse": 0.75},
+        "multi_frame": {
+            **row,
+            "never_worse": 0.75,
+            "samples": 4.0,
+            "success_interval": [0.15, 0.85],
+            "never_worse_interval": [0.3, 0.954],
+        },
         "winners": {"start": 3, "search": 1},
         "misses": {"objective": 2, "search": 1, "start kept": 0},
     }
@@ -75,5 +87,7 @@ def test_refine_table_lists_every_row_with_success_and_winners():
     multi = next(line for line in lines if line.strip().startswith("multi_frame"))
     assert multi.split()[1:7] == ["0.10", "0.20", "0.30", "1.00", "2.00", "4.00"] and "75%" in multi
     assert "winners: start 3, search 1" in lines and lines[-1] == "4.2 s per multi-frame calibration"
+    intervals = next(line for line in lines if line.startswith("95% intervals"))
+    assert "multi_frame (4 runs): success 15%-85%, never worse 30%-95%" in intervals and "initial" not in intervals
     misses = next(line for line in lines if line.startswith("multi-frame misses"))
     assert ": 3;" in misses and "objective's 2" in misses and "search's 1" in misses and "start kept 0" in misses
