@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import math
-from statistics import NormalDist
-
 import torch
+from scipy.stats import binomtest
 
 from kcalib.geometry import PoseErrors
 
@@ -66,7 +64,7 @@ def rate_interval(successes: int, trials: int, confidence: float = 0.95) -> tupl
 
     A protocol of 8 seeded starts measures a rate to about +-30 points: 7 of 8 and 5 of 8 are not told apart. The
     Wilson interval stays inside ``[0, 1]`` and is not empty at 0 or ``trials`` successes, where the normal
-    approximation collapses.
+    approximation collapses. Computed by :meth:`scipy.stats.binomtest`'s ``proportion_ci(method="wilson")``.
 
     Args:
         successes: how many of the trials succeeded, ``0 <= successes <= trials``.
@@ -88,8 +86,5 @@ def rate_interval(successes: int, trials: int, confidence: float = 0.95) -> tupl
         raise ValueError(f"successes must lie in [0, trials={trials}], got {successes}")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
-    z = NormalDist().inv_cdf(0.5 + confidence / 2)
-    rate = successes / trials
-    centre = (rate + z * z / (2 * trials)) / (1 + z * z / trials)
-    half = z / (1 + z * z / trials) * math.sqrt(rate * (1 - rate) / trials + z * z / (4 * trials * trials))
-    return max(0.0, centre - half), min(1.0, centre + half)
+    interval = binomtest(successes, trials).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(interval.low), float(interval.high)
