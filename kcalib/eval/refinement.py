@@ -146,6 +146,8 @@ def winner_kind(winner: str) -> str:
     Example:
         >>> winner_kind("network on training/000004 -> search")
         'network on a frame -> search'
+        >>> winner_kind("network on training/000004 as given -> search")  # its ascent lost the race
+        'network on a frame as given -> search'
         >>> winner_kind("rotation grid 0 -> search")
         'rotation grid 0 -> search'
         >>> winner_kind("start (a move of 0.21 deg / 4.6 cm that only 4 of 5 frames prefer)")
@@ -165,8 +167,9 @@ def winner_kind(winner: str) -> str:
     winner = re.sub(r"(the search result scores below the start): [^)]*", r"\1", winner)
     if not winner.startswith("network on "):
         return winner
-    _, arrow, rest = winner.partition(" -> ")
-    return "network on a frame" + (arrow + rest if arrow else "")
+    name, arrow, rest = winner.partition(" -> ")
+    as_given = " as given" if name.endswith(" as given") else ""
+    return "network on a frame" + as_given + (arrow + rest if arrow else "")
 
 
 def evaluate_rig(

@@ -12,7 +12,8 @@
    rotation no image to fit by chance, so there the grid's best poses are near the truth (simulated rigs).
 2. **Local search, coarse to fine**: a cross-entropy method in se(3) (sample a population of corrections around
    the current mean, keep the best quarter, refit the mean and spread), batched over poses, bounded to the start's
-   range.
+   range. When the winner's ascent went far (3 deg or 15 cm), the first stage also runs from the winner as given
+   and the better of the two goes on: a long ascent can end on a false maximum.
 3. **Never worse**: with one or two frames, the translation keeps the start's value (on real frames their
    translation was no better than the start's on average, and every run it made worse came from it), and the
    rotation is searched again around it. The result then replaces the start only when its score at the finest
@@ -39,6 +40,7 @@ from kornia.geometry.liegroup import Se3
 
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame, repeated_scenes
+from kcalib.geometry.metrics import pose_errors
 from kcalib.geometry.se3 import extrinsic_change
 from kcalib.models.calibrator import Calibrator
 from kcalib.refine.acceptance import NeverWorse, mean_edge_alignment
@@ -372,7 +374,8 @@ def _screen_candidates(
 
     The candidates named in ``always`` are ascended too, beyond ``max_candidates``.
 
-    Returns ``name -> score reached`` (best first) and the best one's ascended ``xi (6,)`` around ``T_start``.
+    Returns ``name -> score reached`` (best first), the best one's ascended ``xi (6,)`` around ``T_start`` and
+    the same candidate's ``xi (6,)`` as given.
     """
     with torch.no_grad():
         initial = objective.scores(torch.stack(list(pool.values())), blurs[0]).mean(1)
@@ -386,7 +389,14 @@ def _screen_candidates(
     objective.set_reference(perturb(T_start, starts))
     ascended, reached = _ascend(objective, T_start, starts, blurs, steps, lr, bound)
     order = sorted(range(len(names)), key=lambda k: -float(reached[k]))
-    return {names[k]: float(reached[k]) for k in order}, ascended[order[0]]
+    return {names[k]: float(reached[k]) for k in order}, ascended[order[0]], starts[order[0]]
+
+
+def _moved_beyond(xi: torch.Tensor, xi_given: torch.Tensor, deg: float, m: float) -> bool:
+    """Whether ``exp(xi)`` lies more than ``deg`` or ``m`` from ``exp(xi_given)`` (both ``(6,)`` about one pose)."""
+    ends = perturb(torch.eye(4, dtype=torch.float64), torch.stack([xi, xi_given]).double())
+    errors = pose_errors(ends[:1], ends[1:])
+    return bool(errors.angle > deg or errors.translation > m)
 
 
 def _local_search(
@@ -500,6 +510,7 @@ def calibrate_rig(
     ascent_blurs: Sequence[float] = (8.0, 4.0, 2.0),
     ascent_steps: int = 20,
     ascent_lr: float = 3e-3,
+    ascent_reach: tuple[float, float] | None = (3.0, 0.15),
     max_candidates: int = 4,
     grid_candidates: int | None = None,
     max_rot_deg: float = 12.0,
@@ -531,6 +542,11 @@ def calibrate_rig(
         ascent_blurs, ascent_steps, ascent_lr: every candidate is first improved by Adam gradient ascent
             (``ascent_steps`` per pyramid level, ``ascent_lr`` radians and metres, halved per level), and the
             candidates are ranked by the score they reach at the last level (``ascent_steps=0``: ranked as given).
+        ascent_reach: ``(deg, m)``: when the winning candidate's ascent carried it farther than this, the first
+            stage of the search also runs from the candidate as given, and the better of the two (scored over all
+            frames at the last stage's blur) goes on (the winner then reads ``"... as given -> search"``); ``None``:
+            only from the ascended candidate. On the 5 development frames from +-2 deg / +-10 cm over 24 starts,
+            the one ascent beyond 3 deg (5.1) had climbed to a false maximum 6.35 deg / 32 cm from the truth.
         max_candidates: how many candidates are ascended: the start, the network median, then the others by their
             score at the first ascent level.
         grid_candidates: how many of the best poses of a rotation grid about the start (:func:`rotation_grid`,
@@ -636,16 +652,35 @@ def calibrate_rig(
         grid = rotation_grid(sparse, T_start, grid_candidates, step_deg=grid_step, extent_deg=extent)
         pool.update(grid)
     wide = RigObjective(frames, T_start, max_points=max_points, seed=seed, mounts=mounts)
-    ranking, xi = _screen_candidates(
+    ranking, xi, xi_given = _screen_candidates(
         wide, T_start, pool, bound, ascent_blurs, ascent_steps, ascent_lr, max_candidates, always=list(grid)
     )
     best_name = next(iter(ranking))
-    # The local search stays within a few degrees of the winner: only points that can reach the image from there.
-    fine = RigObjective(
-        frames, perturb(T_start, xi[None])[0], max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts
-    )
-    coarse = sparse if any(st.coarse for st in stages) else fine
-    xi, history = _local_search(fine, coarse, T_start, xi, stages, bound, generator)
+    # An ascent that went far may have climbed a false maximum (on the 5 development frames from +-2 deg / +-10 cm, 1
+    # of 24 ascents went 5.1 deg, to 6.35 deg / 32 cm from the truth; the others 0.7-2.8 deg). The first stage then
+    # also runs from the candidate as given, and the search goes on from the better of the two.
+    paths = [xi]
+    if ascent_reach is not None and _moved_beyond(xi, xi_given, *ascent_reach):
+        paths.append(xi_given)
+    ends = []
+    for path in paths:
+        # The local search stays within a few degrees of its start: only points that can reach the image from there.
+        fine = RigObjective(
+            frames, perturb(T_start, path[None])[0], max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts
+        )
+        coarse = sparse if any(st.coarse for st in stages) else fine
+        ends.append((*_local_search(fine, coarse, T_start, path, stages[:1], bound, generator), fine, coarse))
+    if len(ends) > 1:
+        poses = perturb(T_start, torch.stack([end[0] for end in ends]))
+        wide.set_reference(poses)
+        with torch.no_grad():
+            values = wide.scores(poses, stages[-1].blur_px).mean(1)
+        if values[1] > values[0]:
+            best_name += " as given"
+            ends = ends[1:]
+    xi, history, fine, coarse = ends[0]
+    xi, later = _local_search(fine, coarse, T_start, xi, stages[1:], bound, generator)
+    history += later
     T = perturb(T_start, xi[None])[0]
 
     few = len(frames) < 3  # the acceptance test then has no independent frames to go by

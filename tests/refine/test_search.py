@@ -260,3 +260,28 @@ def test_frames_that_repeat_a_scene_are_left_out_and_named(frame):
     # The same image seen through two cameras of a rig is two views, not a repeat.
     around = torch.stack([torch.eye(4), vec_to_transform(torch.tensor([0.0, math.pi, 0.0]), torch.zeros(3))])
     assert calibrate_rig([frame, copy], T, mounts=around, **quick).repeats == []
+
+
+def test_a_far_ascent_is_raced_against_the_candidate_as_given(frame, monkeypatch):
+    import kcalib.refine.search as search
+
+    T = frame.T_cam_lidar
+    start = rotated(T, 1, 0.5)
+
+    def astray(objective, T_start, xi, blurs, steps, lr, bound, translation_scale=1.0):
+        # A stand-in ascent that carries every candidate 6 deg away, as a climb to a false maximum does.
+        moved = xi.clone()
+        moved[:, 3] += math.radians(6.0)
+        return moved, objective.scores(search.perturb(T_start, moved), blurs[-1]).mean(1)
+
+    monkeypatch.setattr(search, "_ascend", astray)
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 6, 24, coarse=False),), check=False)
+    raced = calibrate_rig([frame], start, **quick)
+    assert raced.winner.startswith("start as given -> search")
+    assert float(pose_errors(raced.T_cam_lidar[None], T[None]).angle) < 0.5
+    # Without the race the one short stage only gets part of the way back from where the ascent left it.
+    unraced = calibrate_rig([frame], start, ascent_reach=None, **quick)
+    assert unraced.winner.startswith("start") and "as given" not in unraced.winner
+    assert float(pose_errors(unraced.T_searched[None], T[None]).angle) > 2.0
+    # Within reach there is no race.
+    assert "as given" not in calibrate_rig([frame], start, ascent_reach=(10.0, 1.0), **quick).winner
