@@ -634,6 +634,8 @@ def calibrate_rig(
         grid_candidates = 3 if cameras_look_around(mounts) else 0
     if grid_candidates < 0:
         raise ValueError(f"grid_candidates must be >= 0, got {grid_candidates}")
+    if ascent_reach is not None and (len(ascent_reach) != 2 or min(ascent_reach) < 0):
+        raise ValueError(f"ascent_reach must be None or (deg, m), both >= 0, got {ascent_reach!r}")
     if consensus_within is not None and (len(consensus_within) != 2 or min(consensus_within) <= 0):
         raise ValueError(f"consensus_within must be None or (deg, m), both > 0, got {consensus_within!r}")
     start_time = time.perf_counter()
@@ -656,9 +658,7 @@ def calibrate_rig(
         wide, T_start, pool, bound, ascent_blurs, ascent_steps, ascent_lr, max_candidates, always=list(grid)
     )
     best_name = next(iter(ranking))
-    # An ascent that went far may have climbed a false maximum (on the 5 development frames from +-2 deg / +-10 cm, 1
-    # of 24 ascents went 5.1 deg, to 6.35 deg / 32 cm from the truth; the others 0.7-2.8 deg). The first stage then
-    # also runs from the candidate as given, and the search goes on from the better of the two.
+    # An ascent that went far may have climbed a false maximum that its candidate as given would not reach.
     paths = [xi]
     if ascent_reach is not None and _moved_beyond(xi, xi_given, *ascent_reach):
         paths.append(xi_given)

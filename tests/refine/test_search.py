@@ -285,3 +285,5 @@ def test_a_far_ascent_is_raced_against_the_candidate_as_given(frame, monkeypatch
     assert float(pose_errors(unraced.T_searched[None], T[None]).angle) > 2.0
     # Within reach there is no race.
     assert "as given" not in calibrate_rig([frame], start, ascent_reach=(10.0, 1.0), **quick).winner
+    with pytest.raises(ValueError, match="ascent_reach"):
+        calibrate_rig([frame], start, ascent_reach=(3.0,), **quick)
