@@ -369,7 +369,7 @@ def _screen_candidates(
     lr: float,
     max_candidates: int,
     always: Sequence[str] = (),
-) -> tuple[dict[str, float], torch.Tensor]:
+) -> tuple[dict[str, float], torch.Tensor, torch.Tensor]:
     """Ascend the start, the network median and the best-scoring others (``max_candidates`` in all) in one batch.
 
     The candidates named in ``always`` are ascended too, beyond ``max_candidates``.
