@@ -640,6 +640,26 @@ def test_hold_takes_translation_axes_on_calibrate_and_eval_refine(capsys):
     assert "--hold applies to the rig calibration" in capsys.readouterr().err
 
 
+def test_range_split_is_an_option_of_the_rig_calibration(capsys):
+    from kcalib.cli._parser import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["calibrate", "--data", "d", "--range-split", "15"]).range_split == 15.0
+    assert parser.parse_args(["eval-refine", "--data", "d", "--out", "o"]).range_split is None
+    assert main(["eval-refine", "--data", "d", "--range-split", "15", "--method", "ascent", "--out", "unused"]) == 2
+    assert "--range-split needs --method rig" in capsys.readouterr().err
+    assert main(["calibrate", "--data", "d", "--per-frame", "--range-split", "15", "--out", "unused"]) == 2
+    assert "--range-split applies to the rig calibration" in capsys.readouterr().err
+    from kcalib.cli._shared import range_split_option
+
+    assert range_split_option(parser.parse_args(["calibrate", "--data", "d"])) == {}  # calibrate_rig's default
+    assert range_split_option(parser.parse_args(["calibrate", "--data", "d", "--range-split", "15"])) == {
+        "range_split_m": 15.0
+    }
+    with pytest.raises(ValueError, match="--range-split must be a range > 0 metres"):
+        range_split_option(parser.parse_args(["calibrate", "--data", "d", "--range-split", "0"]))
+
+
 def test_a_move_along_an_axis_the_frames_cannot_observe_suggests_holding_it(capsys):
     from kcalib.cli._rig import print_rig
     from kcalib.refine import RigCalibration

@@ -11,6 +11,7 @@ from kcalib.cli._shared import (
     frame_names,
     load_model_option,
     pictures,
+    range_split_option,
     say_written,
     truth_frames,
     write_json,
@@ -117,6 +118,8 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
         raise ValueError("--camera-rig needs --method rig")
     if args.hold and args.method != "rig":
         raise ValueError("--hold needs --method rig")
+    if args.range_split is not None and args.method != "rig":
+        raise ValueError("--range-split needs --method rig")
     group = truth_frames(args, group=not args.camera_rig)
     mounts = camera_mounts(group) if args.camera_rig else None
     model = load_model_option(args.model)[0] if args.model else None
@@ -134,6 +137,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
             mounts=mounts,
             grid_candidates=args.grid_candidates,
             hold=args.hold,
+            **range_split_option(args),
         )
     else:
         initializer = None
@@ -153,6 +157,11 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
     method = "calibrate_rig (candidates, search)" if args.method == "rig" else f"gradient ascent of {args.objective}"
     if args.hold:
         method += f", {', '.join(args.hold)} known (held at the truth)"
+    split = None
+    if args.method == "rig" and len(group) >= 3:  # calibrate_rig splits with 3 or more frames only
+        split = range_split_option(args).get("range_split_m")
+    if split:
+        method += f", near and far points split at {split:g} m"
     what = "frames of one calibration"
     if args.camera_rig:
         what = f"cameras of one rig (errors of {group[0].name}'s extrinsic)"
@@ -169,6 +178,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
         "max_rot_deg": args.max_rot_deg,
         "max_trans_m": args.max_trans_m,
         "held_axes": list(args.hold),
+        "range_split_m": split,
         "objective": args.objective,
         "seconds_per_refinement": report.seconds_per_refinement,
         **report.summary,

@@ -117,6 +117,17 @@ def _add_grid_option(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_range_split_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--range-split",
+        type=float,
+        metavar="M",
+        help="with 3 or more frames, the local search weighs the points nearer and farther than M metres alike, a "
+        "histogram each (kcalib.refine.calibrate_rig's range_split_m; default: one histogram). At 15 m X and Y came "
+        "off the tx-yaw and ty-pitch ridges on real rigs, and Z got worse (docs/experiments.md)",
+    )
+
+
 def _add_hold_option(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument(
         "--hold",
@@ -271,6 +282,7 @@ and an edge picture of up to 8 frames (--pictures).
     p.add_argument("--no-network", action="store_true", help="search from --init alone (no network candidates)")
     _add_grid_option(p)
     _add_hold_option(p, "kept at --init's value, e.g. a lever arm measured on the rig; the rest is searched")
+    _add_range_split_option(p)
     _add_pictures_option(p, "the overlay and edge pictures (the frames that score the result below the start first)")
     p.add_argument("--seed", type=int, default=0, help="seed of the search")
     _add_output_options(p, "kcalib-calibration")
@@ -355,6 +367,7 @@ and an edge picture of up to 8 frames (--pictures).
     p.add_argument("--no-single", action="store_true", help="skip the single-frame refinements")
     _add_grid_option(p)
     _add_hold_option(p, "taken as known: every start has the truth's value there, and the calibration holds it")
+    _add_range_split_option(p)
     _add_camera_rig_option(p, "one unknown, the first camera's extrinsic")
     p.add_argument("--seed", type=int, default=0)
     _add_output_options(p)

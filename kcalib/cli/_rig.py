@@ -15,6 +15,7 @@ from kcalib.cli._shared import (
     load_model_option,
     picture_indices,
     pictures,
+    range_split_option,
     require_one_calibration,
     say_repeats,
     say_written,
@@ -67,6 +68,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         raise ValueError("--per-frame gives the network's estimate per frame; it cannot be combined with --no-network")
     if args.per_frame and args.hold:
         raise ValueError("--per-frame gives the network's estimate per frame; --hold applies to the rig calibration")
+    if args.per_frame and args.range_split is not None:
+        raise ValueError(
+            "--per-frame gives the network's estimate per frame; --range-split applies to the rig calibration"
+        )
     import torch
 
     model, checkpoint = load_model_option(args.model)
@@ -99,6 +104,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             mounts=mounts if args.camera_rig else None,
             grid_candidates=args.grid_candidates,
             hold=args.hold,
+            **range_split_option(args),
         )
     print_rig(result, len(frames), None if args.no_network else checkpoint)
     record = {"rig_calibration": result.to_dict()}

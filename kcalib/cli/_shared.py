@@ -63,6 +63,15 @@ def bag_frames(args: argparse.Namespace, calib: str | None, init: str | None):
     return with_lidar_elevation(frames, args), bag.report
 
 
+def range_split_option(args: argparse.Namespace) -> dict:
+    """``calibrate_rig``'s ``range_split_m`` from ``--range-split`` (not given: its default, one histogram)."""
+    if args.range_split is None:
+        return {}
+    if not args.range_split > 0:
+        raise ValueError(f"--range-split must be a range > 0 metres, got {args.range_split:g}")
+    return {"range_split_m": args.range_split}
+
+
 def with_lidar_elevation(frames: list, args: argparse.Namespace) -> list:
     """Return the frames with every point's elevation raised by ``--lidar-elevation`` degrees (when given)."""
     degrees = getattr(args, "lidar_elevation", 0.0)

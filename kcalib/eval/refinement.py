@@ -76,9 +76,15 @@ def miss_cause(result: RigCalibration, result_score: float, truth_score: float) 
     return "search" if result.accepted else "start kept"
 
 
-def _scores_at(frames: Sequence[Frame], poses: torch.Tensor, mounts: torch.Tensor | None, blur_px: float) -> list:
+def _scores_at(
+    frames: Sequence[Frame],
+    poses: torch.Tensor,
+    mounts: torch.Tensor | None,
+    blur_px: float,
+    range_split_m: float | None = None,
+) -> list:
     """Mean rig score over the frames at each of ``poses`` ``(P, 4, 4)``, the first pose's point set for all."""
-    objective = RigObjective(frames, poses[0], mounts=mounts)
+    objective = RigObjective(frames, poses[0], mounts=mounts, range_split_m=range_split_m)
     objective.set_reference(poses)
     with torch.no_grad():
         return objective.scores(poses, blur_px).mean(-1).tolist()
@@ -225,6 +231,8 @@ def evaluate_rig(
     misses = dict.fromkeys(MISS_CAUSES, 0)
     records: list[dict] = []
     blur_px = search_kwargs.get("stages", DEFAULT_STAGES)[-1].blur_px  # type: ignore[index]
+    # Misses are judged on the score the local search maximised (split by range with 3 or more frames).
+    split = search_kwargs.get("range_split_m") if len(frames) >= 3 else None
     seconds = 0.0
     for i in range(samples):
         T_init = T_rand[i] @ T_gt
@@ -240,7 +248,13 @@ def evaluate_rig(
         winner = winner_kind(result.winner)
         winners[winner] = winners.get(winner, 0) + 1
         end = pose_errors(result.T_cam_lidar[None], T_gt[None])
-        truth_score, result_score = _scores_at(frames, torch.stack([T_gt, result.T_cam_lidar]), mounts, blur_px)
+        truth_score, result_score = _scores_at(
+            frames,
+            torch.stack([T_gt, result.T_cam_lidar]),
+            mounts,
+            blur_px,
+            split,  # type: ignore[arg-type]
+        )
         missed = not (float(end.angle) <= SUCCESS_DEG and float(end.translation) <= SUCCESS_M)
         cause = miss_cause(result, result_score, truth_score) if missed else None
         if cause is not None:

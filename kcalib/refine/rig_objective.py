@@ -14,6 +14,9 @@ dozen at a time, ``POSE_POINT_BUDGET``: larger batches outgrow the CPU's caches)
   surface's reflectance. :meth:`RigObjective.set_reference` keeps only points that are the nearest return within
   a small image window at a reference pose.
 - **A blur pyramid** (Gaussian sigma in pixels) widens the basin for the coarse search.
+- **Near and far points** (``range_split_m``, optional) can each have a joint histogram of their own, the frame's
+  score the mean of the two NMIs, so the few far points, which fix the rotation, weigh as much as the many near
+  ones, which fix the translation.
 - **Sample size.** A histogram of few samples overestimates mutual information (Miller-Madow corrects the entropies
   to first order), so a pose that pushes most points out of the image would look well aligned. A frame's excess
   ``NMI - 1`` is scaled by ``min(1, n / (coverage * n_ref))``, where ``n`` counts its points in the image and
@@ -94,6 +97,11 @@ class RigObjective:
         mounts: ``(F, 4, 4)`` for cameras of one rig that see one LiDAR: frame ``i`` is scored at ``mounts[i] @ T``,
             so the poses are the reference camera's extrinsic and ``mounts[i]`` maps the reference camera into camera
             ``i`` (:func:`camera_rig`); ``None``: every frame at ``T`` itself (frames of one camera).
+        range_split_m: score a frame's points nearer than this range (metres from the LiDAR) and those beyond it
+            with a joint histogram each (reflectance binned within each), and take the mean of the two NMIs:
+            weighed by their count, the many near points rule, and along the ridges where a sideways shift trades
+            with a turn they cannot tell the two apart; far points fix the rotation whatever the translation.
+            ``None`` (default): one histogram of all points. The occlusion test sees all points either way.
 
     Example:
         >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
@@ -117,6 +125,7 @@ class RigObjective:
         coverage: float = 0.5,
         mounts: torch.Tensor | None = None,
         reach_m: float = 0.0,
+        range_split_m: float | None = None,
     ) -> None:
         if len(frames) == 0:
             raise ValueError("frames is empty")
@@ -130,6 +139,8 @@ class RigObjective:
             raise ValueError(f"reach_m must be >= 0, got {reach_m}")
         if occlusion_window < 0 or (occlusion_window and occlusion_window % 2 == 0):
             raise ValueError(f"occlusion_window must be 0 or an odd number of pixels, got {occlusion_window}")
+        if range_split_m is not None and not range_split_m > 0:
+            raise ValueError(f"range_split_m must be None or > 0, got {range_split_m}")
         self.frames = list(frames)
         self.bins = bins
         self.occlusion_window = occlusion_window
@@ -138,6 +149,8 @@ class RigObjective:
         generator = torch.Generator().manual_seed(seed)
         self.points: list[torch.Tensor] = []
         self.rbins: list[torch.Tensor] = []
+        self.parts = 1 if range_split_m is None else 2
+        self.part_of: list[torch.Tensor | None] = []  # per point: 0 near, 1 far (None: one part)
         self._gray = [f.image.float().mean(0) for f in self.frames]
         self._blurred: dict[tuple[int, float], torch.Tensor] = {}
         for i, frame in enumerate(self.frames):
@@ -152,7 +165,17 @@ class RigObjective:
             if max_points is not None and len(pts) > max_points:
                 pts = pts[torch.randperm(len(pts), generator=generator)[:max_points]]
             self.points.append(pts[:, :3].contiguous())
-            self.rbins.append(reflectance_bins(pts[:, 3], bins, name))
+            rbins = reflectance_bins(pts[:, 3], bins, name)
+            part = None
+            if range_split_m is not None:
+                part = (pts[:, :3].norm(dim=1) >= range_split_m).long()
+                for k in range(2):
+                    chosen = part == k
+                    # Each part binned by its own quantiles (far returns are weaker); too few keep the frame's bins.
+                    if int(chosen.sum()) >= min_points and float(pts[chosen, 3].max() - pts[chosen, 3].min()) > 0:
+                        rbins[chosen] = reflectance_bins(pts[chosen, 3], bins, name)
+            self.rbins.append(rbins)
+            self.part_of.append(part)
         self.visible = [torch.ones(len(p), dtype=torch.bool) for p in self.points]
         # Frames with lens distortion project through kcalib.geometry.Camera; pinhole ones take the folded fast path.
         self._lenses = [f.camera.to(torch.float32) if f.camera.is_distorted else None for f in self.frames]
@@ -213,8 +236,8 @@ class RigObjective:
             self.visible[i] = visible.any(0)
             masks.append(visible[:, self.visible[i]].contiguous())
         self._active = [
-            (p[v].T.contiguous(), r[v].contiguous())
-            for p, r, v in zip(self.points, self.rbins, self.visible, strict=True)
+            (p[v].T.contiguous(), r[v].contiguous(), None if k is None else k[v].contiguous())
+            for p, r, k, v in zip(self.points, self.rbins, self.part_of, self.visible, strict=True)
         ]
         # With one reference every active point is visible; with several, each pose keeps its own reference's points.
         self._masks = masks if len(T) > 1 else None
@@ -227,7 +250,7 @@ class RigObjective:
             raise ValueError("a column partition needs one reference pose (set_reference with a (4, 4) pose)")
         if self._columns is None:
             self._columns = []
-            for i, (pts, _) in enumerate(self._active):
+            for i, (pts, _, _) in enumerate(self._active):
                 uv, _, _ = self._project(i, pts.T, self._reference)
                 self._columns.append((uv[0, :, 0] / self.frames[i].image_size[1]).clamp(0.0, 1.0 - 1e-6))
         return self._columns
@@ -304,14 +327,16 @@ class RigObjective:
         columns = []
         poses = T
         for i, fold in ((i, k) for i in range(len(self.frames)) for k in range(folds)):
-            pts, rbins = self._active[i]
+            pts, rbins, part = self._active[i]
             seen = None if self._masks is None else self._masks[i]
             if folds > 1 and partition == "interleaved":
                 pts, rbins = pts[:, fold::folds], rbins[fold::folds]
+                part = None if part is None else part[fold::folds]
                 seen = None if seen is None else seen[:, fold::folds]
             elif folds > 1:
                 strip = (self._column_positions()[i] * folds).long() == fold
                 pts, rbins = pts[:, strip], rbins[strip]
+                part = None if part is None else part[strip]
             reference = self.coverage * float(self.reference_counts[i]) / folds
             # Poses a few dozen at a time: the (poses x points) intermediates of larger batches outgrow the CPU's
             # caches, and a pose then costs up to 3 times as much (benchmarks/rig_objective.py).
@@ -324,6 +349,7 @@ class RigObjective:
                             self.mounts[i] @ poses[k : k + step],
                             pts,
                             rbins,
+                            part,
                             None if seen is None else seen[k : k + step],
                             blur_px,
                             reference,
@@ -341,12 +367,14 @@ class RigObjective:
         T: torch.Tensor,
         pts: torch.Tensor,
         rbins: torch.Tensor,
+        part: torch.Tensor | None,
         seen: torch.Tensor | None,
         blur_px: float,
         reference: float,
     ) -> torch.Tensor:
         """NMI ``(P,)`` of frame ``i`` at its camera poses ``T (P, 4, 4)``, on points ``(3, N)`` with their bins.
 
+        ``part`` ``(N,)`` puts each point in one of the range parts (``range_split_m``), whose NMIs are averaged;
         ``seen`` ``(P, N)`` marks the points visible from each pose's own reference; ``reference`` is the point
         count at which a frame's excess NMI is no longer scaled down (see the module docstring).
         """
@@ -376,23 +404,30 @@ class RigObjective:
         level = g.clamp(0, 1) * (self.bins - 1)
         low = level.detach().floor().clamp_(0, self.bins - 2)
         frac = level - low
+        cells = self.bins * self.bins
         index = low.long().mul_(self.bins).add_(rbins)
+        if part is not None:
+            index = index + part * cells  # each range part has a joint histogram of its own
         upper = frac * weight
-        hist = torch.zeros(len(T), self.bins * self.bins, dtype=g.dtype)
+        hist = torch.zeros(len(T), self.parts * cells, dtype=g.dtype)
         hist = hist.scatter_add(1, index, weight - upper).scatter_add(1, index + self.bins, upper)
-        count = hist.sum(1, keepdim=True)
+        hist = hist.view(len(T), self.parts, cells)
+        count = hist.sum(2, keepdim=True)
         p = hist / count.clamp_min(1e-9)
-        joint = p.view(-1, self.bins, self.bins)
-        marginals = _entropy(joint.sum(2)) + _entropy(joint.sum(1))
+        joint = p.view(len(T), self.parts, self.bins, self.bins)
+        marginals = _entropy(joint.sum(3)) + _entropy(joint.sum(2))
         # Miller-Madow: a histogram of n samples underestimates entropy by (occupied bins - 1) / 2n, most of
         # all the joint one; without it, poses that push points out of the image score higher.
-        n = count[:, 0].clamp_min(1.0)
+        n = count[..., 0].clamp_min(1.0)
         occupied = lambda q: (q > 0).sum(-1).to(q.dtype) - 1  # noqa: E731
-        marginals = marginals + (occupied(joint.sum(2)) + occupied(joint.sum(1))) / (2 * n)
-        nmi = marginals / (_entropy(p) + occupied(p) / (2 * n)).clamp_min(1e-9)
-        share = (count[:, 0] / max(1.0, reference)).clamp(max=1.0)
+        marginals = marginals + (occupied(joint.sum(3)) + occupied(joint.sum(2))) / (2 * n)
+        nmi = marginals / (_entropy(p) + occupied(p) / (2 * n)).clamp_min(1e-9)  # (P, parts)
+        # A part with too few points in the image carries no information: it scores 1 (independent).
+        nmi = torch.where(count[..., 0] >= self.min_points, nmi, torch.ones_like(nmi)).mean(1)
+        total = count.sum(1)[:, 0]
+        share = (total / max(1.0, reference)).clamp(max=1.0)
         nmi = 1.0 + (nmi - 1.0) * share
-        return torch.where(count[:, 0] >= self.min_points, nmi, torch.ones_like(nmi))
+        return torch.where(total >= self.min_points, nmi, torch.ones_like(nmi))
 
     def __len__(self) -> int:
         return len(self.frames)

@@ -13,7 +13,10 @@
 2. **Local search, coarse to fine**: a cross-entropy method in se(3) (sample a population of corrections around
    the current mean, keep the best quarter, refit the mean and spread), batched over poses, bounded to the start's
    range. When the winner's ascent went far (3 deg or 15 cm), the first stage also runs from the winner as given
-   and the better of the two goes on: a long ascent can end on a false maximum.
+   and the better of the two goes on: a long ascent can end on a false maximum. With 3 or more frames it can score
+   the points nearer and farther than a range with a histogram each (``range_split_m``, off by default): far
+   points fix the rotation, near ones the translation, and weighed by count the near ones leave a sideways shift
+   traded for a turn.
 3. **Never worse**: with one or two frames, the translation keeps the start's value (on real frames their
    translation was no better than the start's on average, and every run it made worse came from it), and the
    rotation is searched again around it. The result then replaces the start only when its score at the finest
@@ -524,6 +527,7 @@ def calibrate_rig(
     consensus_within: tuple[float, float] | None = (1.0, 0.1),
     mounts: torch.Tensor | None = None,
     distinct_scenes: bool = True,
+    range_split_m: float | None = None,
     seed: int = 0,
 ) -> RigCalibration:
     """Calibrate one rig from frames that share its extrinsic, training-free, with a network's help if given.
@@ -599,6 +603,16 @@ def calibrate_rig(
             same camera (:func:`kcalib.data.repeated_scenes`: the rig stood still, or a frame was given twice). The
             acceptance test and the check take the frames as independent samples; two copies of one nuScenes
             keyframe made the check report spreads of +-0.00.
+        range_split_m: with 3 or more frames, the local search scores each frame's points nearer and farther than
+            this range (m) with a histogram each and averages the two NMIs (:class:`RigObjective`
+            ``range_split_m``); the candidates' ascent and the acceptance test score all points as one. The many
+            near points otherwise rule the score, and they cannot tell a sideways shift from a turn: the results
+            lie along the tx-yaw and ty-pitch ridges. ``None`` (default): one histogram. At 15 m, on the 5
+            development frames over 24 starts from +-2 deg / +-10 cm: 0.09 deg / 2.08 cm (X 1.7, Z 3.1), 71 %
+            within 1 deg / 5 cm, against 0.14 deg / 2.50 cm (X 2.9, Z 3.2), 62 %; but Z, which only near points
+            see, gets worse on other sets (RIG7 from the paper's range: Z 4.5 -> 5.3 cm, 46 -> 29 %), so it is
+            off by default (``docs/experiments.md``, "Near and far points weighed alike"). One or two frames never
+            split (their far points' rotation is noisier).
         seed: seed of the search and the point subsets.
 
     Returns:
@@ -663,10 +677,17 @@ def calibrate_rig(
     if ascent_reach is not None and _moved_beyond(xi, xi_given, *ascent_reach):
         paths.append(xi_given)
     ends = []
+    split = range_split_m if len(frames) >= 3 else None  # one or two frames: their far points' rotation is noisier
     for path in paths:
         # The local search stays within a few degrees of its start: only points that can reach the image from there.
         fine = RigObjective(
-            frames, perturb(T_start, path[None])[0], max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts
+            frames,
+            perturb(T_start, path[None])[0],
+            max_points=max_points,
+            margin_deg=4.0,
+            seed=seed,
+            mounts=mounts,
+            range_split_m=split,
         )
         coarse = sparse if any(st.coarse for st in stages) else fine
         ends.append((*_local_search(fine, coarse, T_start, path, stages[:1], bound, generator), fine, coarse))

@@ -165,3 +165,22 @@ def test_mounts_score_each_camera_of_a_rig_at_its_own_extrinsic():
     assert float(rig[0].mean()) > float(rig[1].mean())  # the truth beats the moved pose on the rig
     with pytest.raises(ValueError, match=r"mounts must have shape \(2, 4, 4\)"):
         RigObjective(frames, T_ref, mounts=mounts[:1])
+
+
+def test_a_range_split_scores_the_mean_of_the_near_and_far_points_nmi(frame):
+    rng = frame.points[:, :3].norm(dim=1)
+    split_m = float(rng.median())
+    near = Frame(frame.image, frame.points[rng < split_m], frame.K, frame.T_cam_lidar)
+    far = Frame(frame.image, frame.points[rng >= split_m], frame.K, frame.T_cam_lidar)
+    poses = torch.stack([frame.T_cam_lidar] + [rotated(frame.T_cam_lidar, a, 0.3) for a in range(3)])
+    # Without the occlusion test each part's histogram is that of its points alone.
+    split = RigObjective([frame], frame.T_cam_lidar, occlusion_window=0, range_split_m=split_m)
+    parts = [RigObjective([f], frame.T_cam_lidar, occlusion_window=0) for f in (near, far)]
+    expected = (parts[0].scores(poses) + parts[1].scores(poses)) / 2
+    assert torch.allclose(split.scores(poses), expected, atol=1e-6)
+    assert not torch.allclose(split.scores(poses), RigObjective([frame], frame.T_cam_lidar).scores(poses), atol=1e-4)
+    r = torch.zeros(3, requires_grad=True)
+    split.scores(vec_to_transform(r, torch.zeros(3)) @ poses[1], 2.0).sum().backward()
+    assert r.grad is not None and torch.isfinite(r.grad).all() and r.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="range_split_m must be None or > 0"):
+        RigObjective([frame], frame.T_cam_lidar, range_split_m=0.0)

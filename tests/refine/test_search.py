@@ -287,3 +287,23 @@ def test_a_far_ascent_is_raced_against_the_candidate_as_given(frame, monkeypatch
     assert "as given" not in calibrate_rig([frame], start, ascent_reach=(10.0, 1.0), **quick).winner
     with pytest.raises(ValueError, match="ascent_reach"):
         calibrate_rig([frame], start, ascent_reach=(3.0,), **quick)
+
+
+def test_a_range_split_reaches_the_local_search_with_three_frames_only(frame, monkeypatch):
+    import kcalib.refine.search as search
+
+    built = []
+
+    class Spy(search.RigObjective):
+        def __init__(self, *args, **kwargs):
+            built.append(kwargs.get("range_split_m"))
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(search, "RigObjective", Spy)
+    start = rotated(frame.T_cam_lidar, 1, 0.5)
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), ascent_steps=2, check=False)
+    calibrate_rig([frame] * 3, start, range_split_m=12.0, distinct_scenes=False, **quick)
+    assert sorted(built, key=str) == [12.0, None]  # the local search's objective only; the screening's not
+    built.clear()
+    calibrate_rig([frame] * 2, start, range_split_m=12.0, distinct_scenes=False, **quick)
+    assert built == [None, None]
