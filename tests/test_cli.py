@@ -653,11 +653,11 @@ def test_range_split_is_an_option_of_the_rig_calibration(capsys):
     from kcalib.cli._shared import range_split_option
 
     assert range_split_option(parser.parse_args(["calibrate", "--data", "d"])) == {}  # calibrate_rig's default
-    assert range_split_option(parser.parse_args(["calibrate", "--data", "d", "--range-split", "15"])) == {
-        "range_split_m": 15.0
+    assert range_split_option(parser.parse_args(["calibrate", "--data", "d", "--range-split", "0"])) == {
+        "range_split_m": None
     }
-    with pytest.raises(ValueError, match="--range-split must be a range > 0 metres"):
-        range_split_option(parser.parse_args(["calibrate", "--data", "d", "--range-split", "0"]))
+    with pytest.raises(ValueError, match="--range-split must be >= 0 metres"):
+        range_split_option(parser.parse_args(["calibrate", "--data", "d", "--range-split", "-1"]))
 
 
 def test_a_move_along_an_axis_the_frames_cannot_observe_suggests_holding_it(capsys):

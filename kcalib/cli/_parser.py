@@ -123,8 +123,8 @@ def _add_range_split_option(p: argparse.ArgumentParser) -> None:
         type=float,
         metavar="M",
         help="with 3 or more frames, the local search weighs the points nearer and farther than M metres alike, a "
-        "histogram each (kcalib.refine.calibrate_rig's range_split_m; default: one histogram). At 15 m X and Y came "
-        "off the tx-yaw and ty-pitch ridges on real rigs, and Z got worse (docs/experiments.md)",
+        "histogram each, then Z is placed on all points (kcalib.refine.calibrate_rig's range_split_m; default 15; "
+        "0: one histogram and no Z step)",
     )
 
 

@@ -64,12 +64,12 @@ def bag_frames(args: argparse.Namespace, calib: str | None, init: str | None):
 
 
 def range_split_option(args: argparse.Namespace) -> dict:
-    """``calibrate_rig``'s ``range_split_m`` from ``--range-split`` (not given: its default, one histogram)."""
+    """``calibrate_rig``'s ``range_split_m`` from ``--range-split`` (not given: its default; 0: no split)."""
     if args.range_split is None:
         return {}
-    if not args.range_split > 0:
-        raise ValueError(f"--range-split must be a range > 0 metres, got {args.range_split:g}")
-    return {"range_split_m": args.range_split}
+    if args.range_split < 0:
+        raise ValueError(f"--range-split must be >= 0 metres (0: one histogram), got {args.range_split:g}")
+    return {"range_split_m": args.range_split or None}
 
 
 def with_lidar_elevation(frames: list, args: argparse.Namespace) -> list:

@@ -13,10 +13,10 @@
 2. **Local search, coarse to fine**: a cross-entropy method in se(3) (sample a population of corrections around
    the current mean, keep the best quarter, refit the mean and spread), batched over poses, bounded to the start's
    range. When the winner's ascent went far (3 deg or 15 cm), the first stage also runs from the winner as given
-   and the better of the two goes on: a long ascent can end on a false maximum. With 3 or more frames it can score
-   the points nearer and farther than a range with a histogram each (``range_split_m``, off by default): far
-   points fix the rotation, near ones the translation, and weighed by count the near ones leave a sideways shift
-   traded for a turn.
+   and the better of the two goes on: a long ascent can end on a false maximum. With 3 or more frames it scores
+   the points nearer and farther than 15 m with a histogram each (``range_split_m``): far points fix the rotation,
+   near ones the translation, and weighed by count the near ones leave a sideways shift traded for a turn. Z, which
+   only near points see, is then placed alone on all points as one.
 3. **Never worse**: with one or two frames, the translation keeps the start's value (on real frames their
    translation was no better than the start's on average, and every run it made worse came from it), and the
    rotation is searched again around it. The result then replaces the start only when its score at the finest
@@ -72,6 +72,9 @@ class SearchStage:
 
 
 TRANSLATION_AXES = ("tx", "ty", "tz")
+
+RANGE_SPLIT_M = 15.0
+"""Range (m) at which :func:`calibrate_rig`'s local search splits each frame's points in two (``range_split_m``)."""
 
 DEFAULT_STAGES = (
     SearchStage(4.0, 1.0, 0.05, 12, 48, coarse=False),
@@ -444,6 +447,23 @@ def _hold_translation(
     return _decoupled(T, xi[None])[0]
 
 
+def _forward_on_all_points(
+    objective: RigObjective, T: torch.Tensor, blur_px: float, reach_m: float = 0.1, step_m: float = 0.01
+) -> torch.Tensor:
+    """``T (4, 4)`` with its forward translation (camera z) at the best of a grid within ``reach_m``, the rest held.
+
+    ``objective`` scores all points as one (no range split), with the occlusion seen from ``T``.
+    """
+    steps = round(reach_m / step_m)
+    xi = torch.zeros(2 * steps + 1, 6, dtype=torch.float64)
+    xi[:, 2] = torch.arange(-steps, steps + 1, dtype=torch.float64) * step_m
+    poses = perturb(T, xi)
+    objective.set_reference(T)
+    with torch.no_grad():
+        values = objective.scores(poses, blur_px).mean(1)
+    return poses[int(values.argmax())]
+
+
 def _without_repeated_scenes(
     frames: Sequence[Frame], mounts: torch.Tensor
 ) -> tuple[list[Frame], torch.Tensor, list[str]]:
@@ -527,7 +547,7 @@ def calibrate_rig(
     consensus_within: tuple[float, float] | None = (1.0, 0.1),
     mounts: torch.Tensor | None = None,
     distinct_scenes: bool = True,
-    range_split_m: float | None = None,
+    range_split_m: float | None = RANGE_SPLIT_M,
     seed: int = 0,
 ) -> RigCalibration:
     """Calibrate one rig from frames that share its extrinsic, training-free, with a network's help if given.
@@ -605,14 +625,13 @@ def calibrate_rig(
             keyframe made the check report spreads of +-0.00.
         range_split_m: with 3 or more frames, the local search scores each frame's points nearer and farther than
             this range (m) with a histogram each and averages the two NMIs (:class:`RigObjective`
-            ``range_split_m``); the candidates' ascent and the acceptance test score all points as one. The many
-            near points otherwise rule the score, and they cannot tell a sideways shift from a turn: the results
-            lie along the tx-yaw and ty-pitch ridges. ``None`` (default): one histogram. At 15 m, on the 5
-            development frames over 24 starts from +-2 deg / +-10 cm: 0.09 deg / 2.08 cm (X 1.7, Z 3.1), 71 %
-            within 1 deg / 5 cm, against 0.14 deg / 2.50 cm (X 2.9, Z 3.2), 62 %; but Z, which only near points
-            see, gets worse on other sets (RIG7 from the paper's range: Z 4.5 -> 5.3 cm, 46 -> 29 %), so it is
-            off by default (``docs/experiments.md``, "Near and far points weighed alike"). One or two frames never
-            split (their far points' rotation is noisier).
+            ``range_split_m``), then Z alone is placed on all points as one (the best of a 1-cm grid within
+            +-10 cm, unless held); the candidates' ascent and the acceptance test score all points as one. The many
+            near points otherwise rule the score, and they cannot tell a sideways shift from a turn: the results lay
+            along the tx-yaw and ty-pitch ridges. The split alone took X and Y off them but cost Z, which only near
+            points see; Z placed afterwards on all points gets it back (see ``docs/experiments.md``, "Near and far
+            points weighed alike"). ``None``: one histogram, no Z step. One or two frames never split (their far
+            points' rotation is noisier).
         seed: seed of the search and the point subsets.
 
     Returns:
@@ -703,6 +722,10 @@ def calibrate_rig(
     xi, later = _local_search(fine, coarse, T_start, xi, stages[1:], bound, generator)
     history += later
     T = perturb(T_start, xi[None])[0]
+    if split is not None and "tz" not in hold:
+        # The split found the rotation and the lateral axes; Z, which only near points see, had half its weight.
+        whole = RigObjective(frames, T, max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts)
+        T = _forward_on_all_points(whole, T, stages[-1].blur_px)
 
     few = len(frames) < 3  # the acceptance test then has no independent frames to go by
     keep_translation = few if keep_translation is None else keep_translation

@@ -303,7 +303,28 @@ def test_a_range_split_reaches_the_local_search_with_three_frames_only(frame, mo
     start = rotated(frame.T_cam_lidar, 1, 0.5)
     quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), ascent_steps=2, check=False)
     calibrate_rig([frame] * 3, start, range_split_m=12.0, distinct_scenes=False, **quick)
-    assert sorted(built, key=str) == [12.0, None]  # the local search's objective only; the screening's not
+    # The local search's objective splits; the screening's does not, nor the one that places Z afterwards.
+    assert sorted(built, key=str) == [12.0, None, None]
     built.clear()
     calibrate_rig([frame] * 2, start, range_split_m=12.0, distinct_scenes=False, **quick)
-    assert built == [None, None]
+    assert built == [None, None]  # no split, no Z step
+    built.clear()
+    calibrate_rig([frame] * 3, start, range_split_m=12.0, hold=["tz"], distinct_scenes=False, **quick)
+    assert sorted(built, key=str) == [12.0, None]  # Z held: not placed again
+
+
+def test_forward_is_placed_at_the_best_of_its_grid_the_rest_held():
+    from kcalib.refine.search import _forward_on_all_points
+
+    class Peaked:  # a stand-in objective whose score peaks where the camera z translation is 0.33
+        def set_reference(self, T):
+            self.reference = T
+
+        def scores(self, poses, blur_px):
+            return -((poses[:, 2, 3] - 0.33) ** 2)[:, None]
+
+    T = vec_to_transform(torch.tensor([0.02, -0.01, 0.03]), torch.tensor([0.1, -0.2, 0.3]))
+    placed = _forward_on_all_points(Peaked(), T, 1.0)
+    assert abs(float(placed[2, 3]) - 0.33) < 1e-5
+    assert torch.allclose(placed[:3, :3], T[:3, :3]) and torch.allclose(placed[:2, 3], T[:2, 3], atol=1e-6)
+    assert abs(float(_forward_on_all_points(Peaked(), T, 1.0, reach_m=0.02)[2, 3]) - 0.32) < 1e-5  # its grid's end
