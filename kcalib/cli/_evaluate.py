@@ -113,7 +113,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
     import json
 
     from kcalib.eval import evaluate_refinement, evaluate_rig, format_refine_table
-    from kcalib.refine.search import RANGE_SPLIT_M
+    from kcalib.refine.search import RANGE_SPLIT_M, range_split_for
 
     if args.camera_rig and args.method != "rig":
         raise ValueError("--camera-rig needs --method rig")
@@ -159,8 +159,8 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
     if args.hold:
         method += f", {', '.join(args.hold)} known (held at the truth)"
     split = None
-    if args.method == "rig" and len(group) >= 3:  # calibrate_rig splits with 3 or more frames only
-        split = range_split_option(args).get("range_split_m", RANGE_SPLIT_M)
+    if args.method == "rig":
+        split = range_split_for(len(group), range_split_option(args).get("range_split_m", RANGE_SPLIT_M))
     if split:
         method += f", near and far points split at {split:g} m"
     what = "frames of one calibration"

@@ -76,15 +76,12 @@ def miss_cause(result: RigCalibration, result_score: float, truth_score: float) 
     return "search" if result.accepted else "start kept"
 
 
-def _scores_at(
-    frames: Sequence[Frame],
-    poses: torch.Tensor,
-    mounts: torch.Tensor | None,
-    blur_px: float,
-    range_split_m: float | None = None,
-) -> list:
-    """Mean rig score over the frames at each of ``poses`` ``(P, 4, 4)``, the first pose's point set for all."""
-    objective = RigObjective(frames, poses[0], mounts=mounts, range_split_m=range_split_m)
+def _scores_at(frames: Sequence[Frame], poses: torch.Tensor, mounts: torch.Tensor | None, blur_px: float) -> list:
+    """Mean rig score over the frames at each of ``poses`` ``(P, 4, 4)``, the first pose's point set for all.
+
+    All points as one, as the acceptance test scores them (the local search may split them by range).
+    """
+    objective = RigObjective(frames, poses[0], mounts=mounts)
     objective.set_reference(poses)
     with torch.no_grad():
         return objective.scores(poses, blur_px).mean(-1).tolist()
@@ -231,8 +228,6 @@ def evaluate_rig(
     misses = dict.fromkeys(MISS_CAUSES, 0)
     records: list[dict] = []
     blur_px = search_kwargs.get("stages", DEFAULT_STAGES)[-1].blur_px  # type: ignore[index]
-    # Misses are judged on the score the local search maximised (split by range with 3 or more frames).
-    split = search_kwargs.get("range_split_m") if len(frames) >= 3 else None
     seconds = 0.0
     for i in range(samples):
         T_init = T_rand[i] @ T_gt
@@ -248,13 +243,7 @@ def evaluate_rig(
         winner = winner_kind(result.winner)
         winners[winner] = winners.get(winner, 0) + 1
         end = pose_errors(result.T_cam_lidar[None], T_gt[None])
-        truth_score, result_score = _scores_at(
-            frames,
-            torch.stack([T_gt, result.T_cam_lidar]),
-            mounts,
-            blur_px,
-            split,  # type: ignore[arg-type]
-        )
+        truth_score, result_score = _scores_at(frames, torch.stack([T_gt, result.T_cam_lidar]), mounts, blur_px)
         missed = not (float(end.angle) <= SUCCESS_DEG and float(end.translation) <= SUCCESS_M)
         cause = miss_cause(result, result_score, truth_score) if missed else None
         if cause is not None:

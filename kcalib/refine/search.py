@@ -447,6 +447,18 @@ def _hold_translation(
     return _decoupled(T, xi[None])[0]
 
 
+def range_split_for(frames: int, range_split_m: float | None = RANGE_SPLIT_M) -> float | None:
+    """Return the range split :func:`calibrate_rig`'s local search uses with ``frames`` frames (``None``: none).
+
+    One or two frames never split: the far points' noisier rotation cost single development frames 0.09 deg.
+
+    Example:
+        >>> range_split_for(5), range_split_for(2), range_split_for(5, None)
+        (15.0, None, None)
+    """
+    return range_split_m if frames >= 3 else None
+
+
 def _forward_on_all_points(
     objective: RigObjective, T: torch.Tensor, blur_px: float, reach_m: float = 0.1, step_m: float = 0.01
 ) -> torch.Tensor:
@@ -696,7 +708,7 @@ def calibrate_rig(
     if ascent_reach is not None and _moved_beyond(xi, xi_given, *ascent_reach):
         paths.append(xi_given)
     ends = []
-    split = range_split_m if len(frames) >= 3 else None  # one or two frames: their far points' rotation is noisier
+    split = range_split_for(len(frames), range_split_m)
     for path in paths:
         # The local search stays within a few degrees of its start: only points that can reach the image from there.
         fine = RigObjective(
