@@ -646,6 +646,9 @@ def test_range_split_is_an_option_of_the_rig_calibration(capsys):
     parser = build_parser()
     assert parser.parse_args(["calibrate", "--data", "d", "--range-split", "15"]).range_split == 15.0
     assert parser.parse_args(["eval-refine", "--data", "d", "--out", "o"]).range_split is None
+    # The check's split (kcalib.refine.health_check) has the same option.
+    assert parser.parse_args(["check", "--data", "d", "--range-split", "0"]).range_split == 0.0
+    assert parser.parse_args(["eval-check", "--data", "d", "--range-split", "20", "--out", "o"]).range_split == 20.0
     assert main(["eval-refine", "--data", "d", "--range-split", "15", "--method", "ascent", "--out", "unused"]) == 2
     assert "--range-split needs --method rig" in capsys.readouterr().err
     assert main(["calibrate", "--data", "d", "--per-frame", "--range-split", "15", "--out", "unused"]) == 2

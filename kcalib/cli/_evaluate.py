@@ -98,6 +98,7 @@ def cmd_eval_check(args: argparse.Namespace) -> int:
         axes=args.axes,
         mounts=mounts,
         seed=args.seed,
+        **range_split_option(args),
     )
     print(f"kcalib check on {len(frames)} frame(s) ({frame_names(report.frames)}), at their calibration and moved by")
     print(f"+-{args.rot_deg} deg / +-{100 * args.trans_m:g} cm along each axis, {time.perf_counter() - start:.0f} s")
@@ -113,7 +114,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
     import json
 
     from kcalib.eval import evaluate_refinement, evaluate_rig, format_refine_table
-    from kcalib.refine.search import RANGE_SPLIT_M, range_split_for
+    from kcalib.refine.rig_objective import RANGE_SPLIT_M, range_split_for
 
     if args.camera_rig and args.method != "rig":
         raise ValueError("--camera-rig needs --method rig")

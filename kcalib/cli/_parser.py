@@ -117,14 +117,22 @@ def _add_grid_option(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_range_split_option(p: argparse.ArgumentParser) -> None:
+_SEARCH_SPLIT = (
+    "the local search weighs the points nearer and farther than M metres alike, a histogram each, then Z is placed "
+    "on all points (kcalib.refine.calibrate_rig's range_split_m"
+)
+_CHECK_SPLIT = (
+    "the check weighs the points nearer and farther than M metres alike, a histogram each, and scores the tz sweeps "
+    "on all points (kcalib.refine.health_check's range_split_m"
+)
+
+
+def _add_range_split_option(p: argparse.ArgumentParser, what: str = _SEARCH_SPLIT) -> None:
     p.add_argument(
         "--range-split",
         type=float,
         metavar="M",
-        help="with 3 or more frames, the local search weighs the points nearer and farther than M metres alike, a "
-        "histogram each, then Z is placed on all points (kcalib.refine.calibrate_rig's range_split_m; default 15; "
-        "0: one histogram and no Z step)",
+        help=f"with 3 or more frames, {what}; default 15; 0: one histogram)",
     )
 
 
@@ -309,6 +317,7 @@ and an edge picture of up to 8 frames (--pictures).
         help="also score LiDAR elevation offsets of -0.6..0.6 deg, each at its own best extrinsic nearby "
         "(kcalib.refine.elevation_profile; for cameras that look around, --camera-rig; about 1 s per offset)",
     )
+    _add_range_split_option(p, _CHECK_SPLIT)
     _add_camera_rig_option(p, "checked as one extrinsic, the first camera's (--calib)")
     _add_pictures_option(p, "the edge pictures")
     _add_output_options(p, "kcalib-check")
@@ -388,6 +397,7 @@ and an edge picture of up to 8 frames (--pictures).
     p.add_argument("--trans-m", type=float, default=0.05, help="translation move per axis, metres")
     p.add_argument("--blur", type=float, default=1.0, help="image blur of the check, pixels")
     p.add_argument("--axes", nargs="+", default=list(CHECK_AXES), choices=CHECK_AXES, help="axes to move (default all)")
+    _add_range_split_option(p, _CHECK_SPLIT)
     _add_camera_rig_option(p, "the first camera's extrinsic is moved")
     p.add_argument("--seed", type=int, default=0)
     _add_output_options(p)

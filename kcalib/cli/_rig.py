@@ -224,7 +224,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     """Run ``kcalib check``: the score along each axis around an extrinsic, with a verdict per axis."""
     from kcalib.data import read_extrinsic
     from kcalib.eval import plot_edge_check, plot_landscape
-    from kcalib.refine import check_objective, landscape
+    from kcalib.refine import health_check
 
     if args.bag:
         if not args.calib:
@@ -238,7 +238,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     frames, mounts = leave_out_repeats(frames, camera_mounts(frames) if args.camera_rig else None)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    check = landscape(check_objective(frames, T, mounts=mounts), T, blur_px=args.blur)
+    check = health_check(frames, T, mounts, blur_px=args.blur, **range_split_option(args))
     print(
         f"kcalib check: {len(frames)} frame(s) of {args.bag or args.data} around "
         f"{'--calib ' + args.calib if args.calib else 'the data calibration'}"

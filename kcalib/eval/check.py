@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import torch
 
 from kcalib.data.frame import Frame
-from kcalib.refine.landscape import AXES, check_objective, landscape, perturb
+from kcalib.refine.landscape import AXES, health_check, perturb
+from kcalib.refine.rig_objective import RANGE_SPLIT_M
 
 _NOT_OBSERVABLE = "not observable"
 
@@ -94,6 +95,7 @@ def evaluate_check(
     axes: Sequence[str] = AXES,
     mounts: torch.Tensor | None = None,
     seed: int = 0,
+    range_split_m: float | None = RANGE_SPLIT_M,
 ) -> CheckReport:
     """Run the health check at the frames' calibration and at it moved by ``+-rot_deg`` / ``+-trans_m`` per axis.
 
@@ -107,6 +109,8 @@ def evaluate_check(
         mounts: ``(F, 4, 4)`` when the frames are cameras of one rig around one LiDAR
             (:func:`kcalib.refine.camera_rig`): the truth and the moves are then the reference camera's extrinsic.
         seed: seed of the bootstraps.
+        range_split_m: the check's range split with 3 or more frames (:func:`kcalib.refine.health_check`; ``None``:
+            one histogram).
 
     Returns:
         :class:`CheckReport` with two moves per axis.
@@ -139,8 +143,9 @@ def evaluate_check(
             )
 
     def check_at(pose: torch.Tensor):
-        objective = check_objective(frames, pose, mounts=mounts, seed=seed)
-        return landscape(objective, pose, blur_px=blur_px, pair_steps=0, bootstrap=bootstrap, seed=seed)
+        return health_check(
+            frames, pose, mounts, blur_px, range_split_m=range_split_m, seed=seed, pair_steps=0, bootstrap=bootstrap
+        )
 
     truth = check_at(T)
     moves = []

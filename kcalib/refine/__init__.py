@@ -1,7 +1,15 @@
 """Training-free calibration of a rig from several frames: objectives, search, refinement and the health check."""
 
 from kcalib.refine.elevation import ElevationProfile, elevation_profile
-from kcalib.refine.landscape import AXES, CheckTolerances, Landscape, check_objective, frames_needed, landscape
+from kcalib.refine.landscape import (
+    AXES,
+    CheckTolerances,
+    Landscape,
+    check_objective,
+    frames_needed,
+    health_check,
+    landscape,
+)
 from kcalib.refine.objectives import OBJECTIVES, edge_alignment, prepare_frame, score
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
 from kcalib.refine.rig_objective import RigObjective, camera_rig, reflectance_bins
@@ -29,6 +37,7 @@ __all__ = [
     "check_objective",
     "elevation_profile",
     "frames_needed",
+    "health_check",
     "landscape",
     "reflectance_bins",
     "rotation_grid",

@@ -16,13 +16,17 @@ a forward shift against pitch) are scored on 2-D grids, because a ridge along a 
 time. Each axis of a pair also gets ``profiled_uncertainty``: the bootstrap spread of its peak when, at every offset,
 its partner takes its best value (the profile along the ridge; for rx the larger over its two pairs).
 
+With 3 or more frames, :func:`health_check` scores each frame's points nearer and farther than 15 m with a
+histogram each, as :func:`~kcalib.refine.calibrate_rig`'s local search does, and every sweep that moves tz scores
+all points as one, where the search places Z. On the 5 KITTI development frames moved by 5 cm along tx, the check
+with one histogram named yaw (the near points cannot tell a sideways shift from a turn); the split names tx.
+
 ``uncertainty`` (the spread with the other axes held) decides the verdicts; it does not see an error along a ridge.
-Started from +-2 deg / +-10 cm on the 5 KITTI development frames, the rig result was off along tx, rx and ry by a
-median 6.9, 5.5 and 9.9 times it (tx +2.4 to +4.4 cm in 7 of 8 runs), along the tx-ry ridge. The larger of the two
-spreads (:attr:`kcalib.refine.RigCalibration.uncertainty`) brings those medians to 2.6, 0.7 and 3.8, and on the six
-nuScenes cameras as one rig (report data, December 19) ty from 7.2 to 2.0. Neither sees an error that all the frames
-share (the 5 frames lean the same way along tx-ry), so read it as a lower bound still
-(``examples/check_uncertainty.py`` measures it on your frames).
+When the rig search's results lay along the tx-ry ridge (5 KITTI development frames, +-2 deg / +-10 cm starts, before
+its range split), their errors along tx, rx and ry were a median 6.9, 5.5 and 9.9 times it, and 2.6, 0.7 and 3.8
+times the larger of the two spreads (:attr:`kcalib.refine.RigCalibration.uncertainty`). Since the search splits its
+points by range, its errors are 0.3-0.8 times that larger spread on every axis. Neither spread sees an error that all
+the frames share, so read it as a lower bound still (``examples/check_uncertainty.py`` measures it on your frames).
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from kornia.geometry.liegroup import Se3
 
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
-from kcalib.refine.rig_objective import RigObjective
+from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, range_split_for
 
 AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
 PAIRS = (("tx", "ry"), ("ty", "rx"), ("tz", "rx"))
@@ -99,6 +103,7 @@ class Landscape:
     blur_px: float
     axes: dict[str, AxisCheck]
     pairs: dict[str, dict] = field(default_factory=dict)
+    range_split_m: float | None = None  # the objective's range split (None: one histogram); tz scored all points
 
     @property
     def ok(self) -> bool:
@@ -146,6 +151,7 @@ class Landscape:
             "z forward), then the rotation vector (rx, ry, rz) about those axes; rx ~ pitch, ry ~ yaw, rz ~ roll",
             "frames": self.frames,
             "blur_px": self.blur_px,
+            "range_split_m": self.range_split_m,
             "all_ok": self.ok,
             "worst_axis": self.worst_axis,
             "axes": {name: vars(a) for name, a in self.axes.items()},
@@ -154,7 +160,11 @@ class Landscape:
 
 
 def check_objective(
-    frames: Sequence[Frame], T_cam_lidar: torch.Tensor, mounts: torch.Tensor | None = None, seed: int = 0
+    frames: Sequence[Frame],
+    T_cam_lidar: torch.Tensor,
+    mounts: torch.Tensor | None = None,
+    seed: int = 0,
+    range_split_m: float | None = None,
 ) -> RigObjective:
     """Build the multi-frame objective that checks ``T_cam_lidar``: the points its sweeps can bring into view.
 
@@ -163,6 +173,8 @@ def check_objective(
         T_cam_lidar: ``(4, 4)`` extrinsic to check (LiDAR -> camera; the reference camera's with ``mounts``).
         mounts: ``(F, 4, 4)`` for cameras of one rig around one LiDAR (:func:`kcalib.refine.camera_rig`), or ``None``.
         seed: seed of the point subsets.
+        range_split_m: :class:`~kcalib.refine.rig_objective.RigObjective`'s ``range_split_m`` (``None``: one
+            histogram of all points).
 
     Returns:
         :class:`~kcalib.refine.rig_objective.RigObjective` with its occlusion seen from ``T_cam_lidar``.
@@ -175,8 +187,57 @@ def check_objective(
         1
     """
     return RigObjective(
-        frames, T_cam_lidar, margin_deg=CHECK_MARGIN_DEG, reach_m=CHECK_REACH_M, seed=seed, mounts=mounts
+        frames,
+        T_cam_lidar,
+        margin_deg=CHECK_MARGIN_DEG,
+        reach_m=CHECK_REACH_M,
+        seed=seed,
+        mounts=mounts,
+        range_split_m=range_split_m,
     )
+
+
+def health_check(
+    frames: Sequence[Frame],
+    T_cam_lidar: torch.Tensor,
+    mounts: torch.Tensor | None = None,
+    blur_px: float = 1.0,
+    range_split_m: float | None = RANGE_SPLIT_M,
+    seed: int = 0,
+    **sweeps,
+) -> Landscape:
+    """Check ``T_cam_lidar`` as ``kcalib check`` does: :func:`landscape` on :func:`check_objective`'s points.
+
+    With 3 or more frames (:func:`~kcalib.refine.rig_objective.range_split_for`) the sweeps score the points nearer
+    and farther than ``range_split_m`` with a histogram each, and those that move tz score all points as one: the
+    objectives :func:`~kcalib.refine.calibrate_rig` places each axis with.
+
+    Args:
+        frames: the frames of one rig.
+        T_cam_lidar: ``(4, 4)`` extrinsic to check (LiDAR -> camera; the reference camera's with ``mounts``).
+        mounts: ``(F, 4, 4)`` for cameras of one rig around one LiDAR (:func:`kcalib.refine.camera_rig`), or ``None``.
+        blur_px: pyramid level of the sweeps.
+        range_split_m: the range split, metres (``None``: one histogram for every sweep).
+        seed: seed of the point subsets and of the bootstrap.
+        **sweeps: :func:`landscape`'s other arguments (ranges, steps, ``pair_steps``, ``bootstrap``, ``tolerances``).
+
+    Returns:
+        :class:`Landscape`.
+
+    Example:
+        >>> from kcalib.data import Frame
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> frame = Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))
+        >>> health_check([frame], torch.eye(4), pair_steps=0, bootstrap=0).range_split_m is None  # one frame
+        True
+    """
+    split = range_split_for(len(frames), range_split_m)
+    whole = check_objective(frames, T_cam_lidar, mounts, seed)
+    if split is None:
+        return landscape(whole, T_cam_lidar, blur_px=blur_px, seed=seed, **sweeps)
+    parts = check_objective(frames, T_cam_lidar, mounts, seed, range_split_m=split)
+    return landscape(parts, T_cam_lidar, blur_px=blur_px, seed=seed, forward_objective=whole, **sweeps)
 
 
 def perturb(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
@@ -288,6 +349,7 @@ def landscape(
     bootstrap: int = 200,
     tolerances: CheckTolerances | None = None,
     seed: int = 0,
+    forward_objective: RigObjective | None = None,
 ) -> Landscape:
     """Sweep the multi-frame objective around ``T_cam_lidar`` and judge each axis.
 
@@ -303,6 +365,8 @@ def landscape(
         bootstrap: resamples of the frames for the peak's uncertainty.
         tolerances: limits of the verdicts.
         seed: seed of the bootstrap.
+        forward_objective: the objective of the sweeps that move tz (the tz axis and the tz-rx pair), on the same
+            frames; ``None``: ``objective`` (see :func:`health_check`).
 
     Returns:
         :class:`Landscape`.
@@ -327,6 +391,11 @@ def landscape(
     ):
         if not value > 0:
             raise ValueError(f"{name} must be positive, got {value}")
+    if forward_objective is not None and len(forward_objective) != len(objective):
+        raise ValueError(
+            f"forward_objective must score the frames of objective ({len(objective)}), got {len(forward_objective)}"
+        )
+    forward_objective = forward_objective or objective
     tol = tolerances or CheckTolerances()
     generator = torch.Generator().manual_seed(seed)
     n_frames = len(objective)
@@ -339,7 +408,8 @@ def landscape(
             unit, factor = UNITS[axis[0]]
             xi = torch.zeros(len(offsets), 6)
             xi[:, index] = offsets
-            per_frame = objective.scores(perturb(T_cam_lidar, xi), blur_px)  # (P, F)
+            scorer = forward_objective if axis == "tz" else objective
+            per_frame = scorer.scores(perturb(T_cam_lidar, xi), blur_px)  # (P, F)
             mean = per_frame.mean(1)
             shown = offsets.double() * factor
             peak, at_end = _peak(shown, mean)
@@ -380,7 +450,8 @@ def landscape(
                 xi = torch.zeros(a.numel(), 6)
                 xi[:, AXES.index(first)] = a.reshape(-1)
                 xi[:, AXES.index(second)] = b.reshape(-1)
-                per_frame = objective.scores(perturb(T_cam_lidar, xi), blur_px).view(pair_steps, pair_steps, -1)
+                scorer = forward_objective if "tz" in (first, second) else objective
+                per_frame = scorer.scores(perturb(T_cam_lidar, xi), blur_px).view(pair_steps, pair_steps, -1)
                 grid = per_frame.mean(2)
                 i, j = divmod(int(grid.argmax()), pair_steps)
                 fa, fb = UNITS[first[0]][1], UNITS[second[0]][1]
@@ -398,4 +469,5 @@ def landscape(
                     "profiled_uncertainty": spreads,
                 }
     frames = [f.name for f in objective.frames]
-    return Landscape(T_cam_lidar.detach().double().cpu(), frames, float(blur_px), axes, pairs)
+    split = getattr(objective, "range_split_m", None)  # any object with frames and scores() may be swept
+    return Landscape(T_cam_lidar.detach().double().cpu(), frames, float(blur_px), axes, pairs, split)

@@ -42,6 +42,24 @@ from kcalib.data.frame import Frame
 POSE_POINT_BUDGET = 250_000
 """Poses times points scored in one batch (see :meth:`RigObjective.scores`)."""
 
+RANGE_SPLIT_M = 15.0
+"""Range (m) at which the rig search's local stage and the health check split each frame's points in two (see
+:class:`RigObjective`'s ``range_split_m``)."""
+
+
+def range_split_for(frames: int, range_split_m: float | None = RANGE_SPLIT_M) -> float | None:
+    """Return the range split to use with ``frames`` frames (``None``: one histogram of all points).
+
+    :func:`kcalib.refine.calibrate_rig`'s local search and the health check (:func:`kcalib.refine.health_check`)
+    split only with 3 or more frames: on one or two the far points' noisier rotation cost single development frames
+    0.09 deg.
+
+    Example:
+        >>> range_split_for(5), range_split_for(2), range_split_for(5, None)
+        (15.0, None, None)
+    """
+    return range_split_m if frames >= 3 else None
+
 
 def _entropy(p: torch.Tensor) -> torch.Tensor:
     return -(p * torch.log(p.clamp_min(1e-12))).sum(-1)
@@ -149,6 +167,7 @@ class RigObjective:
         generator = torch.Generator().manual_seed(seed)
         self.points: list[torch.Tensor] = []
         self.rbins: list[torch.Tensor] = []
+        self.range_split_m = range_split_m
         self.parts = 1 if range_split_m is None else 2
         self.part_of: list[torch.Tensor | None] = []  # per point: 0 near, 1 far (None: one part)
         self._gray = [f.image.float().mean(0) for f in self.frames]

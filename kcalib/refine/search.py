@@ -47,8 +47,8 @@ from kcalib.geometry.metrics import pose_errors
 from kcalib.geometry.se3 import extrinsic_change
 from kcalib.models.calibrator import Calibrator
 from kcalib.refine.acceptance import NeverWorse, mean_edge_alignment
-from kcalib.refine.landscape import Landscape, check_objective, landscape, perturb
-from kcalib.refine.rig_objective import RigObjective, rig_mounts
+from kcalib.refine.landscape import Landscape, health_check, landscape, perturb
+from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, range_split_for, rig_mounts
 
 
 @dataclass(frozen=True)
@@ -72,9 +72,6 @@ class SearchStage:
 
 
 TRANSLATION_AXES = ("tx", "ty", "tz")
-
-RANGE_SPLIT_M = 15.0
-"""Range (m) at which :func:`calibrate_rig`'s local search splits each frame's points in two (``range_split_m``)."""
 
 DEFAULT_STAGES = (
     SearchStage(4.0, 1.0, 0.05, 12, 48, coarse=False),
@@ -447,18 +444,6 @@ def _hold_translation(
     return _decoupled(T, xi[None])[0]
 
 
-def range_split_for(frames: int, range_split_m: float | None = RANGE_SPLIT_M) -> float | None:
-    """Return the range split :func:`calibrate_rig`'s local search uses with ``frames`` frames (``None``: none).
-
-    One or two frames never split: the far points' noisier rotation cost single development frames 0.09 deg.
-
-    Example:
-        >>> range_split_for(5), range_split_for(2), range_split_for(5, None)
-        (15.0, None, None)
-    """
-    return range_split_m if frames >= 3 else None
-
-
 def _forward_on_all_points(
     objective: RigObjective, T: torch.Tensor, blur_px: float, reach_m: float = 0.1, step_m: float = 0.01
 ) -> torch.Tensor:
@@ -785,7 +770,9 @@ def calibrate_rig(
     winner = _winner_text(best_name, accepted, refusal, vetoed, held)
     seconds = time.perf_counter() - start_time
     # The check `kcalib check` would make of the result, on the points its sweeps can bring into view.
-    health = landscape(check_objective(frames, result_T, mounts, seed), result_T, blur_px=last_blur) if check else None
+    health = None
+    if check:
+        health = health_check(frames, result_T, mounts, blur_px=last_blur, range_split_m=range_split_m, seed=seed)
     score = float((new_scores if accepted else old_scores).mean())
     gains = {
         (f.name or f"frame {i}"): float(g) for i, (f, g) in enumerate(zip(frames, new_scores - old_scores, strict=True))

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from kcalib.refine import RigObjective, check_objective, frames_needed, landscape
+from kcalib.refine import RigObjective, check_objective, frames_needed, health_check, landscape
 from kcalib.refine.landscape import CHECK_MARGIN_DEG, AxisCheck, Landscape
 from tests.refine.conftest import rotated
 
@@ -102,3 +102,44 @@ def test_summary_headline_says_when_no_axis_is_observable():
     assert none_seen.summary().splitlines()[0] == "no axis is observable from these frames"
     some_seen = Landscape(torch.eye(4), ["a"], 1.0, {"tx": axis("tx", hidden), "rx": axis("rx", "ok")})
     assert some_seen.summary().splitlines()[0].startswith("no axis is off, but not every axis")
+
+
+class _PeakedAt:
+    """A stand-in objective of ``frames`` frames whose score peaks where the pose's translation is ``at`` (m)."""
+
+    def __init__(self, at, frames=3):
+        self.at = torch.tensor(at)
+        self.frames = [type("F", (), {"name": f"f{i}"})() for i in range(frames)]
+
+    def __len__(self):
+        return len(self.frames)
+
+    def scores(self, T, blur_px=1.0):
+        return (1.0 + 0.1 * torch.exp(-(((T[:, :3, 3] - self.at) / 0.05) ** 2).sum(1)))[:, None].expand(-1, 3)
+
+
+def test_the_sweeps_that_move_tz_score_the_forward_objective():
+    split, whole = _PeakedAt([0.03, 0.0, 0.05]), _PeakedAt([-0.03, 0.0, -0.04])
+    check = landscape(split, torch.eye(4), forward_objective=whole, pair_steps=41, bootstrap=0)
+    assert abs(check.axes["tx"].peak - 3.0) < 0.3 and abs(check.axes["tz"].peak + 4.0) < 0.3, check.summary()
+    assert check.pairs["tx-ry"]["peak"][0] == pytest.approx(3.0) and check.pairs["tz-rx"]["peak"][0] == pytest.approx(
+        -4.0
+    )
+    alone = landscape(split, torch.eye(4), pair_steps=0, bootstrap=0)
+    assert abs(alone.axes["tz"].peak - 5.0) < 0.3
+    with pytest.raises(ValueError, match="forward_objective must score the frames of objective"):
+        landscape(split, torch.eye(4), forward_objective=_PeakedAt([0.0, 0.0, 0.0], frames=2), pair_steps=0)
+
+
+def test_health_check_splits_with_three_frames_and_scores_tz_on_all_points(kitti):
+    T = kitti[0].T_cam_lidar
+    short = dict(trans_range_m=0.04, rot_range_deg=0.4, pair_steps=0, bootstrap=0)
+    check = health_check(kitti, T, **short)
+    assert len(kitti) == 3 and check.range_split_m == 15.0 and check.to_dict()["range_split_m"] == 15.0
+    whole = landscape(check_objective(kitti, T), T, **short)
+    parts = landscape(check_objective(kitti, T, range_split_m=15.0), T, **short)
+    assert check.axes["tz"].score == whole.axes["tz"].score != parts.axes["tz"].score
+    assert check.axes["tx"].score == parts.axes["tx"].score != whole.axes["tx"].score
+    # Two frames, or no split asked for: one histogram throughout.
+    assert health_check(kitti[:2], T, **short).range_split_m is None
+    assert health_check(kitti, T, range_split_m=None, **short).axes["tx"].score == whole.axes["tx"].score

@@ -311,6 +311,11 @@ def test_a_range_split_reaches_the_local_search_with_three_frames_only(frame, mo
     built.clear()
     calibrate_rig([frame] * 3, start, range_split_m=12.0, hold=["tz"], distinct_scenes=False, **quick)
     assert sorted(built, key=str) == [12.0, None]  # Z held: not placed again
+    # The check of the result is asked for the same split (kcalib.refine.health_check applies the 3-frame rule).
+    asked = []
+    monkeypatch.setattr(search, "health_check", lambda *args, **kwargs: asked.append(kwargs["range_split_m"]))
+    calibrate_rig([frame] * 3, start, range_split_m=12.0, distinct_scenes=False, **{**quick, "check": True})
+    assert asked == [12.0]
 
 
 def test_forward_is_placed_at_the_best_of_its_grid_the_rest_held():
