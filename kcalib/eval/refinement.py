@@ -144,7 +144,7 @@ def winner_kind(winner: str) -> str:
 
     Counted together: the per-frame network candidates, whichever frame's estimate won; the small moves that too
     few frames (or frame halves) preferred, whatever their size; the gains below the acceptance bar, whatever their
-    size.
+    size, kept or rescued by the depth edges.
 
     Example:
         >>> winner_kind("network on training/000004 -> search")
@@ -160,6 +160,9 @@ def winner_kind(winner: str) -> str:
         >>> winner_kind("start (the search result gains +2.5e-04 on average over 8 point subsets of 2 frames: under "
         ...             "4 standard errors, 2.0e-03)")
         'start (a gain below the bar)'
+        >>> winner_kind("network median -> search (it gains +4.1e-03 on average over 5 frames: under 1 standard error, "
+        ...             "5.0e-03; the depth edges of every frame prefer it)")
+        'network median -> search (a gain below the bar; the depth edges of every frame prefer it)'
     """
     winner = re.sub(
         r"a move of [\d.]+ deg / [\d.]+ cm that only \d+ of \d+ (frames|frame halves) prefer",
@@ -167,6 +170,7 @@ def winner_kind(winner: str) -> str:
         winner,
     )
     winner = re.sub(r"the search result gains [^)]*", "a gain below the bar", winner)
+    winner = re.sub(r"it gains [^;]*;", "a gain below the bar;", winner)
     winner = re.sub(r"(the search result scores below the start): [^)]*", r"\1", winner)
     if not winner.startswith("network on "):
         return winner

@@ -159,13 +159,34 @@ class NeverWorse:
         return True, ""
 
 
+def edge_alignments(frames: Sequence[Frame], mounts: torch.Tensor, poses: Sequence[torch.Tensor]) -> torch.Tensor:
+    """:func:`~kcalib.refine.edge_alignment` of each pose on each frame, ``(P, F)``.
+
+    Each pose is a ``(4, 4)`` extrinsic (LiDAR -> reference camera); frame ``i`` is seen through ``mounts[i] @ pose``
+    (``mounts``: ``(F, 4, 4)``, identities for frames of one camera).
+
+    Example:
+        >>> from kcalib.data import Frame
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> frame = Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))
+        >>> edge_alignments([frame] * 3, torch.eye(4).expand(3, 4, 4), [torch.eye(4), torch.eye(4)]).shape
+        torch.Size([2, 3])
+    """
+    prepared = [prepare_frame(f) for f in frames]
+    with torch.no_grad():
+        return torch.stack(
+            [
+                torch.stack([edge_alignment(p, m @ pose) for p, m in zip(prepared, mounts, strict=True)])
+                for pose in poses
+            ]
+        ).float()
+
+
 def mean_edge_alignment(
     frames: Sequence[Frame], mounts: torch.Tensor, poses: Sequence[torch.Tensor]
 ) -> tuple[float, ...]:
-    """:func:`~kcalib.refine.edge_alignment` of each pose, mean over the frames.
-
-    Each pose is a ``(4, 4)`` extrinsic (LiDAR -> reference camera); frame ``i`` is seen through ``mounts[i] @ pose``
-    (``mounts``: ``(F, 4, 4)``, identities for frames of one camera). Returns one float per pose.
+    """:func:`~kcalib.refine.edge_alignment` of each pose, mean over the frames (see :func:`edge_alignments`).
 
     Example:
         >>> from kcalib.data import Frame
@@ -175,9 +196,4 @@ def mean_edge_alignment(
         >>> len(mean_edge_alignment([frame], torch.eye(4)[None], [torch.eye(4), torch.eye(4)]))
         2
     """
-    prepared = [prepare_frame(f) for f in frames]
-    with torch.no_grad():
-        return tuple(
-            float(torch.stack([edge_alignment(p, m @ pose) for p, m in zip(prepared, mounts, strict=True)]).mean())
-            for pose in poses
-        )
+    return tuple(float(v) for v in edge_alignments(frames, mounts, poses).mean(1))

@@ -16,7 +16,8 @@
    and the better of the two goes on: a long ascent can end on a false maximum. With 3 or more frames it scores
    the points nearer and farther than 15 m with a histogram each (``range_split_m``): far points fix the rotation,
    near ones the translation, and weighed by count the near ones leave a sideways shift traded for a turn. Z, which
-   only near points see, is then placed alone on all points as one.
+   only near points see, is then placed alone on all points as one; then once more the other axes on the split with
+   that Z held, and Z on all points.
 3. **Never worse**: with one or two frames, the translation keeps the start's value (on real frames their
    translation was no better than the start's on average, and every run it made worse came from it), and the
    rotation is searched again around it. The result then replaces the start only when its score at the finest
@@ -27,7 +28,9 @@
    above the start on the left and on the right half of the images (halves share no structure; a false maximum
    aligns one side at the other's expense), or when its LiDAR depth edges fit the image edges worse than the
    start's (:func:`~kcalib.refine.edge_alignment`, mean over frames): independent evidence against NMI's false
-   maxima. The tests live in :mod:`kcalib.refine.acceptance`.
+   maxima. With 3 or more frames, a move beyond 1 deg or 10 cm whose mean gain is positive but under the bar still
+   replaces the start when the depth edges of every frame prefer it: the frames' gains disagree then because some
+   have a false maximum near the start. The tests live in :mod:`kcalib.refine.acceptance`.
 """
 
 from __future__ import annotations
@@ -46,7 +49,7 @@ from kcalib.data.frame import Frame, repeated_scenes
 from kcalib.geometry.metrics import pose_errors
 from kcalib.geometry.se3 import extrinsic_change
 from kcalib.models.calibrator import Calibrator
-from kcalib.refine.acceptance import NeverWorse, mean_edge_alignment
+from kcalib.refine.acceptance import NeverWorse, edge_alignments, mean_edge_alignment
 from kcalib.refine.landscape import Landscape, health_check, landscape, perturb
 from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, range_split_for, rig_mounts
 
@@ -100,8 +103,9 @@ class RigCalibration:
         kept_axes: translation axes left at the start's value: those held by the caller (``hold``), and all three
             with fewer than 3 frames (``keep_translation``), else those the frames cannot see (``keep_unobservable``).
         edge_scores: :func:`kcalib.refine.edge_alignment` (mean over frames) of the search result and of the start,
-            when the result passed the NMI test and was checked against the depth edges; the result is kept only if
-            the first is not lower.
+            when the result passed the NMI test and was checked against the depth edges (the result is kept only if
+            the first is not lower), or when its gain was too small and the edges were asked to rescue it
+            (``edge_rescue``).
         frame_gains: ``frame name -> score of the search result minus the start's`` at the finest level, whether
             or not the result was kept; a frame with a negative gain disagrees with the others (a moving object,
             a time offset, a false maximum of that frame).
@@ -504,10 +508,16 @@ def _held_axes(
     return held
 
 
-def _winner_text(best: str, accepted: bool, refusal: str, vetoed: bool, held: Mapping[str, str]) -> str:
+def _winner_text(
+    best: str, accepted: bool, refusal: str, vetoed: bool, held: Mapping[str, str], rescued: bool = False
+) -> str:
     """Say which candidate the search went on from, or why the start stayed (:attr:`RigCalibration.winner`)."""
     winner = f"{best} -> search" if accepted else "start"
-    if refusal:
+    if rescued:
+        winner += (
+            f" ({refusal.replace('the search result gains', 'it gains')}; the depth edges of every frame prefer it)"
+        )
+    elif refusal:
         winner += f" ({refusal})"
     if vetoed:
         winner += " (the search result's depth edges fit the image worse than the start's)"
@@ -540,6 +550,7 @@ def calibrate_rig(
     hold: Sequence[str] = (),
     check: bool = True,
     edge_veto: bool | None = None,
+    edge_rescue: bool | None = None,
     both_sides: bool | None = None,
     consensus_within: tuple[float, float] | None = (1.0, 0.1),
     mounts: torch.Tensor | None = None,
@@ -598,6 +609,15 @@ def calibrate_rig(
             the start by :func:`kcalib.refine.edge_alignment`; ``None`` (default): only with fewer than 3 frames,
             where NMI's false maxima can outscore the truth (with 5 development frames from the paper's range NMI
             was right and the veto refused a good result in 1 of 8 runs: 0.13 -> 0.35 deg).
+        edge_rescue: with 3 or more frames, a search result at least ``consensus_within`` away from the start (any
+            result when that is ``None``) whose mean gain over the frames is positive but under the standard-error
+            bar still replaces the start when the depth edges of every frame prefer it
+            (:func:`kcalib.refine.acceptance.edge_alignments`). The frames' gains then disagree because some of
+            them have a false maximum near the start, and the edges, an independent cue, tell which frames are
+            right. ``None`` (default): on with 3 or more frames. On the 5 development frames from the paper's
+            range one start of 24, 10.1 deg / 18.4 cm off, was kept so, against a result 0.16 deg / 1.8 cm off that
+            3 frames preferred by 7-16e-3 and 2 (000001, 000005) rejected by 5-10e-3; the edges of all five
+            preferred it (0.14 against 0.07 on 000001).
         both_sides: keep the start unless the search result also scores above it on the left and on the right half
             of the images (means over frames): the halves share no structure, and a false maximum of one frame aligns
             one side at the other's expense; ``None`` (default): only with fewer than 3 frames (on single development
@@ -623,8 +643,9 @@ def calibrate_rig(
         range_split_m: with 3 or more frames, the local search scores each frame's points nearer and farther than
             this range (m) with a histogram each and averages the two NMIs (:class:`RigObjective`
             ``range_split_m``), then Z alone is placed on all points as one (the best of a 1-cm grid within
-            +-10 cm, unless held); the candidates' ascent and the acceptance test score all points as one. The many
-            near points otherwise rule the score, and they cannot tell a sideways shift from a turn: the results lay
+            +-10 cm, unless held), and once more the other axes on the split with that Z held and Z on all points;
+            the candidates' ascent and the acceptance test score all points as one. The many near points otherwise
+            rule the score, and they cannot tell a sideways shift from a turn: the results lay
             along the tx-yaw and ty-pitch ridges. The split alone took X and Y off them but cost Z, which only near
             points see; Z placed afterwards on all points gets it back (see ``docs/experiments.md``, "Near and far
             points weighed alike"). ``None``: one histogram, no Z step. One or two frames never split (their far
@@ -723,11 +744,16 @@ def calibrate_rig(
         # The split found the rotation and the lateral axes; Z, which only near points see, had half its weight.
         whole = RigObjective(frames, T, max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts)
         T = _forward_on_all_points(whole, T, stages[-1].blur_px)
+        # Once more: the other axes again on the split with the new Z held, then Z again on all points. The first
+        # pass found them with Z where the split left it (a second round: 2.34 -> 2.19 cm, 0.9 s more; not kept).
+        T = _hold_translation(fine, T, T, ["tz"], stages[-1], bound, generator)
+        T = _forward_on_all_points(whole, T, stages[-1].blur_px)
 
     few = len(frames) < 3  # the acceptance test then has no independent frames to go by
     keep_translation = few if keep_translation is None else keep_translation
     keep_unobservable = few if keep_unobservable is None else keep_unobservable
     edge_veto = few if edge_veto is None else edge_veto
+    edge_rescue = not few if edge_rescue is None else edge_rescue
     both_sides = few if both_sides is None else both_sides
     last_blur = stages[-1].blur_px
     # With 1-2 frames, disjoint point subsets are the samples. Independent frames: a gain above 1 standard error
@@ -766,8 +792,18 @@ def calibrate_rig(
         edge_scores = mean_edge_alignment(frames, mounts, (T, T_start))  # type: ignore[assignment]
         vetoed = edge_scores[0] < edge_scores[1]
         accepted = not vetoed
+    rescued = False
+    if not accepted and not vetoed and edge_rescue and float((new_scores - old_scores).mean()) > 0:
+        move = extrinsic_change(T_start, T)
+        near = consensus_within is not None and (
+            move["angle"] < consensus_within[0] and move["translation"] < 100 * consensus_within[1]
+        )
+        if not near:
+            per_frame = edge_alignments(frames, mounts, (T, T_start))
+            edge_scores = (float(per_frame[0].mean()), float(per_frame[1].mean()))
+            rescued = accepted = bool((per_frame[0] > per_frame[1]).all())
     result_T = T if accepted else T_start
-    winner = _winner_text(best_name, accepted, refusal, vetoed, held)
+    winner = _winner_text(best_name, accepted, refusal, vetoed, held, rescued)
     seconds = time.perf_counter() - start_time
     # The check `kcalib check` would make of the result, on the points its sweeps can bring into view.
     health = None

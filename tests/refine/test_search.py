@@ -300,17 +300,28 @@ def test_a_range_split_reaches_the_local_search_with_three_frames_only(frame, mo
             super().__init__(*args, **kwargs)
 
     monkeypatch.setattr(search, "RigObjective", Spy)
+    placed, held = [], []
+    forward, hold_translation = search._forward_on_all_points, search._hold_translation
+    monkeypatch.setattr(search, "_forward_on_all_points", lambda o, T, b: placed.append(T) or forward(o, T, b))
+    monkeypatch.setattr(
+        search,
+        "_hold_translation",
+        lambda f, T, T0, axes, *a: held.append(list(axes)) or hold_translation(f, T, T0, axes, *a),
+    )
     start = rotated(frame.T_cam_lidar, 1, 0.5)
     quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), ascent_steps=2, check=False)
     calibrate_rig([frame] * 3, start, range_split_m=12.0, distinct_scenes=False, **quick)
     # The local search's objective splits; the screening's does not, nor the one that places Z afterwards.
     assert sorted(built, key=str) == [12.0, None, None]
-    built.clear()
+    # Z is placed twice: after the search, and after the other axes were searched again with it held.
+    assert len(placed) == 2 and held == [["tz"]]
+    built.clear(), placed.clear(), held.clear()
     calibrate_rig([frame] * 2, start, range_split_m=12.0, distinct_scenes=False, **quick)
-    assert built == [None, None]  # no split, no Z step
-    built.clear()
+    assert built == [None, None] and not placed  # no split, no Z step
+    built.clear(), held.clear()
     calibrate_rig([frame] * 3, start, range_split_m=12.0, hold=["tz"], distinct_scenes=False, **quick)
-    assert sorted(built, key=str) == [12.0, None]  # Z held: not placed again
+    assert sorted(built, key=str) == [12.0, None] and not placed  # Z held: not placed again
+    assert held == [["tz"]]  # only the hold of the caller's axis (kcalib.refine.search._hold_translation)
     # The check of the result is asked for the same split (kcalib.refine.health_check applies the 3-frame rule).
     asked = []
     monkeypatch.setattr(search, "health_check", lambda *args, **kwargs: asked.append(kwargs["range_split_m"]))
@@ -333,3 +344,32 @@ def test_forward_is_placed_at_the_best_of_its_grid_the_rest_held():
     assert abs(float(placed[2, 3]) - 0.33) < 1e-5
     assert torch.allclose(placed[:3, :3], T[:3, :3]) and torch.allclose(placed[:2, 3], T[:2, 3], atol=1e-6)
     assert abs(float(_forward_on_all_points(Peaked(), T, 1.0, reach_m=0.02)[2, 3]) - 0.32) < 1e-5  # its grid's end
+
+
+def test_the_depth_edges_of_every_frame_rescue_a_gain_under_the_bar(frame, monkeypatch):
+    import kcalib.refine.search as search
+
+    refusal = "the search result gains +1.0e-03 on average over 3 frames: under 1 standard error, 2.0e-03"
+    monkeypatch.setattr(search.NeverWorse, "__call__", lambda self, T: (False, refusal))
+    against = []  # the frames whose depth edges prefer the start
+
+    def edges(frames, mounts, poses):
+        result = torch.full((len(frames),), 0.2)
+        result[against] = 0.05
+        return torch.stack([result, torch.full((len(frames),), 0.1)])
+
+    monkeypatch.setattr(search, "edge_alignments", edges)
+    start = rotated(frame.T_cam_lidar, 1, 0.5)
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), ascent_steps=2, check=False)
+    quick.update(distinct_scenes=False, consensus_within=None)  # consensus_within None: a move of any size
+    rig = calibrate_rig([frame] * 3, start, **quick)
+    assert rig.score > rig.start_score  # the premise: a positive mean gain
+    assert rig.accepted and rig.winner.endswith("the depth edges of every frame prefer it)"), rig.winner
+    assert "it gains +1.0e-03" in rig.winner and rig.edge_scores == pytest.approx((0.2, 0.1))
+    against.append(1)
+    assert not calibrate_rig([frame] * 3, start, **quick).accepted  # one frame's edges disagree
+    against.clear()
+    assert not calibrate_rig([frame] * 3, start, edge_rescue=False, **quick).accepted
+    # Few frames: off by default (their samples are point subsets), and a small move is the consensus test's.
+    assert not calibrate_rig([frame] * 2, start, **quick).accepted
+    assert not calibrate_rig([frame] * 3, start, **{**quick, "consensus_within": (1.0, 0.1)}).accepted
