@@ -426,8 +426,11 @@ def plot_landscape(check: object, path: str | Path, overwrite: bool = False) -> 
         ax.set_xlabel(pair["axes"][0])
         ax.set_ylabel(pair["axes"][1])
         ax.set_title(f"{name} (x: given, +: peak)", fontsize=8)
+    split = getattr(check, "range_split_m", None)
+    scored = f"; points nearer and farther than {split:g} m weighed alike, tz on all points" if split else ""
     fig.suptitle(
-        "kcalib check: score around the given extrinsic (grey: frames, shifted to the mean; red: peak)", fontsize=9
+        f"kcalib check: score around the given extrinsic (grey: frames, shifted to the mean; red: peak{scored})",
+        fontsize=9,
     )
     fig.tight_layout()
     fig.savefig(path, dpi=100)
