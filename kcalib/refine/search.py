@@ -116,6 +116,8 @@ class RigCalibration:
             them does not make the result unreliable.
         T_searched: ``(4, 4)`` the search's result (its held translation axes at the start), whether or not it
             replaced the start: when the start was kept, the move the frames did not support (``None``: not recorded).
+        rescued_by_edges: whether the result replaced the start although its mean gain was under the bar, because
+            the depth edges of every frame preferred it (``edge_rescue``): weaker evidence than a significant gain.
     """
 
     T_cam_lidar: torch.Tensor
@@ -134,6 +136,7 @@ class RigCalibration:
     repeats: list[str] = field(default_factory=list)
     held: list[str] = field(default_factory=list)
     T_searched: torch.Tensor | None = None
+    rescued_by_edges: bool = False
 
     @property
     def correction(self) -> dict[str, float]:
@@ -182,6 +185,7 @@ class RigCalibration:
             "frames": self.check.frames if self.check else None,
             "winner": self.winner,
             "accepted": self.accepted,
+            "rescued_by_edges": self.rescued_by_edges,
             "score": self.score,
             "start_score": self.start_score,
             "candidates": self.candidates,
@@ -830,4 +834,5 @@ def calibrate_rig(
         repeated_names,
         given,
         T.to(T_init.dtype),
+        rescued,
     )

@@ -366,8 +366,10 @@ def test_the_depth_edges_of_every_frame_rescue_a_gain_under_the_bar(frame, monke
     assert rig.score > rig.start_score  # the premise: a positive mean gain
     assert rig.accepted and rig.winner.endswith("the depth edges of every frame prefer it)"), rig.winner
     assert "it gains +1.0e-03" in rig.winner and rig.edge_scores == pytest.approx((0.2, 0.1))
+    assert rig.rescued_by_edges and rig.to_dict()["rescued_by_edges"]
     against.append(1)
-    assert not calibrate_rig([frame] * 3, start, **quick).accepted  # one frame's edges disagree
+    refused = calibrate_rig([frame] * 3, start, **quick)  # one frame's edges disagree
+    assert not refused.accepted and not refused.rescued_by_edges
     against.clear()
     assert not calibrate_rig([frame] * 3, start, edge_rescue=False, **quick).accepted
     # Few frames: off by default (their samples are point subsets), and a small move is the consensus test's.
