@@ -25,8 +25,9 @@ with one histogram named yaw (the near points cannot tell a sideways shift from 
 When the rig search's results lay along the tx-ry ridge (5 KITTI development frames, +-2 deg / +-10 cm starts, before
 its range split), their errors along tx, rx and ry were a median 6.9, 5.5 and 9.9 times it, and 2.6, 0.7 and 3.8
 times the larger of the two spreads (:attr:`kcalib.refine.RigCalibration.uncertainty`). Since the search splits its
-points by range, its errors are 0.3-0.8 times that larger spread on every axis. Neither spread sees an error that all
-the frames share, so read it as a lower bound still (``examples/check_uncertainty.py`` measures it on your frames).
+points by range, its errors along tx, ty, tz and rx are 0.2-0.9 times that larger spread, along ry 1.3 and along rz
+2.5: the -0.1 deg of roll all five frames prefer. Neither spread sees an error that all the frames share, so read it
+as a lower bound still (``examples/check_uncertainty.py`` measures it on your frames).
 """
 
 from __future__ import annotations
