@@ -34,6 +34,23 @@ def significantly_better(new: torch.Tensor, old: torch.Tensor, errors: float) ->
     return float(gain.mean()) > 0 and float(gain.mean()) > errors * float(gain.std()) / math.sqrt(len(gain))
 
 
+def is_small_move(T_start: torch.Tensor, T: torch.Tensor, within: tuple[float, float] | None) -> bool:
+    """Whether ``T`` lies less than ``within = (deg, m)`` from ``T_start`` in both angle and translation.
+
+    ``T_start`` and ``T`` are ``(4, 4)`` extrinsics (LiDAR -> camera); ``within=None``: no move is small.
+
+    Example:
+        >>> from kcalib.geometry import vec_to_transform
+        >>> turned = vec_to_transform(torch.tensor([0.0, 0.01, 0.0]), torch.zeros(3))  # 0.57 deg
+        >>> is_small_move(torch.eye(4), turned, (1.0, 0.1)), is_small_move(torch.eye(4), turned, (0.5, 0.1))
+        (True, False)
+    """
+    if within is None:
+        return False
+    move = extrinsic_change(T_start, T)
+    return move["angle"] < within[0] and move["translation"] < 100 * within[1]
+
+
 def too_small_a_gain(gains: torch.Tensor, errors: float, folds: int = 1) -> str:
     """Say why the paired ``gains`` ``(K,)`` do not pass :func:`significantly_better` at ``errors`` standard errors.
 
@@ -144,11 +161,9 @@ class NeverWorse:
                 return False, too_small_a_gain(new - old, self.errors, self.folds)
             if self.both_sides and not gains_on_both_sides(self.objective, T, self.T_start, self.blur_px):
                 return False, "the search result scores below the start on one half of the image"
-            if self.consensus_within is None:
+            if not is_small_move(self.T_start, T, self.consensus_within):
                 return True, ""
             move = extrinsic_change(self.T_start, T)
-            if move["angle"] >= self.consensus_within[0] or move["translation"] >= 100 * self.consensus_within[1]:
-                return True, ""
             halves = half_gains(self.objective, T, self.T_start, self.blur_px).flatten()
         for gains, samples in ((new - old, "frames"), (halves, "frame halves")):
             if not most_frames_gain(gains):

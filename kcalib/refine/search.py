@@ -49,7 +49,13 @@ from kcalib.data.frame import Frame, repeated_scenes
 from kcalib.geometry.metrics import pose_errors
 from kcalib.geometry.se3 import extrinsic_change
 from kcalib.models.calibrator import Calibrator
-from kcalib.refine.acceptance import NeverWorse, edge_alignments, mean_edge_alignment
+from kcalib.refine.acceptance import (
+    NeverWorse,
+    edge_alignments,
+    is_small_move,
+    mean_edge_alignment,
+    significantly_better,
+)
 from kcalib.refine.landscape import Landscape, health_check, landscape, perturb
 from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, range_split_for, rig_mounts
 
@@ -797,12 +803,13 @@ def calibrate_rig(
         vetoed = edge_scores[0] < edge_scores[1]
         accepted = not vetoed
     rescued = False
-    if not accepted and not vetoed and edge_rescue and float((new_scores - old_scores).mean()) > 0:
-        move = extrinsic_change(T_start, T)
-        near = consensus_within is not None and (
-            move["angle"] < consensus_within[0] and move["translation"] < 100 * consensus_within[1]
-        )
-        if not near:
+    if not accepted and not vetoed and edge_rescue and not is_small_move(T_start, T, consensus_within):
+        with torch.no_grad():  # the samples the acceptance test judged (point folds with 1-2 frames)
+            new_samples = wide.scores(T, last_blur, accepts.folds)
+            old_samples = wide.scores(T_start, last_blur, accepts.folds)
+        # Only a refusal for a gain under the bar (positive, not significant) is rescued, never one by another test.
+        gain = float((new_samples - old_samples).mean())
+        if gain > 0 and not significantly_better(new_samples, old_samples, accepts.errors):
             per_frame = edge_alignments(frames, mounts, (T, T_start))
             edge_scores = (float(per_frame[0].mean()), float(per_frame[1].mean()))
             rescued = accepted = bool((per_frame[0] > per_frame[1]).all())

@@ -351,6 +351,9 @@ def test_the_depth_edges_of_every_frame_rescue_a_gain_under_the_bar(frame, monke
 
     refusal = "the search result gains +1.0e-03 on average over 3 frames: under 1 standard error, 2.0e-03"
     monkeypatch.setattr(search.NeverWorse, "__call__", lambda self, T: (False, refusal))
+    # Three copies of one frame gain alike, so any gain is significant: stand in for frames that disagree.
+    significant = []
+    monkeypatch.setattr(search, "significantly_better", lambda new, old, errors: bool(significant))
     against = []  # the frames whose depth edges prefer the start
 
     def edges(frames, mounts, poses):
@@ -372,6 +375,9 @@ def test_the_depth_edges_of_every_frame_rescue_a_gain_under_the_bar(frame, monke
     assert not refused.accepted and not refused.rescued_by_edges
     against.clear()
     assert not calibrate_rig([frame] * 3, start, edge_rescue=False, **quick).accepted
+    significant.append(True)  # refused by another test than the gain's bar: never rescued
+    assert not calibrate_rig([frame] * 3, start, **quick).accepted
+    significant.clear()
     # Few frames: off by default (their samples are point subsets), and a small move is the consensus test's.
     assert not calibrate_rig([frame] * 2, start, **quick).accepted
     assert not calibrate_rig([frame] * 3, start, **{**quick, "consensus_within": (1.0, 0.1)}).accepted
