@@ -90,6 +90,10 @@ DEFAULT_STAGES = (
 """From within about 2 deg / 10 cm of the truth to the final answer (tuned on KITTI training 000001-000005 only).
 From farther the objective has no funnel (see the module docstring): a network's estimate must bring it there."""
 
+SECOND_PASS = SearchStage(1.0, 0.15, 0.015, 12, 48, coarse=False)
+"""With 3 or more frames, the search of the five axes other than Z on the range split once Z is placed on all points
+(see :func:`calibrate_rig`'s ``second_pass``)."""
+
 
 @dataclass
 class RigCalibration:
@@ -545,6 +549,7 @@ def calibrate_rig(
     model: Calibrator | None = None,
     candidates: Mapping[str, torch.Tensor] | None = None,
     stages: Sequence[SearchStage] = DEFAULT_STAGES,
+    second_pass: SearchStage | None = SECOND_PASS,
     max_points: int | None = None,
     coarse_points: int = 4000,
     ascent_blurs: Sequence[float] = (8.0, 4.0, 2.0),
@@ -579,6 +584,11 @@ def calibrate_rig(
             :class:`kcalib.CalibDNN` or :class:`kcalib.Cascade`); its estimate on every frame becomes a candidate.
         candidates: more named ``(4, 4)`` candidates.
         stages: the coarse-to-fine schedule.
+        second_pass: with 3 or more frames and a range split, once Z is placed on all points, the other five axes are
+            searched again on the split with that Z held, at this stage's spread and size, and Z is placed again
+            (``None``: Z placed once). Its population is twice the last stage's: on the 5 development frames from
+            the paper's range, 24 starts, 48 poses for 12 generations gave 0.11 deg / 1.80 cm and 83% within
+            1 deg / 5 cm against 0.11 deg / 2.34 cm and 79% with the last stage's 24 for 8, for about 1.6 s more.
         max_points: points per frame (a fixed random subset; ``None``: every point that can reach the image).
         coarse_points: points per frame in the coarse stages (a subset makes the candidates' ascent unreliable).
         ascent_blurs, ascent_steps, ascent_lr: every candidate is first improved by Adam gradient ascent
@@ -756,8 +766,9 @@ def calibrate_rig(
         T = _forward_on_all_points(whole, T, stages[-1].blur_px)
         # Once more: the other axes again on the split with the new Z held, then Z again on all points. The first
         # pass found them with Z where the split left it (a second round: 2.34 -> 2.19 cm, 0.9 s more; not kept).
-        T = _hold_translation(fine, T, T, ["tz"], stages[-1], bound, generator)
-        T = _forward_on_all_points(whole, T, stages[-1].blur_px)
+        if second_pass is not None:
+            T = _hold_translation(fine, T, T, ["tz"], second_pass, bound, generator)
+            T = _forward_on_all_points(whole, T, stages[-1].blur_px)
 
     few = len(frames) < 3  # the acceptance test then has no independent frames to go by
     keep_translation = few if keep_translation is None else keep_translation

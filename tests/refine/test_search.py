@@ -306,22 +306,31 @@ def test_a_range_split_reaches_the_local_search_with_three_frames_only(frame, mo
     monkeypatch.setattr(
         search,
         "_hold_translation",
-        lambda f, T, T0, axes, *a: held.append(list(axes)) or hold_translation(f, T, T0, axes, *a),
+        lambda f, T, T0, axes, stage, *a: (
+            held.append((list(axes), stage)) or hold_translation(f, T, T0, axes, stage, *a)
+        ),
     )
     start = rotated(frame.T_cam_lidar, 1, 0.5)
-    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), ascent_steps=2, check=False)
+    second = SearchStage(1.0, 0.3, 0.01, 2, 6, coarse=False)
+    quick = dict(
+        stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), second_pass=second, ascent_steps=2, check=False
+    )
     calibrate_rig([frame] * 3, start, range_split_m=12.0, distinct_scenes=False, **quick)
     # The local search's objective splits; the screening's does not, nor the one that places Z afterwards.
     assert sorted(built, key=str) == [12.0, None, None]
-    # Z is placed twice: after the search, and after the other axes were searched again with it held.
-    assert len(placed) == 2 and held == [["tz"]]
+    # Z is placed twice: after the search, and after the other axes were searched again with it held (the second
+    # pass's own stage).
+    assert len(placed) == 2 and held == [(["tz"], second)]
+    placed.clear(), held.clear()
+    calibrate_rig([frame] * 3, start, range_split_m=12.0, distinct_scenes=False, **{**quick, "second_pass": None})
+    assert len(placed) == 1 and not held  # no second pass: Z placed once
     built.clear(), placed.clear(), held.clear()
     calibrate_rig([frame] * 2, start, range_split_m=12.0, distinct_scenes=False, **quick)
     assert built == [None, None] and not placed  # no split, no Z step
     built.clear(), held.clear()
     calibrate_rig([frame] * 3, start, range_split_m=12.0, hold=["tz"], distinct_scenes=False, **quick)
     assert sorted(built, key=str) == [12.0, None] and not placed  # Z held: not placed again
-    assert held == [["tz"]]  # only the hold of the caller's axis (kcalib.refine.search._hold_translation)
+    assert [axes for axes, _ in held] == [["tz"]]  # only the caller's axis held (search._hold_translation)
     # The check of the result is asked for the same split (kcalib.refine.health_check applies the 3-frame rule).
     asked = []
     monkeypatch.setattr(search, "health_check", lambda *args, **kwargs: asked.append(kwargs["range_split_m"]))
