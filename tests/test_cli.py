@@ -663,6 +663,19 @@ def test_range_split_is_an_option_of_the_rig_calibration(capsys):
         range_split_option(parser.parse_args(["calibrate", "--data", "d", "--range-split", "-1"]))
 
 
+def test_restarts_are_an_option_of_the_rig_calibration(capsys):
+    from kcalib.cli._parser import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["calibrate", "--data", "d"]).restarts == 0
+    assert parser.parse_args(["calibrate", "--data", "d", "--restarts", "2"]).restarts == 2
+    assert parser.parse_args(["eval-refine", "--data", "d", "--restarts", "1", "--out", "o"]).restarts == 1
+    assert main(["calibrate", "--data", "d", "--per-frame", "--restarts", "1", "--out", "unused"]) == 2
+    assert "--restarts applies to the rig calibration" in capsys.readouterr().err
+    assert main(["calibrate", "--data", "d", "--restarts", "-1", "--out", "unused"]) == 2
+    assert "--restarts must be >= 0" in capsys.readouterr().err
+
+
 def test_a_move_along_an_axis_the_frames_cannot_observe_suggests_holding_it(capsys):
     from kcalib.cli._rig import print_rig
     from kcalib.refine import RigCalibration

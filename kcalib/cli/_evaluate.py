@@ -139,6 +139,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
             mounts=mounts,
             grid_candidates=args.grid_candidates,
             hold=args.hold,
+            restarts=args.restarts,
             **range_split_option(args),
         )
     else:
@@ -164,6 +165,8 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
         split = range_split_for(len(group), range_split_option(args).get("range_split_m", RANGE_SPLIT_M))
     if split:
         method += f", near and far points split at {split:g} m"
+    if args.method == "rig" and args.restarts:
+        method += f", {args.restarts} extra local search{'es' if args.restarts > 1 else ''}"
     what = "frames of one calibration"
     if args.camera_rig:
         what = f"cameras of one rig (errors of {group[0].name}'s extrinsic)"
@@ -181,6 +184,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
         "max_trans_m": args.max_trans_m,
         "held_axes": list(args.hold),
         "range_split_m": split,
+        "restarts": args.restarts,
         "objective": args.objective,
         "seconds_per_refinement": report.seconds_per_refinement,
         **report.summary,

@@ -291,6 +291,14 @@ and an edge picture of up to 8 frames (--pictures).
     _add_grid_option(p)
     _add_hold_option(p, "kept at --init's value, e.g. a lever arm measured on the rig; the rest is searched")
     _add_range_split_option(p)
+    p.add_argument(
+        "--restarts",
+        type=int,
+        default=0,
+        metavar="N",
+        help="N extra runs of the local search, each with its own draws; the best end by the search's score is kept "
+        "(each costs about the search's time again; kcalib.refine.calibrate_rig's restarts)",
+    )
     _add_pictures_option(p, "the overlay and edge pictures (the frames that score the result below the start first)")
     p.add_argument("--seed", type=int, default=0, help="seed of the search")
     _add_output_options(p, "kcalib-calibration")
@@ -370,7 +378,13 @@ and an edge picture of up to 8 frames (--pictures).
     p.add_argument("--max-rot-deg", type=float, default=2.0)
     p.add_argument("--max-trans-m", type=float, default=0.1)
     p.add_argument("--objective", default="nmi", choices=REFINE_OBJECTIVES)
-    p.add_argument("--restarts", type=int, default=0)
+    p.add_argument(
+        "--restarts",
+        type=int,
+        default=0,
+        help="extra runs: of the local search from the winning candidate (rig; calibrate_rig's restarts), or extra "
+        "perturbed starts (refine)",
+    )
     p.add_argument("--steps", type=int, default=40, help="optimiser steps per coarse-to-fine scale")
     p.add_argument("--model", help="start from this CalibDNN's per-frame estimates")
     p.add_argument("--no-single", action="store_true", help="skip the single-frame refinements")

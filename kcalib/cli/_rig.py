@@ -68,6 +68,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         raise ValueError("--per-frame gives the network's estimate per frame; it cannot be combined with --no-network")
     if args.per_frame and args.hold:
         raise ValueError("--per-frame gives the network's estimate per frame; --hold applies to the rig calibration")
+    if args.per_frame and args.restarts:
+        raise ValueError(
+            "--per-frame gives the network's estimate per frame; --restarts applies to the rig calibration"
+        )
+    if args.restarts < 0:
+        raise ValueError(f"--restarts must be >= 0, got {args.restarts}")
     if args.per_frame and args.range_split is not None:
         raise ValueError(
             "--per-frame gives the network's estimate per frame; --range-split applies to the rig calibration"
@@ -104,6 +110,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             mounts=mounts if args.camera_rig else None,
             grid_candidates=args.grid_candidates,
             hold=args.hold,
+            restarts=args.restarts,
             **range_split_option(args),
         )
     print_rig(result, len(frames), None if args.no_network else checkpoint)

@@ -479,6 +479,73 @@ def _forward_on_all_points(
     return poses[int(values.argmax())]
 
 
+@dataclass
+class _Search:
+    """Where one local search from the winning candidate ended: the pose, the path it took, its stage scores."""
+
+    T: torch.Tensor
+    name: str
+    history: list[float]
+    fine: RigObjective
+
+
+def _search_paths(
+    frames: Sequence[Frame],
+    mounts: torch.Tensor,
+    T_start: torch.Tensor,
+    paths: Mapping[str, torch.Tensor],
+    wide: RigObjective,
+    sparse: RigObjective | None,
+    stages: Sequence[SearchStage],
+    second_pass: SearchStage | None,
+    hold: Sequence[str],
+    split: float | None,
+    bound: torch.Tensor,
+    generator: torch.Generator,
+    max_points: int | None,
+    seed: int,
+) -> _Search:
+    """Search locally from the winning candidate (``paths``: ``name -> xi (6,)``, ascended and maybe as given).
+
+    Every path runs the first stage and the best on all points goes on through the others; with a range split, Z is
+    then placed on all points, and the second pass searches the other axes again with it held (see
+    :func:`calibrate_rig`).
+    """
+    ends = []
+    for name, path in paths.items():
+        # The local search stays within a few degrees of its start: only points that can reach the image from there.
+        fine = RigObjective(
+            frames,
+            perturb(T_start, path[None])[0],
+            max_points=max_points,
+            margin_deg=4.0,
+            seed=seed,
+            mounts=mounts,
+            range_split_m=split,
+        )
+        coarse = sparse if any(st.coarse for st in stages) and sparse is not None else fine
+        ends.append((name, *_local_search(fine, coarse, T_start, path, stages[:1], bound, generator), fine, coarse))
+    if len(ends) > 1:
+        poses = perturb(T_start, torch.stack([end[1] for end in ends]))
+        wide.set_reference(poses)
+        with torch.no_grad():
+            values = wide.scores(poses, stages[-1].blur_px).mean(1)
+        ends = [ends[int(values.argmax())]]
+    name, xi, history, fine, coarse = ends[0]
+    xi, later = _local_search(fine, coarse, T_start, xi, stages[1:], bound, generator)
+    T = perturb(T_start, xi[None])[0]
+    if split is not None and "tz" not in hold:
+        # The split found the rotation and the lateral axes; Z, which only near points see, had half its weight.
+        whole = RigObjective(frames, T, max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts)
+        T = _forward_on_all_points(whole, T, stages[-1].blur_px)
+        # Once more: the other axes again on the split with the new Z held, then Z again on all points. The first
+        # pass found them with Z where the split left it (a second round: 2.34 -> 2.19 cm, 0.9 s more; not kept).
+        if second_pass is not None:
+            T = _hold_translation(fine, T, T, ["tz"], second_pass, bound, generator)
+            T = _forward_on_all_points(whole, T, stages[-1].blur_px)
+    return _Search(T, name, history + later, fine)
+
+
 def _without_repeated_scenes(
     frames: Sequence[Frame], mounts: torch.Tensor
 ) -> tuple[list[Frame], torch.Tensor, list[str]]:
@@ -550,6 +617,7 @@ def calibrate_rig(
     candidates: Mapping[str, torch.Tensor] | None = None,
     stages: Sequence[SearchStage] = DEFAULT_STAGES,
     second_pass: SearchStage | None = SECOND_PASS,
+    restarts: int = 0,
     max_points: int | None = None,
     coarse_points: int = 4000,
     ascent_blurs: Sequence[float] = (8.0, 4.0, 2.0),
@@ -589,6 +657,12 @@ def calibrate_rig(
             (``None``: Z placed once). Its population is twice the last stage's: on the 5 development frames from
             the paper's range, 24 starts, 48 poses for 12 generations gave 0.11 deg / 1.80 cm and 83% within
             1 deg / 5 cm against 0.11 deg / 2.34 cm and 79% with the last stage's 24 for 8, for about 1.6 s more.
+        restarts: extra runs of the local search (every stage, the Z step and the second pass) from the winning
+            candidate, each with its own random draws; the end that scores best on the search's objective (the range
+            split when there is one) is kept. A search ends where its draws leave it along the objective's flat
+            ridges, and some ends lie in a lower basin. Each restart costs about the search's time again: on the 5
+            development frames from the paper's range, 24 starts, 1 gave 0.11 deg / 1.44 cm, 88 % within 1 deg /
+            5 cm, against 0.11 deg / 1.80 cm, 83 % with none, in 17.1 s a calibration against 10.0 s.
         max_points: points per frame (a fixed random subset; ``None``: every point that can reach the image).
         coarse_points: points per frame in the coarse stages (a subset makes the candidates' ascent unreliable).
         ascent_blurs, ascent_steps, ascent_lr: every candidate is first improved by Adam gradient ascent
@@ -707,6 +781,8 @@ def calibrate_rig(
         raise ValueError(f"grid_candidates must be >= 0, got {grid_candidates}")
     if ascent_reach is not None and (len(ascent_reach) != 2 or min(ascent_reach) < 0):
         raise ValueError(f"ascent_reach must be None or (deg, m), both >= 0, got {ascent_reach!r}")
+    if restarts < 0:
+        raise ValueError(f"restarts must be >= 0, got {restarts}")
     if consensus_within is not None and (len(consensus_within) != 2 or min(consensus_within) <= 0):
         raise ValueError(f"consensus_within must be None or (deg, m), both > 0, got {consensus_within!r}")
     start_time = time.perf_counter()
@@ -730,45 +806,41 @@ def calibrate_rig(
     )
     best_name = next(iter(ranking))
     # An ascent that went far may have climbed a false maximum that its candidate as given would not reach.
-    paths = [xi]
+    paths = {best_name: xi}
     if ascent_reach is not None and _moved_beyond(xi, xi_given, *ascent_reach):
-        paths.append(xi_given)
-    ends = []
+        paths[best_name + " as given"] = xi_given
     split = range_split_for(len(frames), range_split_m)
-    for path in paths:
-        # The local search stays within a few degrees of its start: only points that can reach the image from there.
-        fine = RigObjective(
+    searches = [
+        _search_paths(
             frames,
-            perturb(T_start, path[None])[0],
-            max_points=max_points,
-            margin_deg=4.0,
-            seed=seed,
-            mounts=mounts,
-            range_split_m=split,
+            mounts,
+            T_start,
+            paths,
+            wide,
+            sparse,
+            stages,
+            second_pass,
+            hold,
+            split,
+            bound,
+            generator,
+            max_points,
+            seed,
         )
-        coarse = sparse if any(st.coarse for st in stages) else fine
-        ends.append((*_local_search(fine, coarse, T_start, path, stages[:1], bound, generator), fine, coarse))
-    if len(ends) > 1:
-        poses = perturb(T_start, torch.stack([end[0] for end in ends]))
-        wide.set_reference(poses)
+        for _ in range(1 + restarts)
+    ]
+    if len(searches) > 1:
+        # Each search ends where its draws left it along the objective's flat ridges, some in a lower basin: keep the
+        # best by the objective the search maximised, seen from one point set.
+        ends = torch.stack([found.T for found in searches])
+        judge = RigObjective(
+            frames, ends[0], max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts, range_split_m=split
+        )
+        judge.set_reference(ends)
         with torch.no_grad():
-            values = wide.scores(poses, stages[-1].blur_px).mean(1)
-        if values[1] > values[0]:
-            best_name += " as given"
-            ends = ends[1:]
-    xi, history, fine, coarse = ends[0]
-    xi, later = _local_search(fine, coarse, T_start, xi, stages[1:], bound, generator)
-    history += later
-    T = perturb(T_start, xi[None])[0]
-    if split is not None and "tz" not in hold:
-        # The split found the rotation and the lateral axes; Z, which only near points see, had half its weight.
-        whole = RigObjective(frames, T, max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts)
-        T = _forward_on_all_points(whole, T, stages[-1].blur_px)
-        # Once more: the other axes again on the split with the new Z held, then Z again on all points. The first
-        # pass found them with Z where the split left it (a second round: 2.34 -> 2.19 cm, 0.9 s more; not kept).
-        if second_pass is not None:
-            T = _hold_translation(fine, T, T, ["tz"], second_pass, bound, generator)
-            T = _forward_on_all_points(whole, T, stages[-1].blur_px)
+            values = judge.scores(ends, stages[-1].blur_px).mean(1)
+        searches = [searches[int(values.argmax())]]
+    T, best_name, history, fine = searches[0].T, searches[0].name, searches[0].history, searches[0].fine
 
     few = len(frames) < 3  # the acceptance test then has no independent frames to go by
     keep_translation = few if keep_translation is None else keep_translation

@@ -390,3 +390,29 @@ def test_the_depth_edges_of_every_frame_rescue_a_gain_under_the_bar(frame, monke
     # Few frames: off by default (their samples are point subsets), and a small move is the consensus test's.
     assert not calibrate_rig([frame] * 2, start, **quick).accepted
     assert not calibrate_rig([frame] * 3, start, **{**quick, "consensus_within": (1.0, 0.1)}).accepted
+
+
+def test_restarts_search_again_and_keep_the_end_the_search_objective_rates_best(frame, monkeypatch):
+    import kcalib.refine.search as search
+
+    T = frame.T_cam_lidar
+    start = rotated(T, 1, 0.8)
+    # Stand-in searches that end at known poses: far off, at the truth, a little off (in that order).
+    ends = [rotated(T, 0, 1.5), T.clone(), rotated(T, 2, 0.6)]
+    calls = []
+
+    def ended(*args, **kwargs):
+        calls.append(args[3])  # the candidate's paths
+        return search._Search(ends[len(calls) - 1].clone(), "start", [1.0], None)
+
+    monkeypatch.setattr(search, "_search_paths", ended)
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), ascent_steps=2, check=False)
+    kept = dict(keep_translation=False, keep_unobservable=False)
+    result = calibrate_rig([frame], start, restarts=2, **kept, **quick)
+    assert len(calls) == 3 and all(list(paths) == ["start"] for paths in calls)  # every restart from one candidate
+    assert torch.allclose(result.T_searched, T)  # the end the frame's NMI rates best
+    calls.clear()
+    assert torch.allclose(calibrate_rig([frame], start, **kept, **quick).T_searched, ends[0])
+    assert len(calls) == 1  # no restarts by default
+    with pytest.raises(ValueError, match="restarts must be >= 0"):
+        calibrate_rig([frame], start, restarts=-1, **quick)
