@@ -3,7 +3,7 @@
 Both start from the same paper-range perturbation (+-10 deg / +-0.25 m) with the default network's per-frame estimates
 as candidates, in the same process. Prints a table (seconds, ratio, errors) and optionally writes JSON.
 
-    python benchmarks/calibrate_rig.py [--repeats 3] [--json FILE]
+    python benchmarks/calibrate_rig.py [--repeats 3] [--restarts N] [--json FILE]
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", default=str(DATA))
     parser.add_argument("--repeats", type=int, default=3, help="perturbations timed (seeds 0..N-1)")
+    parser.add_argument("--restarts", type=int, default=0, help="calibrate_rig's extra local searches")
     parser.add_argument("--json")
     args = parser.parse_args()
     source = KittiObjectFrames(args.data, ids=IDS)
@@ -36,14 +37,15 @@ def main() -> None:
     model = load_default_model()
     T_gt = frames[0].T_cam_lidar
     T_rand = random_miscalibration(args.repeats, 10.0, 0.25, torch.Generator().manual_seed(0))
-    rows = {"calibrate_rig": [], "calibrate_and_refine (baseline)": []}
+    rig = "calibrate_rig" + (f" (restarts={args.restarts})" if args.restarts else "")
+    rows = {rig: [], "calibrate_and_refine (baseline)": []}
     errors = {k: [] for k in rows}
     for i in range(args.repeats):
         T_init = T_rand[i] @ T_gt
         for name in rows:
             start = time.perf_counter()
-            if name == "calibrate_rig":
-                T = calibrate_rig(frames, T_init, model=model, check=False).T_cam_lidar
+            if name == rig:
+                T = calibrate_rig(frames, T_init, model=model, check=False, restarts=args.restarts).T_cam_lidar
             else:
                 T = calibrate_and_refine(model, frames, T_init).T_cam_lidar
             rows[name].append(time.perf_counter() - start)
