@@ -17,7 +17,8 @@
    the points nearer and farther than 15 m with a histogram each (``range_split_m``): far points fix the rotation,
    near ones the translation, and weighed by count the near ones leave a sideways shift traded for a turn. Z, which
    only near points see, is then placed alone on all points as one; then once more the other axes on the split with
-   that Z held, and Z on all points.
+   that Z held, and Z on all points. The score is flat along the ridges, so where a search ends depends on its random
+   draws: ``restarts`` runs it again from the same candidate and keeps the end the search's objective rates best.
 3. **Never worse**: with one or two frames, the translation keeps the start's value (on real frames their
    translation was no better than the start's on average, and every run it made worse came from it), and the
    rotation is searched again around it. The result then replaces the start only when its score at the finest
