@@ -494,7 +494,7 @@ def _search_paths(
     frames: Sequence[Frame],
     mounts: torch.Tensor,
     T_start: torch.Tensor,
-    paths: Mapping[str, torch.Tensor],
+    paths: Mapping[str, tuple[torch.Tensor, RigObjective]],
     wide: RigObjective,
     sparse: RigObjective | None,
     stages: Sequence[SearchStage],
@@ -506,24 +506,15 @@ def _search_paths(
     max_points: int | None,
     seed: int,
 ) -> _Search:
-    """Search locally from the winning candidate (``paths``: ``name -> xi (6,)``, ascended and maybe as given).
+    """Search locally from the winning candidate.
 
-    Every path runs the first stage and the best on all points goes on through the others; with a range split, Z is
-    then placed on all points, and the second pass searches the other axes again with it held (see
-    :func:`calibrate_rig`).
+    ``paths``: ``name -> (xi (6,), objective)``, the candidate ascended and maybe as given, each with the objective
+    of the points that can reach the image from it. Every path runs the first stage and the best on all points goes
+    on through the others; with a range split, Z is then placed on all points, and the second pass searches the
+    other axes again with it held (see :func:`calibrate_rig`).
     """
     ends = []
-    for name, path in paths.items():
-        # The local search stays within a few degrees of its start: only points that can reach the image from there.
-        fine = RigObjective(
-            frames,
-            perturb(T_start, path[None])[0],
-            max_points=max_points,
-            margin_deg=4.0,
-            seed=seed,
-            mounts=mounts,
-            range_split_m=split,
-        )
+    for name, (path, fine) in paths.items():
         coarse = sparse if any(st.coarse for st in stages) and sparse is not None else fine
         ends.append((name, *_local_search(fine, coarse, T_start, path, stages[:1], bound, generator), fine, coarse))
     if len(ends) > 1:
@@ -807,10 +798,27 @@ def calibrate_rig(
     )
     best_name = next(iter(ranking))
     # An ascent that went far may have climbed a false maximum that its candidate as given would not reach.
-    paths = {best_name: xi}
+    starts = {best_name: xi}
     if ascent_reach is not None and _moved_beyond(xi, xi_given, *ascent_reach):
-        paths[best_name + " as given"] = xi_given
+        starts[best_name + " as given"] = xi_given
     split = range_split_for(len(frames), range_split_m)
+    # The local search stays within a few degrees of its start: only points that can reach the image from there.
+    # Built once for all restarts (each search sets the references it scores from).
+    paths = {
+        name: (
+            path,
+            RigObjective(
+                frames,
+                perturb(T_start, path[None])[0],
+                max_points=max_points,
+                margin_deg=4.0,
+                seed=seed,
+                mounts=mounts,
+                range_split_m=split,
+            ),
+        )
+        for name, path in starts.items()
+    }
     searches = [
         _search_paths(
             frames,

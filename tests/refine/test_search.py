@@ -402,7 +402,7 @@ def test_restarts_search_again_and_keep_the_end_the_search_objective_rates_best(
     calls = []
 
     def ended(*args, **kwargs):
-        calls.append(args[3])  # the candidate's paths
+        calls.append(args[3])  # the candidate's paths, each with its objective
         return search._Search(ends[len(calls) - 1].clone(), "start", [1.0], None)
 
     monkeypatch.setattr(search, "_search_paths", ended)
@@ -410,6 +410,7 @@ def test_restarts_search_again_and_keep_the_end_the_search_objective_rates_best(
     kept = dict(keep_translation=False, keep_unobservable=False)
     result = calibrate_rig([frame], start, restarts=2, **kept, **quick)
     assert len(calls) == 3 and all(list(paths) == ["start"] for paths in calls)  # every restart from one candidate
+    assert calls[0]["start"][1] is calls[2]["start"][1]  # the candidate's objective is built once
     assert torch.allclose(result.T_searched, T)  # the end the frame's NMI rates best
     calls.clear()
     assert torch.allclose(calibrate_rig([frame], start, **kept, **quick).T_searched, ends[0])
