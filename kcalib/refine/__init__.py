@@ -15,6 +15,7 @@ from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and
 from kcalib.refine.rig_objective import RigObjective, camera_rig, reflectance_bins
 from kcalib.refine.search import (
     DEFAULT_STAGES,
+    RidgeWalk,
     RigCalibration,
     SearchStage,
     calibrate_rig,
@@ -28,6 +29,7 @@ __all__ = [
     "DEFAULT_STAGES",
     "ElevationProfile",
     "Landscape",
+    "RidgeWalk",
     "RigCalibration",
     "RigObjective",
     "SearchStage",

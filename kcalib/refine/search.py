@@ -16,8 +16,10 @@
    and the better of the two goes on: a long ascent can end on a false maximum. With 3 or more frames it scores
    the points nearer and farther than 15 m with a histogram each (``range_split_m``): far points fix the rotation,
    near ones the translation, and weighed by count the near ones leave a sideways shift traded for a turn. Z, which
-   only near points see, is then placed alone on all points as one; then once more the other axes on the split with
-   that Z held, and Z on all points. The score is flat along the ridges, so where a search ends depends on its random
+   only near points see, is then placed alone on all points as one; a 2-D grid over each lateral ridge (a vertical
+   shift against pitch, a sideways one against yaw) jumps to the ridge's best point, which a local search that
+   entered it elsewhere does not reach; then once more the other axes on the split with that Z held, and Z on all
+   points. The score is flat along the ridges, so where a search ends depends on its random
    draws: ``restarts`` runs it again from the same candidate and keeps the end the search's objective rates best.
 3. **Never worse**: with one or two frames, the translation keeps the start's value (on real frames their
    translation was no better than the start's on average, and every run it made worse came from it), and the
@@ -57,7 +59,7 @@ from kcalib.refine.acceptance import (
     mean_edge_alignment,
     significantly_better,
 )
-from kcalib.refine.landscape import Landscape, health_check, landscape, perturb
+from kcalib.refine.landscape import AXES, Landscape, health_check, landscape, perturb
 from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, range_split_for, rig_mounts
 
 
@@ -91,9 +93,32 @@ DEFAULT_STAGES = (
 """From within about 2 deg / 10 cm of the truth to the final answer (tuned on KITTI training 000001-000005 only).
 From farther the objective has no funnel (see the module docstring): a network's estimate must bring it there."""
 
-SECOND_PASS = SearchStage(1.0, 0.15, 0.015, 12, 48, coarse=False)
+SECOND_PASS = SearchStage(1.0, 0.15, 0.015, 8, 24, coarse=False)
 """With 3 or more frames, the search of the five axes other than Z on the range split once Z is placed on all points
-(see :func:`calibrate_rig`'s ``second_pass``)."""
+and the ridges walked (see :func:`calibrate_rig`'s ``second_pass``): the last stage's spread and size."""
+
+
+@dataclass(frozen=True)
+class RidgeWalk:
+    """A grid over each pair of axes that trade off, the other axes held: a jump along the ridge to its best point.
+
+    Attributes:
+        reach_m, reach_deg: half-width of the grid along the translation and the rotation axis of a pair.
+        steps: grid points on each side of the centre (``2 * steps + 1`` per axis).
+    """
+
+    reach_m: float
+    reach_deg: float
+    steps: int
+
+
+LATERAL_RIDGES = (("ty", "rx"), ("tx", "ry"))
+"""The pairs of :data:`kcalib.refine.landscape.PAIRS` the ridge walk crosses, in order (Z is placed on all points
+instead); the vertical one first: the development misses lay mostly along it."""
+
+RIDGE_WALK = RidgeWalk(0.08, 0.4, 8)
+"""With 3 or more frames, the grids the search crosses the lateral ridges with once Z is placed (see
+:func:`calibrate_rig`'s ``ridge_walk``): 17 x 17 poses a pair, 1 cm by 0.05 deg."""
 
 
 @dataclass
@@ -480,6 +505,29 @@ def _forward_on_all_points(
     return poses[int(values.argmax())]
 
 
+def _walk_ridges(objective: RigObjective, T: torch.Tensor, blur_px: float, walk: RidgeWalk) -> torch.Tensor:
+    """``T (4, 4)`` moved to the best pose of a 2-D grid over each of :data:`LATERAL_RIDGES` in turn, the rest held.
+
+    A sideways shift traded for a turn scores nearly the same along a ridge, so a local search that entered it at
+    the wrong place stays there; the grid spans the ridge at once. ``objective`` scores with the occlusion seen from
+    the grid's centre; the centre is on the grid, so the walk never lowers the score it is judged by.
+    """
+    shifts = torch.linspace(-walk.reach_m, walk.reach_m, 2 * walk.steps + 1, dtype=torch.float64)
+    turn = math.radians(walk.reach_deg)
+    turns = torch.linspace(-turn, turn, 2 * walk.steps + 1, dtype=torch.float64)
+    grid = torch.cartesian_prod(shifts, turns)
+    for shift_axis, turn_axis in LATERAL_RIDGES:
+        xi = torch.zeros(len(grid), 6, dtype=torch.float64)
+        xi[:, AXES.index(shift_axis)] = grid[:, 0]
+        xi[:, AXES.index(turn_axis)] = grid[:, 1]
+        poses = perturb(T, xi)
+        objective.set_reference(T)
+        with torch.no_grad():
+            values = objective.scores(poses, blur_px).mean(1)
+        T = poses[int(values.argmax())]
+    return T
+
+
 @dataclass
 class _Search:
     """Where one local search from the winning candidate ended: the pose, the path it took, its stage scores."""
@@ -499,6 +547,7 @@ def _search_paths(
     sparse: RigObjective | None,
     stages: Sequence[SearchStage],
     second_pass: SearchStage | None,
+    ridge_walk: RidgeWalk | None,
     hold: Sequence[str],
     split: float | None,
     bound: torch.Tensor,
@@ -510,8 +559,8 @@ def _search_paths(
 
     ``paths``: ``name -> (xi (6,), objective)``, the candidate ascended and maybe as given, each with the objective
     of the points that can reach the image from it. Every path runs the first stage and the best on all points goes
-    on through the others; with a range split, Z is then placed on all points, and the second pass searches the
-    other axes again with it held (see :func:`calibrate_rig`).
+    on through the others; with a range split, Z is then placed on all points, the ridge walk crosses the lateral
+    ridges, and the second pass searches the other axes again with Z held (see :func:`calibrate_rig`).
     """
     ends = []
     for name, (path, fine) in paths.items():
@@ -530,6 +579,8 @@ def _search_paths(
         # The split found the rotation and the lateral axes; Z, which only near points see, had half its weight.
         whole = RigObjective(frames, T, max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts)
         T = _forward_on_all_points(whole, T, stages[-1].blur_px)
+        if ridge_walk is not None:
+            T = _walk_ridges(fine, T, stages[-1].blur_px, ridge_walk)
         # Once more: the other axes again on the split with the new Z held, then Z again on all points. The first
         # pass found them with Z where the split left it (a second round: 2.34 -> 2.19 cm, 0.9 s more; not kept).
         if second_pass is not None:
@@ -609,6 +660,7 @@ def calibrate_rig(
     candidates: Mapping[str, torch.Tensor] | None = None,
     stages: Sequence[SearchStage] = DEFAULT_STAGES,
     second_pass: SearchStage | None = SECOND_PASS,
+    ridge_walk: RidgeWalk | None = RIDGE_WALK,
     restarts: int = 0,
     max_points: int | None = None,
     coarse_points: int = 4000,
@@ -646,15 +698,27 @@ def calibrate_rig(
         stages: the coarse-to-fine schedule.
         second_pass: with 3 or more frames and a range split, once Z is placed on all points, the other five axes are
             searched again on the split with that Z held, at this stage's spread and size, and Z is placed again
-            (``None``: Z placed once). Its population is twice the last stage's: on the 5 development frames from
-            the paper's range, 24 starts, 48 poses for 12 generations gave 0.11 deg / 1.80 cm and 83% within
-            1 deg / 5 cm against 0.11 deg / 2.34 cm and 79% with the last stage's 24 for 8, for about 1.6 s more.
-        restarts: extra runs of the local search (every stage, the Z step and the second pass) from the winning
-            candidate, each with its own random draws; the end that scores best on the search's objective (the range
-            split when there is one) is kept. A search ends where its draws leave it along the objective's flat
-            ridges, and some ends lie in a lower basin. Each restart costs about the search's time again: on the 5
-            development frames from the paper's range, 24 starts, 1 gave 0.11 deg / 1.44 cm, 88 % within 1 deg /
-            5 cm, against 0.11 deg / 1.80 cm, 83 % with none, in 17.1 s a calibration against 10.0 s.
+            (``None``: Z placed once). Without the ridge walk twice the last stage's population did better (on the 5
+            development frames from the paper's range, 24 starts, 48 poses for 12 generations: 0.11 deg / 1.80 cm,
+            83 % within 1 deg / 5 cm, against 0.11 deg / 2.34 cm, 79 % with 24 for 8); after the walk, 24 for 8 gave
+            0.09 deg / 1.26 cm, 96 % against 0.10 deg / 1.36 cm, 92 % with 48 for 12 (and 1.31 cm, 96 % against
+            1.31 cm, 92 % from +-2 deg / +-10 cm), for 384 poses fewer.
+        ridge_walk: with 3 or more frames and a range split, once Z is placed, the search crosses the two lateral
+            ridges (:data:`LATERAL_RIDGES`: a vertical shift against pitch, a sideways shift against yaw) on 2-D
+            grids of the split, the other axes held (:class:`RidgeWalk`), before the second pass (``None``: no
+            walk). A local search that entered a ridge at the wrong place stays there, 4-6 cm off in Y or X with
+            the compensating turn; of 4 development misses from the paper's range, the grid took 2 (Y 5.6 and 4.2
+            cm) to within 1.6 cm, and left the results that were good within about 1 cm. On the 5 development
+            frames, 24 starts, with the second pass of 48 poses for 12 generations that came before it: from the
+            paper's range 0.10 deg / 1.36 cm, 92 % within 1 deg / 5 cm, against 0.11 deg / 1.69 cm, 83 % without;
+            from +-2 deg / +-10 cm 0.11 / 1.31 cm, 92 % against 0.11 / 1.33, 83 %; 578 poses more.
+        restarts: extra runs of the local search (every stage, the Z step, the ridge walk and the second pass) from
+            the winning candidate, each with its own random draws; the end that scores best on the search's objective
+            (the range split when there is one) is kept. A search ends where its draws leave it along the
+            objective's flat ridges, and some ends lie in a lower basin. Each restart costs about the search's time
+            again: on the 5 development frames from the paper's range, 24 starts, before the ridge walk, 1 gave 0.11
+            deg / 1.44 cm, 88 % within 1 deg / 5 cm, against 0.11 deg / 1.80 cm, 83 % with none, in 17.1 s a
+            calibration against 10.0 s (a slower machine's).
         max_points: points per frame (a fixed random subset; ``None``: every point that can reach the image).
         coarse_points: points per frame in the coarse stages (a subset makes the candidates' ascent unreliable).
         ascent_blurs, ascent_steps, ascent_lr: every candidate is first improved by Adam gradient ascent
@@ -829,6 +893,7 @@ def calibrate_rig(
             sparse,
             stages,
             second_pass,
+            ridge_walk,
             hold,
             split,
             bound,
