@@ -111,6 +111,12 @@ class RidgeWalk:
     reach_deg: float
     steps: int
 
+    def __post_init__(self) -> None:
+        if not (self.reach_m > 0 and self.reach_deg > 0):
+            raise ValueError(f"reach_m and reach_deg must be > 0, got {self.reach_m} and {self.reach_deg}")
+        if self.steps < 1:
+            raise ValueError(f"steps must be >= 1, got {self.steps}")
+
 
 LATERAL_RIDGES = (("ty", "rx"), ("tx", "ry"))
 """The pairs of :data:`kcalib.refine.landscape.PAIRS` the ridge walk crosses, in order (Z is placed on all points

@@ -386,6 +386,10 @@ def test_the_ridge_walk_jumps_along_both_lateral_ridges_to_their_best_points():
     assert abs(float(walked[2, 3] - T[2, 3])) < 2e-3  # Z is not a ridge axis: it stays
     before, after = (float(objective.scores(P[None], 1.0)) for P in (T, walked))
     assert after >= before
+    with pytest.raises(ValueError, match="steps"):
+        RidgeWalk(0.08, 0.4, 0)
+    with pytest.raises(ValueError, match="reach_m and reach_deg"):
+        RidgeWalk(0.08, -0.4, 8)
     # A grid that does not reach the peak stops at its end, nearer than it started.
     short = _walk_ridges(objective, T, 1.0, RidgeWalk(0.02, 0.1, 2))
     assert float(pose_errors(short[None], peak.float()[None]).translation) < float(
