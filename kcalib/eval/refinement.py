@@ -11,10 +11,11 @@ import torch
 from kcalib.data.frame import Frame
 from kcalib.eval.metrics import concat_errors, rate_interval, summarize_errors
 from kcalib.geometry import PoseErrors, pose_errors, random_miscalibration
+from kcalib.refine.local_search import DEFAULT_STAGES, TRANSLATION_AXES
 from kcalib.refine.objectives import prepare_frame
 from kcalib.refine.refine import refine, score_frames
 from kcalib.refine.rig_objective import RigObjective
-from kcalib.refine.search import DEFAULT_STAGES, TRANSLATION_AXES, RigCalibration, calibrate_rig
+from kcalib.refine.search import RigCalibration, calibrate_rig
 
 MISS_CAUSES = ("objective", "search", "start kept")
 """Why a multi-frame run missed (see :func:`miss_cause`)."""

@@ -10,18 +10,11 @@ from kcalib.refine.landscape import (
     health_check,
     landscape,
 )
+from kcalib.refine.local_search import DEFAULT_STAGES, RidgeWalk, SearchStage
 from kcalib.refine.objectives import OBJECTIVES, edge_alignment, prepare_frame, score
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
 from kcalib.refine.rig_objective import RigObjective, camera_rig, reflectance_bins
-from kcalib.refine.search import (
-    DEFAULT_STAGES,
-    RidgeWalk,
-    RigCalibration,
-    SearchStage,
-    calibrate_rig,
-    cameras_look_around,
-    rotation_grid,
-)
+from kcalib.refine.search import RigCalibration, calibrate_rig, cameras_look_around, rotation_grid
 
 __all__ = [
     "AXES",

@@ -21,8 +21,8 @@ from kcalib.data.frame import Frame
 from kcalib.geometry.lidar import raise_elevation
 from kcalib.refine.acceptance import significantly_better
 from kcalib.refine.landscape import perturb
+from kcalib.refine.local_search import SearchStage, cross_entropy_stage
 from kcalib.refine.rig_objective import RigObjective, rig_mounts
-from kcalib.refine.search import SearchStage, _cross_entropy_stage
 
 PROFILE_STAGE = SearchStage(1.0, 0.2, 0.02, generations=6, population=32, coarse=False)
 """The search at each offset: a short cross-entropy search at 1 px of blur about the given extrinsic."""
@@ -120,7 +120,7 @@ def elevation_profile(
         raised = [dataclasses.replace(f, points=raise_elevation(f.points, delta)) for f in frames]
         objective = RigObjective(raised, T, margin_deg=4.0, seed=seed, mounts=mounts)
         generator = torch.Generator().manual_seed(seed)
-        xi, best = _cross_entropy_stage(objective, T, torch.zeros(6, dtype=torch.float64), stage, bound, generator)
+        xi, best = cross_entropy_stage(objective, T, torch.zeros(6, dtype=torch.float64), stage, bound, generator)
         pose = perturb(T, xi[None])[0]
         with torch.no_grad():
             per_frame.append(objective.scores(pose, stage.blur_px))

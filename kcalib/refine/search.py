@@ -59,72 +59,21 @@ from kcalib.refine.acceptance import (
     mean_edge_alignment,
     significantly_better,
 )
-from kcalib.refine.landscape import AXES, Landscape, health_check, landscape, perturb
-from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, range_split_for, rig_mounts
-
-
-@dataclass(frozen=True)
-class SearchStage:
-    """One level of the coarse-to-fine search.
-
-    Attributes:
-        blur_px: image blur of the level, pixels.
-        rot_deg, trans_m: initial spread (standard deviation) of the population, per axis.
-        generations: cross-entropy iterations.
-        population: poses scored per iteration.
-        coarse: score on the point subset (fast) instead of every point.
-    """
-
-    blur_px: float
-    rot_deg: float
-    trans_m: float
-    generations: int
-    population: int
-    coarse: bool
-
-
-TRANSLATION_AXES = ("tx", "ty", "tz")
-
-DEFAULT_STAGES = (
-    SearchStage(4.0, 1.0, 0.05, 12, 48, coarse=False),
-    SearchStage(2.0, 0.4, 0.03, 10, 32, coarse=False),
-    SearchStage(1.0, 0.15, 0.015, 8, 24, coarse=False),
+from kcalib.refine.landscape import Landscape, health_check, landscape, perturb
+from kcalib.refine.local_search import (
+    DEFAULT_STAGES,
+    RIDGE_WALK,
+    SECOND_PASS,
+    TRANSLATION_AXES,
+    RidgeWalk,
+    SearchStage,
+    decoupled,
+    forward_on_all_points,
+    hold_translation,
+    local_search,
+    walk_ridges,
 )
-"""From within about 2 deg / 10 cm of the truth to the final answer (tuned on KITTI training 000001-000005 only).
-From farther the objective has no funnel (see the module docstring): a network's estimate must bring it there."""
-
-SECOND_PASS = SearchStage(1.0, 0.15, 0.015, 8, 24, coarse=False)
-"""With 3 or more frames, the search of the five axes other than Z on the range split once Z is placed on all points
-and the ridges walked (see :func:`calibrate_rig`'s ``second_pass``): the last stage's spread and size."""
-
-
-@dataclass(frozen=True)
-class RidgeWalk:
-    """A grid over each pair of axes that trade off, the other axes held: a jump along the ridge to its best point.
-
-    Attributes:
-        reach_m, reach_deg: half-width of the grid along the translation and the rotation axis of a pair.
-        steps: grid points on each side of the centre (``2 * steps + 1`` per axis).
-    """
-
-    reach_m: float
-    reach_deg: float
-    steps: int
-
-    def __post_init__(self) -> None:
-        if not (self.reach_m > 0 and self.reach_deg > 0):
-            raise ValueError(f"reach_m and reach_deg must be > 0, got {self.reach_m} and {self.reach_deg}")
-        if self.steps < 1:
-            raise ValueError(f"steps must be >= 1, got {self.steps}")
-
-
-LATERAL_RIDGES = (("ty", "rx"), ("tx", "ry"))
-"""The pairs of :data:`kcalib.refine.landscape.PAIRS` the ridge walk crosses, in order (Z is placed on all points
-instead); the vertical one first: the development misses lay mostly along it."""
-
-RIDGE_WALK = RidgeWalk(0.08, 0.4, 8)
-"""With 3 or more frames, the grids the search crosses the lateral ridges with once Z is placed (see
-:func:`calibrate_rig`'s ``ridge_walk``): 17 x 17 poses a pair, 1 cm by 0.05 deg."""
+from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, range_split_for, rig_mounts
 
 
 @dataclass
@@ -254,45 +203,6 @@ def _log(T_from: torch.Tensor, T_to: torch.Tensor) -> torch.Tensor:
     return Se3.from_matrix((T_to.double() @ torch.linalg.inv(T_from.double()))[None]).log()[0].detach()
 
 
-def _decoupled(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
-    """``(P, 4, 4)`` poses ``[exp(omega) R | t + rho]`` for ``xi = (rho, omega)`` ``(P, 6)``: translation alone."""
-    with torch.no_grad():
-        out = T.double().expand(len(xi), 4, 4).clone()
-        rotation = Se3.exp(torch.cat([torch.zeros_like(xi[:, :3]), xi[:, 3:]], 1).double()).matrix()[:, :3, :3]
-        out[:, :3, :3] = rotation @ out[:, :3, :3]
-        out[:, :3, 3] += xi[:, :3].double()
-        return out.float()
-
-
-def _cross_entropy_stage(
-    objective, T_start, mean, stage, bound, generator, elite_fraction=0.25, free=None, poses=perturb
-):
-    """Search ``poses(T_start, xi)`` with ``|xi| <= bound`` from ``mean``; return the best ``xi`` and its score.
-
-    ``free`` (6,) masks the axes that may move (1) or stay (0).
-    """
-    spread = torch.tensor([stage.trans_m] * 3 + [math.radians(stage.rot_deg)] * 3, dtype=torch.float64)
-    if free is not None:
-        spread = spread * free
-    best_xi, best = mean.clone(), -math.inf
-    elite_count = max(2, int(stage.population * elite_fraction))
-    for _ in range(stage.generations):
-        xi = mean + spread * torch.randn(stage.population, 6, generator=generator, dtype=torch.float64)
-        xi = torch.maximum(torch.minimum(xi, bound), -bound)
-        xi[0] = best_xi  # the best so far (the stage's start at first) is always in the population
-        with torch.no_grad():
-            values = objective.scores(poses(T_start, xi), stage.blur_px).mean(1).double()
-        order = values.argsort(descending=True)
-        if float(values[order[0]]) > best:
-            best, best_xi = float(values[order[0]]), xi[order[0]].clone()
-        elite = xi[order[:elite_count]]
-        mean = elite.mean(0)
-        spread = 0.5 * spread + 0.5 * elite.std(0).clamp_min(1e-6)
-        if free is not None:
-            spread = spread * free
-    return best_xi, best
-
-
 def _ascend(objective, T_start, xi, blurs, steps, lr, bound, translation_scale=1.0):
     """Adam ascent of each pose's mean score over ``exp(xi) @ T_start`` from ``xi (C, 6)``, all in one batch.
 
@@ -405,7 +315,7 @@ def rotation_grid(
     values = torch.arange(-half, half + 1, dtype=torch.float64) * math.radians(step_deg)
     omega = torch.cartesian_prod(values, values, values)
     omega = omega[omega.abs().sum(1) > 0]  # the start is a candidate already
-    poses = _decoupled(T_start, torch.cat([torch.zeros_like(omega), omega], 1))
+    poses = decoupled(T_start, torch.cat([torch.zeros_like(omega), omega], 1))
     with torch.no_grad():
         scores = objective.scores(poses, blur_px).mean(1)
     best = scores.argsort(descending=True)[:top]
@@ -452,88 +362,6 @@ def _moved_beyond(xi: torch.Tensor, xi_given: torch.Tensor, deg: float, m: float
     return bool(errors.angle > deg or errors.translation > m)
 
 
-def _local_search(
-    fine: RigObjective,
-    coarse: RigObjective,
-    T_start: torch.Tensor,
-    xi: torch.Tensor,
-    stages: Sequence[SearchStage],
-    bound: torch.Tensor,
-    generator: torch.Generator,
-) -> tuple[torch.Tensor, list[float]]:
-    """Run the cross-entropy stages from ``xi``; return the final ``xi (6,)`` and the best mean score after each."""
-    history = []
-    for stage in stages:
-        objective = coarse if stage.coarse else fine
-        objective.set_reference(perturb(T_start, xi[None])[0])
-        xi, value = _cross_entropy_stage(objective, T_start, xi, stage, bound, generator)
-        history.append(value)
-    return xi, history
-
-
-def _hold_translation(
-    fine: RigObjective,
-    T: torch.Tensor,
-    T_start: torch.Tensor,
-    axes: Sequence[str],
-    stage: SearchStage,
-    bound: torch.Tensor,
-    generator: torch.Generator,
-) -> torch.Tensor:
-    """``T`` with the translation ``axes`` set back to the start's, and the rest searched again around it."""
-    free = torch.ones(6, dtype=torch.float64)
-    T = T.clone()
-    for axis in axes:
-        index = TRANSLATION_AXES.index(axis)
-        T[index, 3] = T_start[index, 3]
-        free[index] = 0.0
-    fine.set_reference(T)
-    xi, _ = _cross_entropy_stage(
-        fine, T, torch.zeros(6, dtype=torch.float64), stage, 2 * bound, generator, free=free, poses=_decoupled
-    )
-    return _decoupled(T, xi[None])[0]
-
-
-def _forward_on_all_points(
-    objective: RigObjective, T: torch.Tensor, blur_px: float, reach_m: float = 0.1, step_m: float = 0.01
-) -> torch.Tensor:
-    """``T (4, 4)`` with its forward translation (camera z) at the best of a grid within ``reach_m``, the rest held.
-
-    ``objective`` scores all points as one (no range split), with the occlusion seen from ``T``.
-    """
-    steps = round(reach_m / step_m)
-    xi = torch.zeros(2 * steps + 1, 6, dtype=torch.float64)
-    xi[:, 2] = torch.arange(-steps, steps + 1, dtype=torch.float64) * step_m
-    poses = perturb(T, xi)
-    objective.set_reference(T)
-    with torch.no_grad():
-        values = objective.scores(poses, blur_px).mean(1)
-    return poses[int(values.argmax())]
-
-
-def _walk_ridges(objective: RigObjective, T: torch.Tensor, blur_px: float, walk: RidgeWalk) -> torch.Tensor:
-    """``T (4, 4)`` moved to the best pose of a 2-D grid over each of :data:`LATERAL_RIDGES` in turn, the rest held.
-
-    A sideways shift traded for a turn scores nearly the same along a ridge, so a local search that entered it at
-    the wrong place stays there; the grid spans the ridge at once. ``objective`` scores with the occlusion seen from
-    the grid's centre; the centre is on the grid, so the walk never lowers the score it is judged by.
-    """
-    shifts = torch.linspace(-walk.reach_m, walk.reach_m, 2 * walk.steps + 1, dtype=torch.float64)
-    turn = math.radians(walk.reach_deg)
-    turns = torch.linspace(-turn, turn, 2 * walk.steps + 1, dtype=torch.float64)
-    grid = torch.cartesian_prod(shifts, turns)
-    for shift_axis, turn_axis in LATERAL_RIDGES:
-        xi = torch.zeros(len(grid), 6, dtype=torch.float64)
-        xi[:, AXES.index(shift_axis)] = grid[:, 0]
-        xi[:, AXES.index(turn_axis)] = grid[:, 1]
-        poses = perturb(T, xi)
-        objective.set_reference(T)
-        with torch.no_grad():
-            values = objective.scores(poses, blur_px).mean(1)
-        T = poses[int(values.argmax())]
-    return T
-
-
 @dataclass
 class _Search:
     """Where one local search from the winning candidate ended: the pose, the path it took, its stage scores."""
@@ -571,7 +399,7 @@ def _search_paths(
     ends = []
     for name, (path, fine) in paths.items():
         coarse = sparse if any(st.coarse for st in stages) and sparse is not None else fine
-        ends.append((name, *_local_search(fine, coarse, T_start, path, stages[:1], bound, generator), fine, coarse))
+        ends.append((name, *local_search(fine, coarse, T_start, path, stages[:1], bound, generator), fine, coarse))
     if len(ends) > 1:
         poses = perturb(T_start, torch.stack([end[1] for end in ends]))
         wide.set_reference(poses)
@@ -579,19 +407,19 @@ def _search_paths(
             values = wide.scores(poses, stages[-1].blur_px).mean(1)
         ends = [ends[int(values.argmax())]]
     name, xi, history, fine, coarse = ends[0]
-    xi, later = _local_search(fine, coarse, T_start, xi, stages[1:], bound, generator)
+    xi, later = local_search(fine, coarse, T_start, xi, stages[1:], bound, generator)
     T = perturb(T_start, xi[None])[0]
     if split is not None and "tz" not in hold:
         # The split found the rotation and the lateral axes; Z, which only near points see, had half its weight.
         whole = RigObjective(frames, T, max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts)
-        T = _forward_on_all_points(whole, T, stages[-1].blur_px)
+        T = forward_on_all_points(whole, T, stages[-1].blur_px)
         if ridge_walk is not None:
-            T = _walk_ridges(fine, T, stages[-1].blur_px, ridge_walk)
+            T = walk_ridges(fine, T, stages[-1].blur_px, ridge_walk)
         # Once more: the other axes again on the split with the new Z held, then Z again on all points. The first
         # pass found them with Z where the split left it (a second round: 2.34 -> 2.19 cm, 0.9 s more; not kept).
         if second_pass is not None:
-            T = _hold_translation(fine, T, T, ["tz"], second_pass, bound, generator)
-            T = _forward_on_all_points(whole, T, stages[-1].blur_px)
+            T = hold_translation(fine, T, T, ["tz"], second_pass, bound, generator)
+            T = forward_on_all_points(whole, T, stages[-1].blur_px)
     return _Search(T, name, history + later, fine)
 
 
@@ -709,15 +537,15 @@ def calibrate_rig(
             83 % within 1 deg / 5 cm, against 0.11 deg / 2.34 cm, 79 % with 24 for 8); after the walk, 24 for 8 gave
             0.09 deg / 1.26 cm, 96 % against 0.10 deg / 1.36 cm, 92 % with 48 for 12 (and 1.31 cm, 96 % against
             1.31 cm, 92 % from +-2 deg / +-10 cm), for 384 poses fewer.
-        ridge_walk: with 3 or more frames and a range split, once Z is placed, the search crosses the two lateral
-            ridges (:data:`LATERAL_RIDGES`: a vertical shift against pitch, a sideways shift against yaw) on 2-D
-            grids of the split, the other axes held (:class:`RidgeWalk`), before the second pass (``None``: no
-            walk). A local search that entered a ridge at the wrong place stays there, 4-6 cm off in Y or X with
-            the compensating turn; of 4 development misses from the paper's range, the grid took 2 (Y 5.6 and 4.2
-            cm) to within 1.6 cm, and left the results that were good within about 1 cm. On the 5 development
-            frames, 24 starts, with the second pass of 48 poses for 12 generations that came before it: from the
-            paper's range 0.10 deg / 1.36 cm, 92 % within 1 deg / 5 cm, against 0.11 deg / 1.69 cm, 83 % without;
-            from +-2 deg / +-10 cm 0.11 / 1.31 cm, 92 % against 0.11 / 1.33, 83 %; 578 poses more.
+        ridge_walk: with 3 or more frames and a range split, once Z is placed, the search crosses the two lateral ridges
+            (:data:`~kcalib.refine.local_search.LATERAL_RIDGES`: a vertical shift against pitch, a sideways shift
+            against yaw) on 2-D grids of the split, the other axes held (:class:`RidgeWalk`), before the second pass
+            (``None``: no walk). A local search that entered a ridge at the wrong place stays there, 4-6 cm off in Y or
+            X with the compensating turn; of 4 development misses from the paper's range, the grid took 2 (Y 5.6 and 4.2
+            cm) to within 1.6 cm, and left the results that were good within about 1 cm. On the 5 development frames, 24
+            starts, with the second pass of 48 poses for 12 generations that came before it: from the paper's range 0.10
+            deg / 1.36 cm, 92 % within 1 deg / 5 cm, against 0.11 deg / 1.69 cm, 83 % without; from +-2 deg / +-10 cm
+            0.11 / 1.31 cm, 92 % against 0.11 / 1.33, 83 %; 578 poses more.
         restarts: extra runs of the local search (every stage, the Z step, the ridge walk and the second pass) from
             the winning candidate, each with its own random draws; the end that scores best on the search's objective
             (the range split when there is one) is kept. A search ends where its draws leave it along the
@@ -951,7 +779,7 @@ def calibrate_rig(
     held = _held_axes(given, keep_translation, keep_unobservable, fine, T, last_blur, seed)
     frozen = [a for a in TRANSLATION_AXES if a in held]
     if frozen:
-        T = _hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
+        T = hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
     wide.set_reference(T)  # both poses are scored with the occlusion seen from the result
     with torch.no_grad():
         new_scores = wide.scores(T, last_blur)
