@@ -193,6 +193,16 @@ def walk_ridges(objective: RigObjective, T: torch.Tensor, blur_px: float, walk: 
     A sideways shift traded for a turn scores nearly the same along a ridge, so a local search that entered it at
     the wrong place stays there; the grid spans the ridge at once. ``objective`` scores with the occlusion seen from
     the grid's centre; the centre is on the grid, so the walk never lowers the score it is judged by.
+
+    Example:
+        >>> from kcalib.data import Frame
+        >>> g = torch.Generator().manual_seed(0)
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(2000, 4, generator=g) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2, -1, 5, 0])
+        >>> objective = RigObjective([Frame(torch.rand(3, 64, 128, generator=g), pts, K, torch.eye(4))], torch.eye(4))
+        >>> walked = walk_ridges(objective, torch.eye(4), 1.0, RidgeWalk(0.02, 0.2, 2))
+        >>> walked.shape, bool(objective.scores(walked, 1.0) >= objective.scores(torch.eye(4), 1.0))
+        (torch.Size([4, 4]), True)
     """
     shifts = torch.linspace(-walk.reach_m, walk.reach_m, 2 * walk.steps + 1, dtype=torch.float64)
     turn = math.radians(walk.reach_deg)
