@@ -90,7 +90,24 @@ RIDGE_WALK = RidgeWalk(0.08, 0.4, 8)
 
 
 def decoupled(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
-    """``(P, 4, 4)`` poses ``[exp(omega) R | t + rho]`` for ``xi = (rho, omega)`` ``(P, 6)``: translation alone."""
+    """Apply corrections with the translation added alone: ``[exp(omega) R | t + rho]`` for each ``xi = (rho, omega)``.
+
+    Unlike :func:`~kcalib.refine.landscape.perturb` (``exp(xi) @ T``), a turn does not move the translation, so an axis
+    held at zero in ``rho`` keeps ``T``'s value.
+
+    Args:
+        T: ``(4, 4)`` extrinsic ``T_cam_lidar`` (LiDAR -> camera).
+        xi: ``(P, 6)`` camera-frame translations (m) then rotation vectors (rad).
+
+    Returns:
+        ``(P, 4, 4)`` float32 poses, without gradients.
+
+    Example:
+        >>> T = torch.eye(4)
+        >>> T[:3, 3] = torch.tensor([0.1, 0.0, 0.0])
+        >>> decoupled(T, torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.5, 0.0]]))[0, :3, 3]  # turned, not moved
+        tensor([0.1000, 0.0000, 0.0000])
+    """
     with torch.no_grad():
         out = T.double().expand(len(xi), 4, 4).clone()
         rotation = Se3.exp(torch.cat([torch.zeros_like(xi[:, :3]), xi[:, 3:]], 1).double()).matrix()[:, :3, :3]
@@ -100,11 +117,32 @@ def decoupled(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
 
 
 def cross_entropy_stage(
-    objective, T_start, mean, stage, bound, generator, elite_fraction=0.25, free=None, poses=perturb
-):
+    objective: RigObjective,
+    T_start: torch.Tensor,
+    mean: torch.Tensor,
+    stage: SearchStage,
+    bound: torch.Tensor,
+    generator: torch.Generator,
+    elite_fraction: float = 0.25,
+    free: torch.Tensor | None = None,
+    poses=perturb,
+) -> tuple[torch.Tensor, float]:
     """Search ``poses(T_start, xi)`` with ``|xi| <= bound`` from ``mean``; return the best ``xi`` and its score.
 
-    ``free`` (6,) masks the axes that may move (1) or stay (0).
+    Args:
+        objective: scores ``(P, 4, 4)`` poses ``T_cam_lidar`` (LiDAR -> camera) per frame; the mean over frames is
+            maximised at ``stage.blur_px``.
+        T_start: ``(4, 4)`` the pose the corrections apply to.
+        mean: ``(6,)`` float64 first mean correction (camera-frame translation in m, rotation vector in rad).
+        stage: spread, generations and population.
+        bound: ``(6,)`` float64 largest correction per axis.
+        generator: the random draws.
+        elite_fraction: share of each population that refits the mean and spread.
+        free: ``(6,)`` 1 for the axes that may move, 0 for those that stay (``None``: all move).
+        poses: how a correction applies (:func:`~kcalib.refine.landscape.perturb` or :func:`decoupled`).
+
+    Returns:
+        The best ``xi (6,)`` seen (the first mean is always scored) and its mean score.
     """
     spread = torch.tensor([stage.trans_m] * 3 + [math.radians(stage.rot_deg)] * 3, dtype=torch.float64)
     if free is not None:
@@ -137,7 +175,12 @@ def local_search(
     bound: torch.Tensor,
     generator: torch.Generator,
 ) -> tuple[torch.Tensor, list[float]]:
-    """Run the cross-entropy stages from ``xi``; return the final ``xi (6,)`` and the best mean score after each."""
+    """Run the cross-entropy stages from ``xi (6,)`` about ``T_start (4, 4)``; return the final ``xi`` and each score.
+
+    Each stage scores on ``coarse`` or ``fine`` (:attr:`SearchStage.coarse`) with the occlusion seen from where it
+    starts; ``bound (6,)`` limits the corrections. Returns the final ``xi (6,)`` and the best mean score after each
+    stage.
+    """
     history = []
     for stage in stages:
         objective = coarse if stage.coarse else fine
@@ -156,7 +199,12 @@ def hold_translation(
     bound: torch.Tensor,
     generator: torch.Generator,
 ) -> torch.Tensor:
-    """``T`` with the translation ``axes`` set back to the start's, and the rest searched again around it."""
+    """``T (4, 4)`` with the translation ``axes`` set back to ``T_start``'s, and the rest searched again around it.
+
+    ``axes`` are ``"tx"``, ``"ty"``, ``"tz"`` (camera frame); the other axes move by one ``stage`` on ``fine``
+    (:func:`decoupled` corrections within ``2 * bound``, ``(6,)``). ``T`` and ``T_start (4, 4)`` are
+    ``T_cam_lidar`` (LiDAR -> camera).
+    """
     free = torch.ones(6, dtype=torch.float64)
     T = T.clone()
     for axis in axes:
@@ -175,6 +223,7 @@ def forward_on_all_points(
 ) -> torch.Tensor:
     """``T (4, 4)`` with its forward translation (camera z) at the best of a grid within ``reach_m``, the rest held.
 
+    ``T`` is ``T_cam_lidar`` (LiDAR -> camera); the grid is ``step_m`` apart and applied as ``exp(xi) @ T``.
     ``objective`` scores all points as one (no range split), with the occlusion seen from ``T``.
     """
     steps = round(reach_m / step_m)
@@ -189,6 +238,9 @@ def forward_on_all_points(
 
 def walk_ridges(objective: RigObjective, T: torch.Tensor, blur_px: float, walk: RidgeWalk) -> torch.Tensor:
     """``T (4, 4)`` moved to the best pose of a 2-D grid over each of :data:`LATERAL_RIDGES` in turn, the rest held.
+
+    ``T`` is ``T_cam_lidar`` (LiDAR -> camera); each grid point is applied as ``exp(xi) @ T`` (camera axes) and
+    scored at ``blur_px``.
 
     A sideways shift traded for a turn scores nearly the same along a ridge, so a local search that entered it at
     the wrong place stays there; the grid spans the ridge at once. ``objective`` scores with the occlusion seen from

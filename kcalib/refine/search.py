@@ -542,10 +542,10 @@ def calibrate_rig(
             against yaw) on 2-D grids of the split, the other axes held (:class:`RidgeWalk`), before the second pass
             (``None``: no walk). A local search that entered a ridge at the wrong place stays there, 4-6 cm off in Y or
             X with the compensating turn; of 4 development misses from the paper's range, the grid took 2 (Y 5.6 and 4.2
-            cm) to within 1.6 cm, and left the results that were good within about 1 cm. On the 5 development frames, 24
-            starts, with the second pass of 48 poses for 12 generations that came before it: from the paper's range 0.10
-            deg / 1.36 cm, 92 % within 1 deg / 5 cm, against 0.11 deg / 1.69 cm, 83 % without; from +-2 deg / +-10 cm
-            0.11 / 1.31 cm, 92 % against 0.11 / 1.33, 83 %; 578 poses more.
+            cm) to Y within 1.5 cm, and left the results that were good within about 1 cm. On the 5 development frames,
+            24 starts, with the second pass of 48 poses for 12 generations that came before it: from the paper's range
+            0.10 deg / 1.36 cm, 92 % within 1 deg / 5 cm, against 0.11 deg / 1.69 cm, 83 % without; from +-2 deg / +-10
+            cm 0.11 / 1.31 cm, 92 % against 0.11 / 1.33, 83 %; 578 poses more.
         restarts: extra runs of the local search (every stage, the Z step, the ridge walk and the second pass) from
             the winning candidate, each with its own random draws; the end that scores best on the search's objective
             (the range split when there is one) is kept. A search ends where its draws leave it along the
