@@ -676,6 +676,23 @@ def test_restarts_are_an_option_of_the_rig_calibration(capsys):
     assert "--restarts must be >= 0" in capsys.readouterr().err
 
 
+def test_the_reach_is_an_option_of_the_rig_calibration(capsys):
+    from kcalib.cli._parser import build_parser
+    from kcalib.cli._shared import reach_option
+
+    parser = build_parser()
+    assert reach_option(parser.parse_args(["calibrate", "--data", "d"])) == {}  # calibrate_rig's defaults
+    given = parser.parse_args(["calibrate", "--data", "d", "--reach", "3", "0.15"])
+    assert reach_option(given) == {"max_rot_deg": 3.0, "max_trans_m": 0.15}
+    assert parser.parse_args(["eval-refine", "--data", "d", "--reach", "4", "0.2", "--out", "o"]).reach == [4.0, 0.2]
+    with pytest.raises(ValueError, match="--reach must be two positive numbers"):
+        reach_option(parser.parse_args(["calibrate", "--data", "d", "--reach", "3", "0"]))
+    assert main(["calibrate", "--data", "d", "--per-frame", "--reach", "3", "0.1", "--out", "unused"]) == 2
+    assert "--reach applies to the rig calibration" in capsys.readouterr().err
+    assert main(["eval-refine", "--data", "d", "--reach", "3", "0.1", "--method", "ascent", "--out", "unused"]) == 2
+    assert "--reach needs --method rig" in capsys.readouterr().err
+
+
 def test_a_move_along_an_axis_the_frames_cannot_observe_suggests_holding_it(capsys):
     from kcalib.cli._rig import print_rig
     from kcalib.refine import RigCalibration

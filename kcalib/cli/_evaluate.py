@@ -12,6 +12,7 @@ from kcalib.cli._shared import (
     load_model_option,
     pictures,
     range_split_option,
+    reach_option,
     say_written,
     truth_frames,
     write_json,
@@ -122,6 +123,9 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
         raise ValueError("--hold needs --method rig")
     if args.range_split is not None and args.method != "rig":
         raise ValueError("--range-split needs --method rig")
+    if args.reach is not None and args.method != "rig":
+        raise ValueError("--reach needs --method rig")
+    reach = reach_option(args)
     group = truth_frames(args, group=not args.camera_rig)
     mounts = camera_mounts(group) if args.camera_rig else None
     model = load_model_option(args.model)[0] if args.model else None
@@ -140,6 +144,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
             grid_candidates=args.grid_candidates,
             hold=args.hold,
             restarts=args.restarts,
+            reach=(reach["max_rot_deg"], reach["max_trans_m"]) if reach else None,
             **range_split_option(args),
         )
     else:
@@ -167,6 +172,8 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
         method += f", near and far points split at {split:g} m"
     if args.method == "rig" and args.restarts:
         method += f", {args.restarts} extra local search{'es' if args.restarts > 1 else ''}"
+    if reach:
+        method += f", reach +-{reach['max_rot_deg']:g} deg / +-{reach['max_trans_m']:g} m"
     what = "frames of one calibration"
     if args.camera_rig:
         what = f"cameras of one rig (errors of {group[0].name}'s extrinsic)"
@@ -185,6 +192,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
         "held_axes": list(args.hold),
         "range_split_m": split,
         "restarts": args.restarts,
+        "reach": args.reach,
         "objective": args.objective,
         "seconds_per_refinement": report.seconds_per_refinement,
         **report.summary,

@@ -136,6 +136,19 @@ def _add_range_split_option(p: argparse.ArgumentParser, what: str = _SEARCH_SPLI
     )
 
 
+def _add_reach_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--reach",
+        nargs=2,
+        type=float,
+        metavar=("DEG", "M"),
+        help="how far from the start the answer may lie along each axis, degrees and metres: the start's uncertainty "
+        "(default 12 deg, 0.3 m: the paper's +-10 deg / +-0.25 m and a margin); a start known better deserves a "
+        "smaller reach, which keeps the search off false maxima farther out (kcalib.refine.calibrate_rig's "
+        "max_rot_deg, max_trans_m)",
+    )
+
+
 def _add_hold_option(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument(
         "--hold",
@@ -290,6 +303,7 @@ and an edge picture of up to 8 frames (--pictures).
     p.add_argument("--no-network", action="store_true", help="search from --init alone (no network candidates)")
     _add_grid_option(p)
     _add_hold_option(p, "kept at --init's value, e.g. a lever arm measured on the rig; the rest is searched")
+    _add_reach_option(p)
     _add_range_split_option(p)
     p.add_argument(
         "--restarts",
@@ -390,6 +404,7 @@ and an edge picture of up to 8 frames (--pictures).
     p.add_argument("--no-single", action="store_true", help="skip the single-frame refinements")
     _add_grid_option(p)
     _add_hold_option(p, "taken as known: every start has the truth's value there, and the calibration holds it")
+    _add_reach_option(p)
     _add_range_split_option(p)
     _add_camera_rig_option(p, "one unknown, the first camera's extrinsic")
     p.add_argument("--seed", type=int, default=0)

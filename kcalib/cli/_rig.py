@@ -16,6 +16,7 @@ from kcalib.cli._shared import (
     picture_indices,
     pictures,
     range_split_option,
+    reach_option,
     require_one_calibration,
     say_repeats,
     say_written,
@@ -74,6 +75,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         )
     if args.restarts < 0:
         raise ValueError(f"--restarts must be >= 0, got {args.restarts}")
+    if args.per_frame and args.reach is not None:
+        raise ValueError("--per-frame gives the network's estimate per frame; --reach applies to the rig calibration")
     if args.per_frame and args.range_split is not None:
         raise ValueError(
             "--per-frame gives the network's estimate per frame; --range-split applies to the rig calibration"
@@ -111,6 +114,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             grid_candidates=args.grid_candidates,
             hold=args.hold,
             restarts=args.restarts,
+            **reach_option(args),
             **range_split_option(args),
         )
     print_rig(result, len(frames), None if args.no_network else checkpoint)

@@ -72,6 +72,16 @@ def range_split_option(args: argparse.Namespace) -> dict:
     return {"range_split_m": args.range_split or None}
 
 
+def reach_option(args: argparse.Namespace) -> dict:
+    """``calibrate_rig``'s ``max_rot_deg`` and ``max_trans_m`` from ``--reach DEG M`` (not given: its defaults)."""
+    if args.reach is None:
+        return {}
+    degrees, metres = args.reach
+    if not (degrees > 0 and metres > 0):
+        raise ValueError(f"--reach must be two positive numbers, degrees and metres, got {degrees:g} {metres:g}")
+    return {"max_rot_deg": degrees, "max_trans_m": metres}
+
+
 def with_lidar_elevation(frames: list, args: argparse.Namespace) -> list:
     """Return the frames with every point's elevation raised by ``--lidar-elevation`` degrees (when given)."""
     degrees = getattr(args, "lidar_elevation", 0.0)

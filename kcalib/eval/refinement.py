@@ -190,6 +190,7 @@ def evaluate_rig(
     model: object | None = None,
     mounts: torch.Tensor | None = None,
     hold: Sequence[str] = (),
+    reach: tuple[float, float] | None = None,
     **search_kwargs: object,
 ) -> RefineReport:
     """Measure :func:`kcalib.refine.calibrate_rig` on fixed miscalibrations of one calibration group.
@@ -219,8 +220,15 @@ def evaluate_rig(
             camera's result is mapped to the reference camera through its mount.
         hold: translation axes taken as known (a lever arm measured on the rig): every start has the truth's
             value along them, and :func:`kcalib.refine.calibrate_rig` holds them there.
+        reach: ``(deg, m)``: how far from its start each calibration may search along each axis
+            (:func:`kcalib.refine.calibrate_rig`'s ``max_rot_deg``, ``max_trans_m``); ``None``: its defaults, whatever
+            the perturbations' range.
         search_kwargs: passed to :func:`kcalib.refine.calibrate_rig`.
     """
+    if reach is not None:
+        if len(reach) != 2:
+            raise ValueError(f"reach must be (deg, m), got {reach!r}")
+        search_kwargs = {**search_kwargs, "max_rot_deg": reach[0], "max_trans_m": reach[1]}
     T_gt = frames[0].T_cam_lidar if mounts is None else torch.linalg.inv(mounts[0]) @ frames[0].T_cam_lidar
     T_rand = random_miscalibration(samples, max_rot_deg, max_trans_m, torch.Generator().manual_seed(seed))
     rows: dict[str, list] = {"initial": [], "multi_frame": []}

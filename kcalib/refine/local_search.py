@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
+from kornia.geometry.conversions import rotation_matrix_to_axis_angle as axis_angle
 from kornia.geometry.liegroup import Se3
 
 from kcalib.refine.landscape import AXES, perturb
@@ -114,6 +115,37 @@ def decoupled(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
         out[:, :3, :3] = rotation @ out[:, :3, :3]
         out[:, :3, 3] += xi[:, :3].double()
         return out.float()
+
+
+def within_reach(T: torch.Tensor, T_start: torch.Tensor, bound: torch.Tensor) -> torch.Tensor:
+    """``T`` moved into the box ``bound`` about ``T_start``, each axis of the :func:`decoupled` correction clamped.
+
+    The correction is the translation difference and the rotation vector of ``R @ R_start^T`` (camera frame); a
+    pose inside the box is returned as it is.
+
+    Args:
+        T: ``(4, 4)`` extrinsic ``T_cam_lidar`` (LiDAR -> camera).
+        T_start: ``(4, 4)`` the start the box is about.
+        bound: ``(6,)`` the largest correction per axis: metres, then radians.
+
+    Returns:
+        ``(4, 4)`` float32.
+
+    Example:
+        >>> T = decoupled(torch.eye(4), torch.tensor([[0.0, 0.0, 0.5, 0.0, 0.2, 0.0]]))[0]
+        >>> box = torch.tensor([0.1, 0.1, 0.1, 0.05, 0.05, 0.05], dtype=torch.float64)
+        >>> moved = within_reach(T, torch.eye(4), box)
+        >>> round(float(moved[2, 3]), 3), round(float(torch.atan2(moved[0, 2], moved[0, 0])), 3)
+        (0.1, 0.05)
+    """
+    with torch.no_grad():
+        T, T_start = T.double(), T_start.double()
+        rotation = axis_angle(T[:3, :3] @ T_start[:3, :3].T)
+        xi = torch.cat([T[:3, 3] - T_start[:3, 3], rotation])
+        bound = bound.double()
+        if bool((xi.abs() <= bound).all()):
+            return T.float()
+        return decoupled(T_start, torch.maximum(torch.minimum(xi, bound), -bound)[None])[0]
 
 
 def cross_entropy_stage(

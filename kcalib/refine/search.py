@@ -72,6 +72,7 @@ from kcalib.refine.local_search import (
     hold_translation,
     local_search,
     walk_ridges,
+    within_reach,
 )
 from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, range_split_for, rig_mounts
 
@@ -572,7 +573,10 @@ def calibrate_rig(
             range without a network, 95% of 40 runs ended within 1 deg / 5 cm with it against 42% without (scored at
             8 px 80%, at 2 px 90%).
         max_rot_deg, max_trans_m: the search stays within this of ``T_init`` along each axis (the start's
-            uncertainty; the paper's range is 10 deg / 0.25 m).
+            uncertainty; the paper's range is 10 deg / 0.25 m). A start known better deserves a smaller reach: it
+            keeps the search off false maxima farther out (single development frames from +-2 deg / +-10 cm:
+            rotation 0.61 deg, never worse 90 % with 4 deg / 0.2 m, against 0.68 deg, 88 % with the default; the 5
+            frames together the same). The rotation grid needs a reach of 5 deg or more.
         keep_unobservable: translation axes the check around the result finds not observable keep the start's
             value, and the rotation is searched again with them held; ``None`` (default): only with fewer than 3
             frames, where the acceptance test has no independent frames to go by (on 5 KITTI frames the search's
@@ -673,6 +677,8 @@ def calibrate_rig(
         raise ValueError(f"ascent_reach must be None or (deg, m), both >= 0, got {ascent_reach!r}")
     if restarts < 0:
         raise ValueError(f"restarts must be >= 0, got {restarts}")
+    if not (max_rot_deg > 0 and max_trans_m > 0):
+        raise ValueError(f"max_rot_deg and max_trans_m must be positive, got {max_rot_deg} and {max_trans_m}")
     if consensus_within is not None and (len(consensus_within) != 2 or min(consensus_within) <= 0):
         raise ValueError(f"consensus_within must be None or (deg, m), both > 0, got {consensus_within!r}")
     start_time = time.perf_counter()
@@ -780,6 +786,7 @@ def calibrate_rig(
     frozen = [a for a in TRANSLATION_AXES if a in held]
     if frozen:
         T = hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
+    T = within_reach(T, T_start, bound)  # the later steps search about the pose they are given
     wide.set_reference(T)  # both poses are scored with the occlusion seen from the result
     with torch.no_grad():
         new_scores = wide.scores(T, last_blur)

@@ -47,6 +47,28 @@ def test_evaluate_rig_reports_errors_success_and_winners():
     assert (run["miss"] is not None) == missed and sum(report.summary["misses"].values()) == int(missed)
 
 
+def test_evaluate_rig_gives_the_reach_to_every_calibration(monkeypatch):
+    import kcalib.eval.refinement as refinement
+
+    seen = []
+    real = refinement.calibrate_rig
+
+    def recorded(*args, **kwargs):
+        seen.append((kwargs.get("max_rot_deg"), kwargs.get("max_trans_m")))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(refinement, "calibrate_rig", recorded)
+    frames = [SyntheticFrames(2, seed=10, config=RIG)[i] for i in range(2)]
+    quick = dict(stages=(refinement.DEFAULT_STAGES[-1],), ascent_steps=0)
+    evaluate_rig(frames, samples=1, max_rot_deg=1.0, max_trans_m=0.05, reach=(3.0, 0.15), **quick)
+    assert seen == [(3.0, 0.15)] * 3  # the rig and each frame alone
+    seen.clear()
+    evaluate_rig(frames, samples=1, max_rot_deg=1.0, max_trans_m=0.05, single_frame=False, **quick)
+    assert seen == [(None, None)]  # calibrate_rig's own defaults, not the perturbations' range
+    with pytest.raises(ValueError, match="reach must be"):
+        evaluate_rig(frames, samples=1, reach=(3.0,))
+
+
 def test_miss_cause_blames_the_objective_only_when_the_result_outscores_the_truth():
     from kcalib.eval.refinement import miss_cause
     from kcalib.refine import RigCalibration

@@ -5,7 +5,7 @@ import torch
 
 import kcalib.refine.acceptance as acceptance
 from kcalib.data import Frame
-from kcalib.geometry import pose_errors, vec_to_transform
+from kcalib.geometry import extrinsic_change, pose_errors, vec_to_transform
 from kcalib.refine import RigObjective, SearchStage, calibrate_rig, cameras_look_around, rotation_grid
 from tests.refine.conftest import WrongNetwork, rotated
 
@@ -378,6 +378,39 @@ def test_the_depth_edges_of_every_frame_rescue_a_gain_under_the_bar(frame, monke
     # Few frames: off by default (their samples are point subsets), and a small move is the consensus test's.
     assert not calibrate_rig([frame] * 2, start, **quick).accepted
     assert not calibrate_rig([frame] * 3, start, **{**quick, "consensus_within": (1.0, 0.1)}).accepted
+
+
+def test_the_reach_bounds_every_axis_of_the_search(frame, monkeypatch):
+    import kcalib.refine.search as search
+
+    bounds = []
+
+    def ended(*args, **kwargs):
+        bounds.append(args[11])  # _search_paths(frames, mounts, T_start, paths, wide, sparse, ..., split, bound, ...)
+        return search._Search(args[2].clone(), "start", [1.0], None)
+
+    monkeypatch.setattr(search, "_search_paths", ended)
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), ascent_steps=2, check=False)
+    quick |= dict(keep_translation=False, keep_unobservable=False)
+    calibrate_rig([frame], frame.T_cam_lidar, max_rot_deg=4.0, max_trans_m=0.2, **quick)
+    calibrate_rig([frame], frame.T_cam_lidar, **quick)
+    expected = [[0.2] * 3 + [math.radians(4.0)] * 3, [0.3] * 3 + [math.radians(12.0)] * 3]
+    for bound, wanted in zip(bounds, expected, strict=True):
+        assert torch.allclose(bound, torch.tensor(wanted, dtype=torch.float64))
+    for bad in (dict(max_rot_deg=0.0), dict(max_trans_m=-0.1)):
+        with pytest.raises(ValueError, match="max_rot_deg and max_trans_m must be positive"):
+            calibrate_rig([frame], frame.T_cam_lidar, **bad, **quick)
+
+
+def test_a_small_reach_keeps_the_answer_near_the_start(frame):
+    T = frame.T_cam_lidar
+    start = rotated(T, 1, 3.0)  # 3 deg of yaw off the truth
+    quick = dict(stages=(SearchStage(2.0, 1.0, 0.05, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    near = calibrate_rig([frame], start, max_rot_deg=0.5, edge_veto=False, both_sides=False, **quick)
+    moved = extrinsic_change(start, near.T_searched)  # the camera-frame rotation vector of the move, deg
+    assert moved["angle"] > 0.3 and all(abs(moved[axis]) <= 0.5 + 1e-3 for axis in ("rx", "ry", "rz"))
+    free = calibrate_rig([frame], start, edge_veto=False, both_sides=False, **quick)
+    assert extrinsic_change(start, free.T_searched)["angle"] > moved["angle"]
 
 
 def test_restarts_search_again_and_keep_the_end_the_search_objective_rates_best(frame, monkeypatch):
