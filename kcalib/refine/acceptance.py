@@ -3,7 +3,9 @@
 :func:`kcalib.refine.calibrate_rig` returns its search result only when :class:`NeverWorse` passes it: a mean gain
 over the frames (or point subsets of one or two frames) above a number of standard errors, a small move that most
 frames and most halves of their images prefer, and with one or two frames a gain on both halves of the image.
-:func:`mean_edge_alignment` is the depth-edge cue it checks a result of one or two frames against.
+:func:`mean_edge_alignment` is the depth-edge cue it checks a result of one or two frames against, and
+:func:`judge` the whole decision: the test, then that veto or, with 3 or more frames, the edges' rescue of a gain
+under the bar.
 """
 
 from __future__ import annotations
@@ -212,3 +214,59 @@ def mean_edge_alignment(
         2
     """
     return tuple(float(v) for v in edge_alignments(frames, mounts, poses).mean(1))
+
+
+@dataclass
+class Judgement:
+    """What :func:`judge` decided about a search result.
+
+    Attributes:
+        accepted: the result replaces the start.
+        refusal: why :class:`NeverWorse` refused it (``""`` when it passed); kept when the edges rescue it.
+        vetoed: it passed, and the depth edges fit it worse than the start (the edge veto refused it).
+        rescued: it was refused for a gain under the bar, and the depth edges of every frame prefer it.
+        edge_scores: the mean depth-edge alignment of the result and of the start, where the edges were asked.
+    """
+
+    accepted: bool
+    refusal: str = ""
+    vetoed: bool = False
+    rescued: bool = False
+    edge_scores: tuple[float, float] | None = None
+
+
+def judge(
+    test: NeverWorse,
+    T: torch.Tensor,
+    frames: Sequence[Frame],
+    mounts: torch.Tensor,
+    edge_veto: bool,
+    edge_rescue: bool,
+    rescue_beyond: tuple[float, float] | None,
+) -> Judgement:
+    """Decide whether the search result ``T (4, 4)`` replaces ``test.T_start``: :class:`NeverWorse`, then the edges.
+
+    With ``edge_veto`` a result the test passed is refused when :func:`mean_edge_alignment` prefers the start (NMI's
+    false maxima on one or two frames can outscore the truth). With ``edge_rescue`` a result refused for a positive
+    mean gain under the bar (no other reason), at least ``rescue_beyond`` ``(deg, m)`` from the start (any result when
+    ``None``, see :func:`is_small_move`), is accepted when the depth edges of every frame prefer it
+    (:func:`edge_alignments`): the frames' gains disagree because some have a false maximum near the start. ``frames``
+    and ``mounts (F, 4, 4)`` are those of ``test.objective``.
+    """
+    accepted, refusal = test(T)
+    if accepted and edge_veto:
+        scores = mean_edge_alignment(frames, mounts, (T, test.T_start))
+        edge_scores = (scores[0], scores[1])
+        if edge_scores[0] < edge_scores[1]:
+            return Judgement(False, refusal, vetoed=True, edge_scores=edge_scores)
+        return Judgement(True, refusal, edge_scores=edge_scores)
+    if not accepted and edge_rescue and not is_small_move(test.T_start, T, rescue_beyond):
+        with torch.no_grad():  # the samples the test judged (point folds with 1-2 frames)
+            new = test.objective.scores(T, test.blur_px, test.folds)
+            old = test.objective.scores(test.T_start, test.blur_px, test.folds)
+        if float((new - old).mean()) > 0 and not significantly_better(new, old, test.errors):
+            per_frame = edge_alignments(frames, mounts, (T, test.T_start))
+            rescued = bool((per_frame[0] > per_frame[1]).all())
+            edge_scores = (float(per_frame[0].mean()), float(per_frame[1].mean()))
+            return Judgement(rescued, refusal, rescued=rescued, edge_scores=edge_scores)
+    return Judgement(accepted, refusal)

@@ -19,7 +19,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
-from kornia.geometry.conversions import rotation_matrix_to_axis_angle as axis_angle
 from kornia.geometry.liegroup import Se3
 
 from kcalib.refine.landscape import AXES, perturb
@@ -117,35 +116,38 @@ def decoupled(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
         return out.float()
 
 
-def within_reach(T: torch.Tensor, T_start: torch.Tensor, bound: torch.Tensor) -> torch.Tensor:
-    """``T`` moved into the box ``bound`` about ``T_start``, each axis of the :func:`decoupled` correction clamped.
+def correction_between(T_from: torch.Tensor, T_to: torch.Tensor) -> torch.Tensor:
+    """Return the correction ``xi (6,)`` float64 with ``exp(xi) @ T_from = T_to`` (see ``perturb``).
 
-    The correction is the translation difference and the rotation vector of ``R @ R_start^T`` (camera frame); a
-    pose inside the box is returned as it is.
-
-    Args:
-        T: ``(4, 4)`` extrinsic ``T_cam_lidar`` (LiDAR -> camera).
-        T_start: ``(4, 4)`` the start the box is about.
-        bound: ``(6,)`` the largest correction per axis: metres, then radians.
-
-    Returns:
-        ``(4, 4)`` float32.
+    ``T_from`` and ``T_to`` are ``(4, 4)`` extrinsics; ``xi`` is the se(3) vector, translation part (m) then the
+    camera-frame rotation vector (rad): the coordinates the search bounds and moves in.
 
     Example:
-        >>> T = decoupled(torch.eye(4), torch.tensor([[0.0, 0.0, 0.5, 0.0, 0.2, 0.0]]))[0]
-        >>> box = torch.tensor([0.1, 0.1, 0.1, 0.05, 0.05, 0.05], dtype=torch.float64)
-        >>> moved = within_reach(T, torch.eye(4), box)
-        >>> round(float(moved[2, 3]), 3), round(float(torch.atan2(moved[0, 2], moved[0, 0])), 3)
-        (0.1, 0.05)
+        >>> xi = torch.tensor([[0.1, 0.0, 0.0, 0.0, 0.2, 0.0]])
+        >>> torch.allclose(correction_between(torch.eye(4), perturb(torch.eye(4), xi)[0]), xi.double()[0], atol=1e-6)
+        True
     """
-    with torch.no_grad():
-        T, T_start = T.double(), T_start.double()
-        rotation = axis_angle(T[:3, :3] @ T_start[:3, :3].T)
-        xi = torch.cat([T[:3, 3] - T_start[:3, 3], rotation])
-        bound = bound.double()
-        if bool((xi.abs() <= bound).all()):
-            return T.float()
-        return decoupled(T_start, torch.maximum(torch.minimum(xi, bound), -bound)[None])[0]
+    return Se3.from_matrix((T_to.double() @ torch.linalg.inv(T_from.double()))[None]).log()[0].detach()
+
+
+def within_reach(T: torch.Tensor, T_start: torch.Tensor, bound: torch.Tensor) -> torch.Tensor:
+    """``T (4, 4)`` moved into the box ``bound (6,)`` about ``T_start (4, 4)``, as the search bounds its poses.
+
+    Each axis of :func:`correction_between` ``(T_start, T)`` is clamped to ``bound`` (metres, then radians); a pose
+    inside the box is returned as it is. Returns ``(4, 4)`` float32.
+
+    Example:
+        >>> box = torch.tensor([0.1, 0.1, 0.1, 0.05, 0.05, 0.05], dtype=torch.float64)
+        >>> far = perturb(torch.eye(4), torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.2, 0.0]]))[0]
+        >>> moved = within_reach(far, torch.eye(4), box)
+        >>> round(float(correction_between(torch.eye(4), moved)[4]), 3)
+        0.05
+    """
+    xi = correction_between(T_start, T)
+    bound = bound.double()
+    if bool((xi.abs() <= bound).all()):
+        return T.float()
+    return perturb(T_start, torch.maximum(torch.minimum(xi, bound), -bound)[None])[0]
 
 
 def cross_entropy_stage(

@@ -52,13 +52,7 @@ from kcalib.data.frame import Frame, repeated_scenes
 from kcalib.geometry.metrics import pose_errors
 from kcalib.geometry.se3 import extrinsic_change
 from kcalib.models.calibrator import Calibrator
-from kcalib.refine.acceptance import (
-    NeverWorse,
-    edge_alignments,
-    is_small_move,
-    mean_edge_alignment,
-    significantly_better,
-)
+from kcalib.refine.acceptance import Judgement, NeverWorse, judge
 from kcalib.refine.landscape import Landscape, health_check, landscape, perturb
 from kcalib.refine.local_search import (
     DEFAULT_STAGES,
@@ -67,6 +61,7 @@ from kcalib.refine.local_search import (
     TRANSLATION_AXES,
     RidgeWalk,
     SearchStage,
+    correction_between,
     decoupled,
     forward_on_all_points,
     hold_translation,
@@ -199,11 +194,6 @@ class RigCalibration:
         }
 
 
-def _log(T_from: torch.Tensor, T_to: torch.Tensor) -> torch.Tensor:
-    """``xi (6,)`` with ``exp(xi) @ T_from = T_to``."""
-    return Se3.from_matrix((T_to.double() @ torch.linalg.inv(T_from.double()))[None]).log()[0].detach()
-
-
 def _ascend(objective, T_start, xi, blurs, steps, lr, bound, translation_scale=1.0):
     """Adam ascent of each pose's mean score over ``exp(xi) @ T_start`` from ``xi (C, 6)``, all in one batch.
 
@@ -253,7 +243,7 @@ def _candidate_pool(
     for name, T in (candidates or {}).items():
         check_transform(T, f"candidates[{name!r}]")
         pool[name] = T.detach().float()
-    networks = [_log(T_start, T) for name, T in pool.items() if name.startswith("network on")]
+    networks = [correction_between(T_start, T) for name, T in pool.items() if name.startswith("network on")]
     if len(networks) >= 2:  # the per-frame estimates scatter; their median is often nearer than any one of them
         pool["network median"] = perturb(T_start, torch.stack(networks).median(0).values[None])[0]
     return pool
@@ -348,7 +338,7 @@ def _screen_candidates(
         (n for n in pool if n not in first and n not in always), key=lambda n: -float(initial[list(pool).index(n)])
     )
     names = (first + others)[:max_candidates] + [n for n in always if n in pool]
-    starts = torch.stack([_log(T_start, pool[name]).clamp(-bound, bound) for name in names])
+    starts = torch.stack([correction_between(T_start, pool[name]).clamp(-bound, bound) for name in names])
     # Every candidate is ascended with the occlusion seen from its own start.
     objective.set_reference(perturb(T_start, starts))
     ascended, reached = _ascend(objective, T_start, starts, blurs, steps, lr, bound)
@@ -467,18 +457,17 @@ def _held_axes(
     return held
 
 
-def _winner_text(
-    best: str, accepted: bool, refusal: str, vetoed: bool, held: Mapping[str, str], rescued: bool = False
-) -> str:
+def _winner_text(best: str, judgement: Judgement, held: Mapping[str, str]) -> str:
     """Say which candidate the search went on from, or why the start stayed (:attr:`RigCalibration.winner`)."""
+    accepted, refusal = judgement.accepted, judgement.refusal
     winner = f"{best} -> search" if accepted else "start"
-    if rescued:
+    if judgement.rescued:
         winner += (
             f" ({refusal.replace('the search result gains', 'it gains')}; the depth edges of every frame prefer it)"
         )
     elif refusal:
         winner += f" ({refusal})"
-    if vetoed:
+    if judgement.vetoed:
         winner += " (the search result's depth edges fit the image worse than the start's)"
     if accepted and held:
         reasons: dict[str, list[str]] = {}
@@ -747,12 +736,12 @@ def calibrate_rig(
         # Each search ends where its draws left it along the objective's flat ridges, some in a lower basin: keep the
         # best by the objective the search maximised, seen from one point set.
         ends = torch.stack([found.T for found in searches])
-        judge = RigObjective(
+        referee = RigObjective(
             frames, ends[0], max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts, range_split_m=split
         )
-        judge.set_reference(ends)
+        referee.set_reference(ends)
         with torch.no_grad():
-            values = judge.scores(ends, stages[-1].blur_px).mean(1)
+            values = referee.scores(ends, stages[-1].blur_px).mean(1)
         searches = [searches[int(values.argmax())]]
     T, best_name, history, fine = searches[0].T, searches[0].name, searches[0].history, searches[0].fine
 
@@ -791,28 +780,10 @@ def calibrate_rig(
     with torch.no_grad():
         new_scores = wide.scores(T, last_blur)
         old_scores = wide.scores(T_start, last_blur)
-    accepted, refusal = accepts(T)
-    vetoed = False
-    edge_scores: tuple[float, float] | None = None
-    if accepted and edge_veto:
-        # NMI's false maxima on few frames can outscore the truth (on 2 development frames, poses 10-12 deg off
-        # scored above it while depth edges preferred the truth); a second, independent cue must not disagree.
-        edge_scores = mean_edge_alignment(frames, mounts, (T, T_start))  # type: ignore[assignment]
-        vetoed = edge_scores[0] < edge_scores[1]
-        accepted = not vetoed
-    rescued = False
-    if not accepted and not vetoed and edge_rescue and not is_small_move(T_start, T, consensus_within):
-        with torch.no_grad():  # the samples the acceptance test judged (point folds with 1-2 frames)
-            new_samples = wide.scores(T, last_blur, accepts.folds)
-            old_samples = wide.scores(T_start, last_blur, accepts.folds)
-        # Only a refusal for a gain under the bar (positive, not significant) is rescued, never one by another test.
-        gain = float((new_samples - old_samples).mean())
-        if gain > 0 and not significantly_better(new_samples, old_samples, accepts.errors):
-            per_frame = edge_alignments(frames, mounts, (T, T_start))
-            edge_scores = (float(per_frame[0].mean()), float(per_frame[1].mean()))
-            rescued = accepted = bool((per_frame[0] > per_frame[1]).all())
+    judgement = judge(accepts, T, frames, mounts, edge_veto, edge_rescue, consensus_within)
+    accepted = judgement.accepted
     result_T = T if accepted else T_start
-    winner = _winner_text(best_name, accepted, refusal, vetoed, held, rescued)
+    winner = _winner_text(best_name, judgement, held)
     seconds = time.perf_counter() - start_time
     # The check `kcalib check` would make of the result, on the points its sweeps can bring into view.
     health = None
@@ -833,11 +804,11 @@ def calibrate_rig(
         health,
         history,
         frozen if accepted else [],
-        edge_scores,
+        judgement.edge_scores,
         gains,
         T_start.to(T_init.dtype),
         repeated_names,
         given,
         T.to(T_init.dtype),
-        rescued,
+        judgement.rescued,
     )

@@ -5,7 +5,13 @@ import torch
 
 from kcalib.geometry import pose_errors, vec_to_transform
 from kcalib.refine.landscape import perturb
-from kcalib.refine.local_search import RidgeWalk, decoupled, forward_on_all_points, walk_ridges, within_reach
+from kcalib.refine.local_search import (
+    RidgeWalk,
+    correction_between,
+    forward_on_all_points,
+    walk_ridges,
+    within_reach,
+)
 
 
 def test_forward_is_placed_at_the_best_of_its_grid_the_rest_held():
@@ -60,9 +66,8 @@ def test_the_ridge_walk_jumps_along_both_lateral_ridges_to_their_best_points():
 def test_within_reach_clamps_each_axis_of_the_move_and_leaves_a_pose_inside_alone():
     start = vec_to_transform(torch.tensor([0.1, -0.2, 0.3]), torch.tensor([0.5, -0.2, 1.0]))
     box = torch.tensor([0.1, 0.1, 0.1, 0.02, 0.02, 0.02], dtype=torch.float64)
-    inside = decoupled(start, torch.tensor([[0.05, 0.0, -0.05, 0.01, 0.0, -0.01]]))[0]
+    inside = perturb(start, torch.tensor([[0.05, 0.0, -0.05, 0.01, 0.0, -0.01]]))[0]
     assert torch.equal(within_reach(inside, start, box), inside)
-    far = decoupled(start, torch.tensor([[0.3, 0.0, -0.05, 0.0, 0.1, 0.0]]))[0]
-    clamped = within_reach(far, start, box)
-    expected = decoupled(start, torch.tensor([[0.1, 0.0, -0.05, 0.0, 0.02, 0.0]]))[0]
-    assert torch.allclose(clamped, expected, atol=1e-5)
+    far = perturb(start, torch.tensor([[0.3, 0.0, -0.05, 0.0, 0.1, 0.0]]))[0]
+    expected = torch.tensor([0.1, 0.0, -0.05, 0.0, 0.02, 0.0], dtype=torch.float64)
+    assert torch.allclose(correction_between(start, within_reach(far, start, box)), expected, atol=1e-5)

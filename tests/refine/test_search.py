@@ -344,13 +344,11 @@ def test_a_range_split_reaches_the_local_search_with_three_frames_only(frame, mo
 
 
 def test_the_depth_edges_of_every_frame_rescue_a_gain_under_the_bar(frame, monkeypatch):
-    import kcalib.refine.search as search
-
     refusal = "the search result gains +1.0e-03 on average over 3 frames: under 1 standard error, 2.0e-03"
-    monkeypatch.setattr(search.NeverWorse, "__call__", lambda self, T: (False, refusal))
+    monkeypatch.setattr(acceptance.NeverWorse, "__call__", lambda self, T: (False, refusal))
     # Three copies of one frame gain alike, so any gain is significant: stand in for frames that disagree.
     significant = []
-    monkeypatch.setattr(search, "significantly_better", lambda new, old, errors: bool(significant))
+    monkeypatch.setattr(acceptance, "significantly_better", lambda new, old, errors: bool(significant))
     against = []  # the frames whose depth edges prefer the start
 
     def edges(frames, mounts, poses):
@@ -358,7 +356,7 @@ def test_the_depth_edges_of_every_frame_rescue_a_gain_under_the_bar(frame, monke
         result[against] = 0.05
         return torch.stack([result, torch.full((len(frames),), 0.1)])
 
-    monkeypatch.setattr(search, "edge_alignments", edges)
+    monkeypatch.setattr(acceptance, "edge_alignments", edges)
     start = rotated(frame.T_cam_lidar, 1, 0.5)
     quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 2, 8, coarse=False),), ascent_steps=2, check=False)
     quick.update(distinct_scenes=False, consensus_within=None)  # consensus_within None: a move of any size
