@@ -693,6 +693,17 @@ def test_the_reach_is_an_option_of_the_rig_calibration(capsys):
     assert "--reach needs --method rig" in capsys.readouterr().err
 
 
+def test_a_result_at_the_edge_of_the_reach_is_a_warning(capsys):
+    from kcalib.cli._rig import print_rig
+    from kcalib.refine import RigCalibration
+
+    edge = RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start -> search", True, 1.0, at_reach_edge=["ty", "rx"])
+    print_rig(edge, 3, None)
+    assert "the edge of its reach along ty, rx" in capsys.readouterr().out
+    print_rig(RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start -> search", True, 1.0), 3, None)
+    assert "reach" not in capsys.readouterr().out
+
+
 def test_a_move_along_an_axis_the_frames_cannot_observe_suggests_holding_it(capsys):
     from kcalib.cli._rig import print_rig
     from kcalib.refine import RigCalibration

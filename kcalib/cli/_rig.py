@@ -201,6 +201,11 @@ def print_rig(result, count: int, checkpoint) -> None:
             f"kept the start; the search's result, not taken, lay {_say_move(proposed)} from it "
             "(search_result_T_cam_lidar in the calibration file)"
         )
+    if result.at_reach_edge:
+        print(
+            f"warning: the search's result lies at the edge of its reach along {', '.join(result.at_reach_edge)}: the "
+            "start may be farther off than the reach allows (--reach), or the search ran into a false maximum there"
+        )
     if result.disagreeing_frames and count >= 3:
         print(
             f"{len(result.disagreeing_frames)} of {count} frames score the search result below the start: "

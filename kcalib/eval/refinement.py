@@ -268,6 +268,7 @@ def evaluate_rig(
                 "result": _error_record(end),
                 "searched": _searched_record(result, T_gt),
                 "winner": result.winner,
+                "at_reach_edge": result.at_reach_edge,
                 "T_cam_lidar": result.T_cam_lidar.tolist(),
                 "result_score": result_score,
                 "truth_score": truth_score,

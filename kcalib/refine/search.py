@@ -53,7 +53,7 @@ from kcalib.geometry.metrics import pose_errors
 from kcalib.geometry.se3 import extrinsic_change
 from kcalib.models.calibrator import Calibrator
 from kcalib.refine.acceptance import Judgement, NeverWorse, judge
-from kcalib.refine.landscape import Landscape, health_check, landscape, perturb
+from kcalib.refine.landscape import AXES, Landscape, health_check, landscape, perturb
 from kcalib.refine.local_search import (
     DEFAULT_STAGES,
     RIDGE_WALK,
@@ -105,6 +105,10 @@ class RigCalibration:
             replaced the start: when the start was kept, the move the frames did not support (``None``: not recorded).
         rescued_by_edges: whether the result replaced the start although its mean gain was under the bar, because
             the depth edges of every frame preferred it (``edge_rescue``): weaker evidence than a significant gain.
+        at_reach_edge: the axes (``tx`` ... ``rz``, the search's se(3) correction from the start) along which the
+            search's result (``T_searched``, taken or not) lies at the edge of the search's reach (``max_rot_deg``,
+            ``max_trans_m``): the start may be farther off than the reach allows, or the search ran into the edge
+            of a false maximum.
     """
 
     T_cam_lidar: torch.Tensor
@@ -124,6 +128,7 @@ class RigCalibration:
     held: list[str] = field(default_factory=list)
     T_searched: torch.Tensor | None = None
     rescued_by_edges: bool = False
+    at_reach_edge: list[str] = field(default_factory=list)
 
     @property
     def correction(self) -> dict[str, float]:
@@ -173,6 +178,7 @@ class RigCalibration:
             "winner": self.winner,
             "accepted": self.accepted,
             "rescued_by_edges": self.rescued_by_edges,
+            "at_reach_edge": self.at_reach_edge,
             "score": self.score,
             "start_score": self.start_score,
             "candidates": self.candidates,
@@ -783,6 +789,8 @@ def calibrate_rig(
     judgement = judge(accepts, T, frames, mounts, edge_veto, edge_rescue, consensus_within)
     accepted = judgement.accepted
     result_T = T if accepted else T_start
+    reached = correction_between(T_start, T).abs() >= 0.98 * bound  # float rounding of a clamped axis
+    at_edge = [axis for axis, edge in zip(AXES, reached.tolist(), strict=True) if edge]
     winner = _winner_text(best_name, judgement, held)
     seconds = time.perf_counter() - start_time
     # The check `kcalib check` would make of the result, on the points its sweeps can bring into view.
@@ -811,4 +819,5 @@ def calibrate_rig(
         given,
         T.to(T_init.dtype),
         judgement.rescued,
+        at_edge,
     )

@@ -407,8 +407,9 @@ def test_a_small_reach_keeps_the_answer_near_the_start(frame):
     near = calibrate_rig([frame], start, max_rot_deg=0.5, edge_veto=False, both_sides=False, **quick)
     moved = extrinsic_change(start, near.T_searched)  # the camera-frame rotation vector of the move, deg
     assert moved["angle"] > 0.3 and all(abs(moved[axis]) <= 0.5 + 1e-3 for axis in ("rx", "ry", "rz"))
+    assert "ry" in near.at_reach_edge and near.to_dict()["at_reach_edge"] == near.at_reach_edge  # yaw ran into it
     free = calibrate_rig([frame], start, edge_veto=False, both_sides=False, **quick)
-    assert extrinsic_change(start, free.T_searched)["angle"] > moved["angle"]
+    assert extrinsic_change(start, free.T_searched)["angle"] > moved["angle"] and free.at_reach_edge == []
 
 
 def test_restarts_search_again_and_keep_the_end_the_search_objective_rates_best(frame, monkeypatch):
