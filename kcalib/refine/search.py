@@ -782,6 +782,8 @@ def calibrate_rig(
     if frozen:
         T = hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
     T = within_reach(T, T_start, bound)  # the later steps search about the pose they are given
+    for axis in frozen:  # the box is in se(3) coordinates, where a turn moves the translation: held stays held
+        T[TRANSLATION_AXES.index(axis), 3] = T_start[TRANSLATION_AXES.index(axis), 3]
     wide.set_reference(T)  # both poses are scored with the occlusion seen from the result
     with torch.no_grad():
         new_scores = wide.scores(T, last_blur)
@@ -790,7 +792,7 @@ def calibrate_rig(
     accepted = judgement.accepted
     result_T = T if accepted else T_start
     reached = correction_between(T_start, T).abs() >= 0.98 * bound  # float rounding of a clamped axis
-    at_edge = [axis for axis, edge in zip(AXES, reached.tolist(), strict=True) if edge]
+    at_edge = [axis for axis, edge in zip(AXES, reached.tolist(), strict=True) if edge and axis not in frozen]
     winner = _winner_text(best_name, judgement, held)
     seconds = time.perf_counter() - start_time
     # The check `kcalib check` would make of the result, on the points its sweeps can bring into view.

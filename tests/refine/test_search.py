@@ -408,6 +408,9 @@ def test_a_small_reach_keeps_the_answer_near_the_start(frame):
     moved = extrinsic_change(start, near.T_searched)  # the camera-frame rotation vector of the move, deg
     assert moved["angle"] > 0.3 and all(abs(moved[axis]) <= 0.5 + 1e-3 for axis in ("rx", "ry", "rz"))
     assert "ry" in near.at_reach_edge and near.to_dict()["at_reach_edge"] == near.at_reach_edge  # yaw ran into it
+    # A translation reach smaller than the turn moves it in se(3) coordinates: the held translation stays the start's.
+    tight = calibrate_rig([frame], start, max_trans_m=0.001, edge_veto=False, both_sides=False, **quick)
+    assert torch.equal(tight.T_searched[:3, 3], start[:3, 3]) and not {"tx", "ty", "tz"} & set(tight.at_reach_edge)
     free = calibrate_rig([frame], start, edge_veto=False, both_sides=False, **quick)
     assert extrinsic_change(start, free.T_searched)["angle"] > moved["angle"] and free.at_reach_edge == []
 
