@@ -250,8 +250,19 @@ def judge(
     false maxima on one or two frames can outscore the truth). With ``edge_rescue`` a result refused for a positive
     mean gain under the bar (no other reason), at least ``rescue_beyond`` ``(deg, m)`` from the start (any result when
     ``None``, see :func:`is_small_move`), is accepted when the depth edges of every frame prefer it
-    (:func:`edge_alignments`): the frames' gains disagree because some have a false maximum near the start. ``frames``
-    and ``mounts (F, 4, 4)`` are those of ``test.objective``.
+    (:func:`edge_alignments`): the frames' gains disagree because some have a false maximum near the start. ``T`` and
+    ``test.T_start`` are ``T_cam_lidar`` (LiDAR -> the reference camera); ``frames`` and ``mounts (F, 4, 4)`` are
+    those of ``test.objective``.
+
+    Example:
+        >>> from kcalib.data import Frame
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> frame = Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))
+        >>> test = NeverWorse(RigObjective([frame], torch.eye(4)), torch.eye(4), 1.0, 8, 4.0, both_sides=False)
+        >>> judgement = judge(test, torch.eye(4), [frame], torch.eye(4)[None], True, False, None)
+        >>> judgement.accepted, judgement.refusal.startswith("the search result")  # the start itself gains nothing
+        (False, True)
     """
     accepted, refusal = test(T)
     if accepted and edge_veto:

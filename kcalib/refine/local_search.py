@@ -119,8 +119,8 @@ def decoupled(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:
 def correction_between(T_from: torch.Tensor, T_to: torch.Tensor) -> torch.Tensor:
     """Return the correction ``xi (6,)`` float64 with ``exp(xi) @ T_from = T_to`` (see ``perturb``).
 
-    ``T_from`` and ``T_to`` are ``(4, 4)`` extrinsics; ``xi`` is the se(3) vector, translation part (m) then the
-    camera-frame rotation vector (rad): the coordinates the search bounds and moves in.
+    ``T_from`` and ``T_to`` are ``(4, 4)`` extrinsics ``T_cam_lidar`` (LiDAR -> camera); ``xi`` is the se(3) vector,
+    translation part (m) then the camera-frame rotation vector (rad): the coordinates the search bounds and moves in.
 
     Example:
         >>> xi = torch.tensor([[0.1, 0.0, 0.0, 0.0, 0.2, 0.0]])
@@ -130,11 +130,13 @@ def correction_between(T_from: torch.Tensor, T_to: torch.Tensor) -> torch.Tensor
     return Se3.from_matrix((T_to.double() @ torch.linalg.inv(T_from.double()))[None]).log()[0].detach()
 
 
-def within_reach(T: torch.Tensor, T_start: torch.Tensor, bound: torch.Tensor) -> torch.Tensor:
+def within_reach(T: torch.Tensor, T_start: torch.Tensor, bound: torch.Tensor, held: Sequence[str] = ()) -> torch.Tensor:
     """``T (4, 4)`` moved into the box ``bound (6,)`` about ``T_start (4, 4)``, as the search bounds its poses.
 
-    Each axis of :func:`correction_between` ``(T_start, T)`` is clamped to ``bound`` (metres, then radians); a pose
-    inside the box is returned as it is. Returns ``(4, 4)`` float32.
+    Both are ``T_cam_lidar`` (LiDAR -> camera). Each axis of :func:`correction_between` ``(T_start, T)`` is clamped
+    to ``bound`` (metres, then radians); a pose inside the box is returned as it is. In those se(3) coordinates a
+    turn moves the translation too, so the translation axes in ``held`` (``"tx"``, ``"ty"``, ``"tz"``, camera frame)
+    are set back to ``T_start``'s after the clamp. Returns ``(4, 4)`` float32.
 
     Example:
         >>> box = torch.tensor([0.1, 0.1, 0.1, 0.05, 0.05, 0.05], dtype=torch.float64)
@@ -147,7 +149,11 @@ def within_reach(T: torch.Tensor, T_start: torch.Tensor, bound: torch.Tensor) ->
     bound = bound.double()
     if bool((xi.abs() <= bound).all()):
         return T.float()
-    return perturb(T_start, torch.maximum(torch.minimum(xi, bound), -bound)[None])[0]
+    clamped = perturb(T_start, torch.maximum(torch.minimum(xi, bound), -bound)[None])[0]
+    for axis in held:
+        index = TRANSLATION_AXES.index(axis)
+        clamped[index, 3] = T_start[index, 3]
+    return clamped
 
 
 def cross_entropy_stage(
@@ -263,6 +269,11 @@ def forward_on_all_points(
     steps = round(reach_m / step_m)
     xi = torch.zeros(2 * steps + 1, 6, dtype=torch.float64)
     xi[:, 2] = torch.arange(-steps, steps + 1, dtype=torch.float64) * step_m
+    return _best_of(objective, T, xi, blur_px)
+
+
+def _best_of(objective: RigObjective, T: torch.Tensor, xi: torch.Tensor, blur_px: float) -> torch.Tensor:
+    """Return the best pose ``exp(xi) @ T`` (``xi (P, 6)``) by the mean score, occlusion seen from ``T (4, 4)``."""
     poses = perturb(T, xi)
     objective.set_reference(T)
     with torch.no_grad():
@@ -298,9 +309,5 @@ def walk_ridges(objective: RigObjective, T: torch.Tensor, blur_px: float, walk: 
         xi = torch.zeros(len(grid), 6, dtype=torch.float64)
         xi[:, AXES.index(shift_axis)] = grid[:, 0]
         xi[:, AXES.index(turn_axis)] = grid[:, 1]
-        poses = perturb(T, xi)
-        objective.set_reference(T)
-        with torch.no_grad():
-            values = objective.scores(poses, blur_px).mean(1)
-        T = poses[int(values.argmax())]
+        T = _best_of(objective, T, xi, blur_px)
     return T

@@ -781,9 +781,7 @@ def calibrate_rig(
     frozen = [a for a in TRANSLATION_AXES if a in held]
     if frozen:
         T = hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
-    T = within_reach(T, T_start, bound)  # the later steps search about the pose they are given
-    for axis in frozen:  # the box is in se(3) coordinates, where a turn moves the translation: held stays held
-        T[TRANSLATION_AXES.index(axis), 3] = T_start[TRANSLATION_AXES.index(axis), 3]
+    T = within_reach(T, T_start, bound, frozen)  # the later steps search about the pose they are given
     wide.set_reference(T)  # both poses are scored with the occlusion seen from the result
     with torch.no_grad():
         new_scores = wide.scores(T, last_blur)

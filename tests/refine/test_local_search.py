@@ -71,3 +71,6 @@ def test_within_reach_clamps_each_axis_of_the_move_and_leaves_a_pose_inside_alon
     far = perturb(start, torch.tensor([[0.3, 0.0, -0.05, 0.0, 0.1, 0.0]]))[0]
     expected = torch.tensor([0.1, 0.0, -0.05, 0.0, 0.02, 0.0], dtype=torch.float64)
     assert torch.allclose(correction_between(start, within_reach(far, start, box)), expected, atol=1e-5)
+    turned = perturb(start, torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.2, 0.0]]))[0]  # a turn moves se(3)'s translation
+    kept = within_reach(turned, start, box, held=("tx",))
+    assert torch.equal(kept[0, 3], start[0, 3]) and not torch.allclose(kept[2, 3], start[2, 3])
