@@ -12,6 +12,7 @@ Velodyne delivers it) and a 1242x375 image with KITTI's camera-2 intrinsics, at 
 - transform: ``kornia.geometry.linalg.transform_points`` (homogeneous);
 - soft splat: the same formulas through plain autograd (``index_add`` per tap), forward + backward;
 - Chamfer 20k x 20k: chunked ``torch.cdist`` brute force, both directions, forward + backward;
+- window minimum 5x5 of a depth map (the refinement's occlusion test): ``-F.max_pool2d(-x)``;
 - deskew a 120k-point sweep (15 m/s, turning at 0.4 rad/s): kornia's ``Se3.exp`` of one twist per point.
 """
 
@@ -22,13 +23,14 @@ import json
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from _common import camera, kitti_like_scan, timed_ms
 from kornia.geometry.liegroup import Se3
 from kornia.geometry.linalg import transform_points as kornia_transform_points
 
 from kcalib.geometry import Camera, deskew_points, lidar_to_pixels, sweep_time_offsets, transform_points
 from kcalib.losses import chamfer_distance
-from kcalib.render import depth_map, soft_depth_map
+from kcalib.render import depth_map, soft_depth_map, window_min
 from kcalib.render.splat import _axis_weights
 
 H, W = 375, 1242
@@ -162,6 +164,15 @@ def bench_batch(batch: int, device: torch.device, repeats: int, record) -> None:
         timed_ms(lambda: transform_points(T, pts), device, repeats),
         "kornia transform_points",
         timed_ms(lambda: kornia_transform_points(T, pts), device, repeats),
+    )
+    depth = depth_map(pts, K, T, (H, W))
+    empty_inf = torch.where(depth > 0, depth, torch.full_like(depth, torch.inf))
+    record(
+        "window_min 5x5",
+        batch,
+        timed_ms(lambda: window_min(empty_inf, 5), device, repeats),
+        "-max_pool2d(-x)",
+        timed_ms(lambda: -F.max_pool2d(-empty_inf, 5, 1, 2), device, repeats),
     )
     leaf = pts.clone().requires_grad_()
 

@@ -203,7 +203,9 @@ def _edge_crop(lidar: np.ndarray, image: np.ndarray, crop: tuple[int, int]) -> t
     Structure with both kinds of edge (poles, cars, walls) is where an offset shows; foliage has many LiDAR edges
     and few strong image edges, a textured road the reverse.
     """
-    near = torch.nn.functional.max_pool2d(torch.from_numpy(image.astype(np.float32))[None, None], 7, 1, 3)[0, 0]
+    from kcalib.render import window_max
+
+    near = window_max(torch.from_numpy(image.astype(np.float32)), 7)
     hits = torch.from_numpy(lidar.astype(np.float64)) * near.double()
     # Window sums from a summed-area table, every 8 px: O(H W) where pooling with the window is O(H W crop) (1 s on
     # a 1600 x 900 image).

@@ -38,6 +38,7 @@ from kornia.filters import gaussian_blur2d
 
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
+from kcalib.render import window_min
 
 POSE_POINT_BUDGET = 250_000
 """Poses times points scored in one batch (see :meth:`RigObjective.scores`)."""
@@ -248,9 +249,7 @@ class RigObjective:
                     pix = v.clamp(0, h - 1) * w + u.clamp(0, w - 1)
                     seen = inside[c]
                     nearest = torch.full((h * w,), math.inf).scatter_reduce(0, pix[seen], z[c, seen], "amin")
-                    # The minimum over the window, one axis after the other (the same as the square window, faster).
-                    negated = F.max_pool2d(-nearest.view(1, 1, h, w), (1, 2 * r + 1), 1, (0, r))
-                    nearest = -F.max_pool2d(negated, (2 * r + 1, 1), 1, (r, 0)).view(-1)
+                    nearest = window_min(nearest.view(h, w), 2 * r + 1).view(-1)
                     visible[c] = ~seen | (z[c] <= nearest[pix] * (1 + relative_depth))
             self.visible[i] = visible.any(0)
             masks.append(visible[:, self.visible[i]].contiguous())

@@ -2,7 +2,7 @@
 
 from kcalib.render.edges import image_edges, lidar_edge_points
 from kcalib.render.splat import SoftSplatRasterizer, soft_depth_map
-from kcalib.render.zbuffer import densify_depth, depth_map
+from kcalib.render.zbuffer import densify_depth, depth_map, window_max, window_min
 
 __all__ = [
     "SoftSplatRasterizer",
@@ -11,4 +11,6 @@ __all__ = [
     "image_edges",
     "lidar_edge_points",
     "soft_depth_map",
+    "window_max",
+    "window_min",
 ]

@@ -1,10 +1,12 @@
-"""Hard z-buffered depth maps and the paper's max-pool densification.
+"""Hard z-buffered depth maps, the paper's max-pool densification, and the window maximum/minimum behind it.
 
 Pixel convention: pixel centres on integer coordinates (see :mod:`kcalib.geometry.camera`); a point at
 ``(u, v)`` falls in column ``floor(u + 0.5)`` and row ``floor(v + 0.5)``.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 import torch.nn.functional as F
@@ -102,9 +104,71 @@ def densify_depth(depth: torch.Tensor, kernel_size: int = 5, mode: str = "max") 
     if not isinstance(kernel_size, int) or kernel_size < 1 or kernel_size % 2 == 0:
         raise ValueError(f"kernel_size must be an odd positive integer, got {kernel_size!r}")
     if mode == "max":
-        return F.max_pool2d(depth, kernel_size, stride=1, padding=kernel_size // 2)
+        return window_max(depth, kernel_size)
     if mode == "min":
-        far = torch.where(depth > 0, depth, torch.full_like(depth, float("inf")))
-        nearest = -F.max_pool2d(-far, kernel_size, stride=1, padding=kernel_size // 2)
+        far = torch.where(depth > 0, depth, torch.full_like(depth, math.inf))
+        nearest = window_min(far, kernel_size)
         return torch.where(torch.isfinite(nearest), nearest, torch.zeros_like(nearest))
     raise ValueError(f'mode must be "max" or "min", got {mode!r}')
+
+
+def window_max(x: torch.Tensor, kernel_size: int | tuple[int, int]) -> torch.Tensor:
+    """Largest value in the ``kh x kw`` window centred on every pixel: ``F.max_pool2d`` at stride 1, same size.
+
+    The window is taken one axis after the other, as a running maximum over shifted views. On a CPU this is
+    20-30 times faster than ``F.max_pool2d`` on one 1242x375 channel (``benchmarks/geometry_ops.py``); the cost
+    grows with ``kh + kw``, so it suits the small windows used here. At the borders the window holds only the
+    pixels inside the image. Differentiable: where several pixels share the maximum, they share its gradient.
+
+    Args:
+        x: floating tensor ``(..., H, W)``.
+        kernel_size: odd window size ``k`` or ``(kh, kw)``.
+
+    Returns:
+        ``(..., H, W)``, the same dtype and device as ``x``.
+
+    Example:
+        >>> window_max(torch.tensor([[0.0, 1.0, 0.0, 0.0, 3.0]]), (1, 3))
+        tensor([[1., 1., 1., 3., 3.]])
+    """
+    return _window_extreme(x, kernel_size, "max")
+
+
+def window_min(x: torch.Tensor, kernel_size: int | tuple[int, int]) -> torch.Tensor:
+    """Smallest value in the ``kh x kw`` window centred on every pixel; see :func:`window_max`.
+
+    Args:
+        x: floating tensor ``(..., H, W)``; ``inf`` marks an empty pixel that never wins.
+        kernel_size: odd window size ``k`` or ``(kh, kw)``.
+
+    Returns:
+        ``(..., H, W)``, the same dtype and device as ``x``.
+
+    Example:
+        >>> window_min(torch.tensor([[5.0, float("inf"), 2.0]]), (1, 3))
+        tensor([[5., 2., 2.]])
+    """
+    return _window_extreme(x, kernel_size, "min")
+
+
+def _window_extreme(x: torch.Tensor, kernel_size: int | tuple[int, int], kind: str) -> torch.Tensor:
+    if not isinstance(x, torch.Tensor) or not x.is_floating_point() or x.dim() < 2:
+        got = f"{x.dtype} tensor of shape {tuple(x.shape)}" if isinstance(x, torch.Tensor) else type(x).__name__
+        raise ValueError(f"x must be a floating tensor (..., H, W), got {got}")
+    sizes = (kernel_size, kernel_size) if isinstance(kernel_size, int) else tuple(kernel_size)
+    if len(sizes) != 2 or any(not isinstance(k, int) or k < 1 or k % 2 == 0 for k in sizes):
+        raise ValueError(f"kernel_size must be an odd positive integer or a pair of them, got {kernel_size!r}")
+    pick = torch.maximum if kind == "max" else torch.minimum
+    fill = -math.inf if kind == "max" else math.inf
+    out = x
+    for dim, k in ((-1, sizes[1]), (-2, sizes[0])):
+        if k == 1:
+            continue
+        r = k // 2
+        padding = (r, r) if dim == -1 else (0, 0, r, r)
+        padded = F.pad(out, padding, value=fill)
+        n = out.shape[dim]
+        out = padded.narrow(dim, 0, n)
+        for shift in range(1, k):
+            out = pick(out, padded.narrow(dim, shift, n))
+    return out

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from kcalib.geometry import Camera, project_points, transform_points, vec_to_transform
-from kcalib.render import densify_depth, depth_map
+from kcalib.render import densify_depth, depth_map, window_max, window_min
 from tests.conftest import kitti_K, kitti_T, scan_points
 
 H, W = 60, 200
@@ -156,3 +156,37 @@ def test_depth_map_under_miscalibration_moves_points(gen):
     a = depth_map(pts, K_SMALL[None], T, (H, W))
     b = depth_map(pts, K_SMALL[None], T_rand @ T, (H, W))
     assert not torch.equal(a, b) and abs(int((a > 0).sum()) - int((b > 0).sum())) < 0.5 * int((a > 0).sum())
+
+
+@pytest.mark.parametrize("kernel_size", [1, 3, 5, (1, 7), (3, 1), 9])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_window_max_and_min_match_max_pool(kernel_size, dtype, gen):
+    x = torch.rand(2, 3, 11, 17, generator=gen, dtype=dtype)
+    x[x < 0.7] = float("inf")  # empty pixels of a z-buffer
+    k = (kernel_size, kernel_size) if isinstance(kernel_size, int) else kernel_size
+    padding = (k[0] // 2, k[1] // 2)
+    assert torch.equal(window_min(x, kernel_size), -torch.nn.functional.max_pool2d(-x, k, 1, padding))
+    y = torch.randn(2, 3, 11, 17, generator=gen, dtype=dtype)
+    assert torch.equal(window_max(y, kernel_size), torch.nn.functional.max_pool2d(y, k, 1, padding))
+
+
+def test_window_max_takes_any_leading_shape_and_windows_wider_than_the_image():
+    x = torch.tensor([[0.0, 2.0, 1.0], [5.0, 0.0, 0.0]])
+    assert torch.equal(window_max(x, 7), torch.full((2, 3), 5.0))
+    assert torch.equal(window_max(x, (1, 3)), torch.tensor([[2.0, 2.0, 2.0], [5.0, 5.0, 0.0]]))
+
+
+def test_window_max_gradient(gen):
+    x = torch.rand(1, 1, 5, 6, generator=gen, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda t: window_max(t, 3), (x,))
+
+
+def test_window_max_names_bad_arguments():
+    with pytest.raises(ValueError, match="kernel_size"):
+        window_max(torch.zeros(4, 4), 4)
+    with pytest.raises(ValueError, match="kernel_size"):
+        window_min(torch.zeros(4, 4), (3, 3, 3))
+    with pytest.raises(ValueError, match="x must be a floating tensor"):
+        window_max(torch.zeros(4, 4, dtype=torch.long), 3)
+    with pytest.raises(ValueError, match="x must be a floating tensor"):
+        window_max(torch.zeros(4), 3)
