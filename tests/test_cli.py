@@ -171,8 +171,12 @@ def test_calibrate_real_kitti_folder_gives_one_rig_extrinsic_and_its_check(tmp_p
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "one extrinsic from 2 frame(s)" in out and "winner:" in out and "tz:" in out
+    assert "read it as a lower bound" in out  # what the +- of the check's lines is, and is not
     record = json.loads((tmp_path / "r" / "T_cam_lidar.json").read_text())
     rig = record["rig_calibration"]
+    # Two frames keep the translation at the start: the output says the check's "ok" there is no proof.
+    kept = rig["translation_axes_kept_at_start"] == ["tx", "ty", "tz"]
+    assert ("tx, ty, tz stayed at the start (not searched from these frames)" in out) == kept
     assert rig["frames"] == ["000001", "000002"] and set(rig["verdicts"]) == {"tx", "ty", "tz", "rx", "ry", "rz"}
     assert rig["score"] >= rig["start_score"]  # never a pose the score rates below the start
     assert any(name.startswith("network on") for name in rig["candidates"])
@@ -248,7 +252,8 @@ def test_check_names_the_axis_of_a_one_degree_error(tmp_path, capsys):
     calib = write_calibration(tmp_path / "moved.json", moved)
     ids = ["--ids", "000001", "000002", "000003"]
     assert main(["check", "--data", str(split), *ids, "--calib", str(calib), "--out", str(tmp_path / "c")]) == 0
-    assert "worst axis: ry" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "worst axis: ry" in out and "read it as a lower bound" in out
     check = json.loads((tmp_path / "c" / "check.json").read_text())
     assert check["worst_axis"] == "ry" and check["axes"]["ry"]["verdict"].startswith("off by about -")
     assert (tmp_path / "c" / "check.png").exists()

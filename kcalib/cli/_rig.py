@@ -24,6 +24,11 @@ from kcalib.cli._shared import (
     write_json,
 )
 
+UNCERTAINTY_NOTE = (
+    "(+-: the spread of each peak over the frames, a bootstrap; with one frame a quarter of the peak's width. An error "
+    "that every frame shares does not show in it: read it as a lower bound)"
+)
+
 
 def _calibrate_frames(args: argparse.Namespace):
     """Return the frames of ``kcalib calibrate``, the start, the output's frame names and the bag report."""
@@ -214,6 +219,13 @@ def print_rig(result, count: int, checkpoint) -> None:
         )
     if result.check is not None:
         print(result.check.summary())
+        print(UNCERTAINTY_NOTE)
+        unsearched = [a for a in result.kept_axes if a not in result.held]
+        if unsearched:
+            print(
+                f"{', '.join(unsearched)} stayed at the start (not searched from these frames): their lines say "
+                "whether the frames see them off, not that the start is right there"
+            )
         if not result.reliable:
             needed = max(
                 (a.frames_needed or 0 for name, a in result.check.axes.items() if name not in result.held), default=0
@@ -260,6 +272,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         f"{'--calib ' + args.calib if args.calib else 'the data calibration'}"
     )
     print(check.summary())
+    print(UNCERTAINTY_NOTE)
     record = check.to_dict()
     if args.lidar_elevation:
         record["lidar_elevation_deg"] = args.lidar_elevation
