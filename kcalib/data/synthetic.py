@@ -14,6 +14,7 @@ arm, a few degrees of mount rotation and the focal length, so that a network can
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -76,7 +77,9 @@ class SimulatorConfig:
         return cls(image_size=tuple(image_size), focal=721.5 * image_size[1] / 1242.0)
 
 
+@functools.cache
 def _texture(name: str) -> torch.Tensor:
+    """Return a scikit-image texture as float32 in ``[0, 1]``, read once a process (reading took ~15 ms a frame)."""
     return torch.from_numpy(getattr(skdata, name)().astype(np.float32) / 255.0)
 
 
@@ -359,7 +362,7 @@ def _corners(bound: tuple[float, ...]) -> torch.Tensor:
     return torch.tensor(corners, dtype=torch.float64)
 
 
-def _camera_candidates(bounds, T_cam_lidar, rays_xy, device) -> list[torch.Tensor | None]:
+def _camera_candidates(bounds, T_cam_lidar, rays_xy, image_size, device) -> list[torch.Tensor | None]:
     """Pixel rays that can hit each primitive: those inside the rectangle its bounding-box corners span on z = 1.
 
     ``rays_xy (H * W, 2)`` is each pixel's ray on the normalized plane (through the lens, if any). Exact for a
@@ -367,15 +370,38 @@ def _camera_candidates(bounds, T_cam_lidar, rays_xy, device) -> list[torch.Tenso
     """
     out: list[torch.Tensor | None] = []
     x, y = rays_xy[:, 0].to(device), rays_xy[:, 1].to(device)
+    grid = _pixel_grid(rays_xy, image_size)
     for bound in bounds:
         cam = _corners(bound) @ T_cam_lidar[:3, :3].T + T_cam_lidar[:3, 3]
         if bool((cam[:, 2] <= 0.05).any()):
             out.append(None)
             continue
-        cx, cy = cam[:, 0] / cam[:, 2], cam[:, 1] / cam[:, 2]
-        inside = (x >= float(cx.min())) & (x <= float(cx.max())) & (y >= float(cy.min())) & (y <= float(cy.max()))
+        x0, x1 = float((cam[:, 0] / cam[:, 2]).min()), float((cam[:, 0] / cam[:, 2]).max())
+        y0, y1 = float((cam[:, 1] / cam[:, 2]).min()), float((cam[:, 1] / cam[:, 2]).max())
+        if grid is not None:  # the same pixels as the test below, found per row and per column
+            column_x, row_y = grid
+            cols = ((column_x >= x0) & (column_x <= x1)).nonzero().squeeze(1)
+            rows = ((row_y >= y0) & (row_y <= y1)).nonzero().squeeze(1)
+            out.append((rows[:, None] * len(column_x) + cols[None, :]).reshape(-1).to(device))
+            continue
+        inside = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
         out.append(inside.nonzero().squeeze(1))
     return out
+
+
+def _pixel_grid(rays_xy: torch.Tensor, image_size: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """``(x of each column (W,), y of each row (H,))`` when every pixel's ray is ``(x[col], y[row])``, else ``None``.
+
+    True of a pinhole camera without skew; a lens bends the rows and columns, and then every pixel is tested.
+    """
+    height, width = image_size
+    xy = rays_xy.view(height, width, 2)
+    column_x, row_y = xy[0, :, 0], xy[:, 0, 1]
+    if torch.equal(xy[..., 0], column_x.expand(height, width)) and torch.equal(
+        xy[..., 1], row_y[:, None].expand(height, width)
+    ):
+        return column_x, row_y
+    return None
 
 
 def _lidar_candidates(bounds, azimuth: torch.Tensor, elevation: torch.Tensor, device) -> list[torch.Tensor | None]:
@@ -476,7 +502,9 @@ class SyntheticFrames(Sequence[Frame]):
         dirs = rays_cam @ T_lidar_cam[:3, :3].T
         dirs = (dirs / dirs.norm(dim=1, keepdim=True)).float().to(device)
         origin = T_lidar_cam[:3, 3].float().to(device)
-        t, prim, normal = scene.cast(origin, dirs, _camera_candidates(scene.bounds(), T_cam_lidar, xy, device))
+        t, prim, normal = scene.cast(
+            origin, dirs, _camera_candidates(scene.bounds(), T_cam_lidar, xy, (height, width), device)
+        )
         sky = torch.tensor([0.55, 0.7, 0.9], device=device).expand(len(dirs), 3)
         point = origin + t.clamp(max=1e6)[:, None] * dirs
         rgb = torch.where(torch.isinf(t)[:, None], sky, scene.shade(point, prim, normal))

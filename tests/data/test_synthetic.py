@@ -104,7 +104,7 @@ def test_culling_gives_the_same_hits_as_testing_every_ray():
     dirs = (dirs / dirs.norm(dim=1, keepdim=True)).float()
     origin = T_lidar_cam[:3, 3].float()
     culled = scene.cast(
-        origin, dirs, _camera_candidates(scene.bounds(), frame.T_cam_lidar.double(), rays[:, :2], "cpu")
+        origin, dirs, _camera_candidates(scene.bounds(), frame.T_cam_lidar.double(), rays[:, :2], (h, w), "cpu")
     )
     full = scene.cast(origin, dirs)
     assert torch.equal(culled[1], full[1]) and torch.allclose(culled[0], full[0])
@@ -117,6 +117,29 @@ def test_culling_gives_the_same_hits_as_testing_every_ray():
     full = scene.cast(torch.zeros(3), beams)
     assert torch.equal(culled[1], full[1]) and torch.allclose(culled[0], full[0])
     assert (full[1] >= 0).sum() > 1000
+
+
+def test_camera_culling_per_row_and_column_picks_the_pixels_the_per_pixel_test_picks():
+    from kcalib.data.synthetic import _camera_candidates, _pixel_grid, _Scene
+
+    frame = SyntheticFrames(1, seed=5, config=SMALL)[0]
+    scene = _Scene(np.random.default_rng(5), 1.73, torch.device("cpu"))
+    h, w = SMALL.image_size
+    rows, cols = torch.meshgrid(
+        torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij"
+    )
+    K = frame.K.double()
+    xy = torch.stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1]], -1).reshape(-1, 2)
+    assert _pixel_grid(xy, (h, w)) is not None
+    bent = xy.clone()
+    bent[:, 0] += 1e-3 * bent[:, 1] ** 2  # a lens: a column's rays no longer share one x
+    assert _pixel_grid(bent, (h, w)) is None
+    separable = _camera_candidates(scene.bounds(), frame.T_cam_lidar.double(), xy, (h, w), "cpu")
+    # The per-pixel test, as for a lens: the same pixels in the same order.
+    per_pixel = _camera_candidates(scene.bounds(), frame.T_cam_lidar.double(), xy, (1, h * w), "cpu")
+    assert sum(c is not None and len(c) > 0 for c in separable) > 10
+    for a, b in zip(separable, per_pixel, strict=True):
+        assert (a is None and b is None) or torch.equal(a, b)
 
 
 def test_a_distorted_camera_is_rendered_through_its_lens():
