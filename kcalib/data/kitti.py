@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 from skimage import io
 
 from kcalib.data.frame import Frame, kitti_cam2_extrinsic
@@ -130,6 +129,8 @@ def read_oxts_twist(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
     if len(values) != 30:
         raise ValueError(f"{path}: an OXTS record holds 30 numbers, this one {len(values)}")
     # The vehicle's attitude in the level frame is Ry(pitch) @ Rx(roll) (KITTI's R = Rz(yaw) Ry(pitch) Rx(roll)).
+    from scipy.spatial.transform import Rotation  # here: scipy.spatial takes about 0.5 s to import
+
     attitude = Rotation.from_euler("xy", values[3:5]).as_matrix()
     velocity = attitude.T @ values[8:11]
     return torch.from_numpy(velocity), torch.from_numpy(values[17:20].copy())

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import torch
-from scipy.stats import binomtest
 
 from kcalib.geometry import PoseErrors
 
@@ -86,5 +85,7 @@ def rate_interval(successes: int, trials: int, confidence: float = 0.95) -> tupl
         raise ValueError(f"successes must lie in [0, trials={trials}], got {successes}")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
+    from scipy.stats import binomtest  # here: importing scipy.stats takes about 0.8 s, which every command paid
+
     interval = binomtest(successes, trials).proportion_ci(confidence_level=confidence, method="wilson")
     return float(interval.low), float(interval.high)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 
 from kcalib._checks import check_finite, check_float_tensor, check_lengths, valid_mask_from_lengths
 
@@ -63,6 +62,8 @@ def nearest_neighbor_indices(
             xb, yb = x[b, :nx], y[b, :ny]
             if method == "kdtree":
                 # Sliding-midpoint splits build ~25% faster than median splits here; queries stay exact.
+                from scipy.spatial import cKDTree  # here: scipy.spatial takes about 0.5 s to import
+
                 tree = cKDTree(yb.detach().cpu().double().numpy(), balanced_tree=False)
                 _, idx = tree.query(xb.detach().cpu().double().numpy(), k=1, workers=-1)
                 out[b, :nx] = torch.from_numpy(np.asarray(idx, dtype=np.int64)).to(x.device)
