@@ -780,3 +780,24 @@ def test_a_calibration_made_with_raised_points_says_so(tmp_path):
     assert main([*args, "--pictures", "0", "--out", str(tmp_path)]) == 0
     record = json.loads((tmp_path / "T_cam_lidar.json").read_text())
     assert record["lidar_elevation_deg"] == 0.2 and "apply the same" in record["lidar_elevation_note"]
+
+
+def test_a_warning_is_one_line_that_names_the_command(tmp_path, capsys):
+    import warnings
+
+    import numpy as np
+
+    from tests.data.helpers import synthetic_frames, write_folder
+
+    frame = synthetic_frames(1)[0]
+    write_folder(tmp_path / "f", frame, "npy")
+    pts = frame.points.numpy().copy()
+    pts[:3, :3] = np.nan  # an organised cloud's "no return"
+    np.save(tmp_path / "f" / "points" / "a.npy", pts)
+    (tmp_path / "f" / "calib.yaml").write_text(f"K: {frame.K.tolist()}\nT_cam_lidar: {frame.T_cam_lidar.tolist()}\n")
+    shown = warnings.showwarning
+    assert main(["check", "--data", str(tmp_path / "f"), "--out", str(tmp_path / "c")]) == 0
+    err = capsys.readouterr().err
+    assert f"kcalib check: warning: {tmp_path / 'f' / 'points' / 'a.npy'}: dropped 3 of {len(pts)} points" in err
+    assert "UserWarning" not in err and "read_scan(" not in err  # no source line behind it
+    assert warnings.showwarning is shown  # restored for the caller

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import warnings
 
 from kcalib.cli._parser import build_parser
 
@@ -12,6 +13,8 @@ __all__ = ["build_parser", "main"]
 def main(argv: list[str] | None = None) -> int:
     """Entry point: user mistakes (missing files, bad values) print one line and exit with status 2."""
     args = build_parser().parse_args(argv)
+    shown = warnings.showwarning
+    warnings.showwarning = _one_line_warning(args.command)
     try:
         return args.func(args)
     except FileExistsError as err:
@@ -23,3 +26,14 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as err:
         print(f"kcalib {args.command}: error: {err}", file=sys.stderr)
         return 2
+    finally:
+        warnings.showwarning = shown
+
+
+def _one_line_warning(command: str):
+    """Return a ``warnings.showwarning`` printing ``kcalib COMMAND: warning: ...``, not the source line behind it."""
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        print(f"kcalib {command}: warning: {message}", file=file or sys.stderr)
+
+    return show

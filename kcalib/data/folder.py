@@ -121,13 +121,7 @@ def read_pcd(path: str | Path) -> torch.Tensor:
     else:
         raise ValueError(f"{path}: PCD DATA {mode!r} is not supported (use ascii, binary or binary_compressed)")
     intensity = next((columns[k] for k in INTENSITY_FIELDS if k in columns), np.zeros(len(columns["x"])))
-    pts = np.stack([columns["x"], columns["y"], columns["z"], intensity], axis=1).astype(np.float32)
-    no_return = np.isnan(pts[:, :3]).any(axis=1)
-    if no_return.any():
-        warnings.warn(f"{path}: dropped {int(no_return.sum())} of {len(pts)} points with NaN coordinates", stacklevel=2)
-    pts = pts[~no_return]
-    if not np.isfinite(pts).all():
-        raise ValueError(f"{path}: PCD holds infinite values")
+    pts = _without_no_returns(np.stack([columns["x"], columns["y"], columns["z"], intensity], axis=1), path)
     return torch.from_numpy(np.ascontiguousarray(pts))
 
 
@@ -157,8 +151,11 @@ def read_ply(path: str | Path) -> torch.Tensor:
     Columns are x, y, z and the first of :data:`INTENSITY_FIELDS` found by name, else 0.
     Only the vertex element is read; it must come first, as point-cloud writers put it.
 
+    Points with NaN coordinates are dropped with a warning that counts them (see :func:`read_scan`).
+
     Raises:
-        ValueError: naming the file, for a missing header, x/y/z, list properties in the vertices, or a short body.
+        ValueError: naming the file, for a missing header, x/y/z, list properties in the vertices, a short body, or
+            non-finite values other than NaN coordinates.
     """
     path = Path(path)
     raw = path.read_bytes()
@@ -201,16 +198,37 @@ def read_ply(path: str | Path) -> torch.Tensor:
     else:
         raise ValueError(f"{path}: PLY format {fmt!r} is not supported")
     intensity = next((columns[k] for k in INTENSITY_FIELDS if k in columns), np.zeros(count))
-    pts = np.stack([columns["x"], columns["y"], columns["z"], intensity], axis=1).astype(np.float32)
-    if not np.isfinite(pts).all():
-        raise ValueError(f"{path}: PLY holds non-finite values")
+    pts = _without_no_returns(np.stack([columns["x"], columns["y"], columns["z"], intensity], axis=1), path)
     return torch.from_numpy(np.ascontiguousarray(pts))
+
+
+def _without_no_returns(pts: np.ndarray, path: str | Path) -> np.ndarray:
+    """Drop the points with NaN coordinates (the "no return" of organised clouds), with a warning that counts them.
+
+    ``pts``: ``(N, 4)`` x, y, z, intensity. Returns float32 ``(M, 4)``. Any other non-finite value (an infinite
+    coordinate, a NaN or infinite intensity) is no marker a driver writes: a ``ValueError`` gives the count.
+    """
+    pts = np.asarray(pts, dtype=np.float32)
+    no_return = np.isnan(pts[:, :3]).any(axis=1)
+    if no_return.any():
+        warnings.warn(
+            f"{path}: dropped {int(no_return.sum())} of {len(pts)} points with NaN coordinates (no return)",
+            stacklevel=3,
+        )
+        pts = pts[~no_return]
+    bad = int((~np.isfinite(pts)).any(axis=1).sum())
+    if bad:
+        raise ValueError(f"{path}: {bad} of {len(pts)} points hold an infinite coordinate or a non-finite intensity")
+    return pts
 
 
 def read_scan(path: str | Path) -> torch.Tensor:
     """Read a LiDAR scan as ``(N, 4)`` float32 x, y, z, intensity.
 
     Formats: ``.bin`` (KITTI, 4 float32; ``.pcd.bin``: nuScenes, 5 float32), ``.npy`` ``(N, 3|4)``, ``.pcd``, ``.ply``.
+    In ``.npy``, ``.pcd`` and ``.ply`` scans, points with NaN coordinates (an organised cloud's "no return") are dropped
+    with a warning that counts them; any other non-finite value is an error, as is any in a ``.bin`` scan (a format
+    with no such marker).
     """
     path = Path(path)
     if not path.is_file():
@@ -230,10 +248,7 @@ def read_scan(path: str | Path) -> torch.Tensor:
             raise ValueError(f"{path}: expected an (N, 3) or (N, 4) array, got shape {array.shape}")
         if array.shape[1] == 3:
             array = np.concatenate([array, np.zeros((len(array), 1), array.dtype)], axis=1)
-        bad = int((~np.isfinite(array)).any(axis=1).sum())
-        if bad:
-            raise ValueError(f"{path}: {bad} of {len(array)} points hold NaN or inf")
-        return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))
+        return torch.from_numpy(np.ascontiguousarray(_without_no_returns(array, path)))
     raise ValueError(f"{path}: unsupported scan format {suffix!r} (expected one of {SCAN_SUFFIXES})")
 
 

@@ -61,6 +61,24 @@ def test_folder_unpaired_and_bad_scans(tmp_path):
     )
     with pytest.warns(UserWarning, match="dropped 1 of 2 points"):
         assert read_pcd(pcd).shape == (1, 4)
+    # One policy for every format with a "no return" marker: NaN coordinates dropped and counted, the rest an error.
+    organised = np.arange(40, dtype=np.float32).reshape(10, 4)
+    organised[[2, 7], :3] = np.nan
+    np.save(tmp_path / "organised.npy", organised)
+    with pytest.warns(UserWarning, match=r"dropped 2 of 10 points with NaN coordinates \(no return\)"):
+        kept = read_scan(tmp_path / "organised.npy")
+    assert torch.equal(kept, torch.from_numpy(np.delete(organised, [2, 7], axis=0)))
+    organised[4, 3] = np.inf
+    np.save(tmp_path / "organised.npy", organised)
+    with pytest.warns(UserWarning), pytest.raises(ValueError, match="1 of 8 points hold an infinite coordinate or a"):
+        read_scan(tmp_path / "organised.npy")
+    ply = tmp_path / "d.ply"
+    ply.write_text(
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+        "end_header\n1 2 3\nnan nan nan\n4 5 6\n"
+    )
+    with pytest.warns(UserWarning, match="dropped 1 of 3 points"):
+        assert read_scan(ply).shape == (2, 4)
     pcd.write_text("FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 2\nDATA binary_compressed\n")
     with pytest.raises(ValueError, match="binary_compressed"):
         read_pcd(pcd)
