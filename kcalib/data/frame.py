@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -55,6 +56,7 @@ class Frame:
         check_intrinsics(self.K, f"K{where}")
         check_transform(self.T_cam_lidar, f"T_cam_lidar{where}")
         self.camera_model = self.camera.model  # checks the model and the coefficients, and names the model once
+        warn_off_centre_principal_point(self.K, self.image_size)
 
     @property
     def camera(self) -> Camera:
@@ -65,6 +67,38 @@ class Frame:
     def image_size(self) -> tuple[int, int]:
         """``(H, W)`` of the image."""
         return int(self.image.shape[1]), int(self.image.shape[2])
+
+
+def warn_off_centre_principal_point(K: torch.Tensor, image_size: tuple[int, int]) -> bool:
+    """Warn when ``K``'s principal point lies outside the middle half of the image, as a ``K`` of another size does.
+
+    Images resized or cropped after calibration, with the original ``K``, are a common mistake, and every pose
+    then projects the scan to the wrong pixels. Cameras' principal points lie near the image centre (KITTI's within
+    1 % of the width, nuScenes' within 2 %), so this warns only when it is more than a quarter of the width or the
+    height away. The message holds no frame name, so frames that share ``K`` warn once.
+
+    Args:
+        K: camera matrix ``(3, 3)``.
+        image_size: ``(H, W)`` of the image.
+
+    Returns:
+        Whether it warned.
+
+    Example:
+        >>> K = torch.tensor([[721.5, 0.0, 609.6], [0.0, 721.5, 172.9], [0.0, 0.0, 1.0]])
+        >>> warn_off_centre_principal_point(K, (375, 1242))  # KITTI's camera 2
+        False
+    """
+    height, width = image_size
+    cx, cy = float(K[0, 2]), float(K[1, 2])
+    if abs(cx - (width - 1) / 2) <= width / 4 and abs(cy - (height - 1) / 2) <= height / 4:
+        return False
+    warnings.warn(
+        f"K's principal point ({cx:.1f}, {cy:.1f}) lies far from the centre of the {width} x {height} image: is K "
+        "that of another image size (an image resized or cropped after calibration)? Scale K with the image",
+        stacklevel=4,
+    )
+    return True
 
 
 def kitti_cam2_extrinsic(

@@ -15,7 +15,8 @@ from tests.conftest import kitti_T, scan_points
 
 
 def synthetic_frames(n=3, size=(60, 200)):
-    K = torch.tensor([[100.0, 0.0, 99.5], [0.0, 100.0, 29.5], [0.0, 0.0, 1.0]])
+    h, w = size
+    K = torch.tensor([[100.0, 0.0, (w - 1) / 2], [0.0, 100.0, (h - 1) / 2], [0.0, 0.0, 1.0]])  # centred at any size
     frames = []
     for i in range(n):
         g = torch.Generator().manual_seed(i)

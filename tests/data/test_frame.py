@@ -45,9 +45,32 @@ def test_repeated_scenes_names_the_frames_that_show_an_earlier_frames_image():
     noisy = (scene + 0.01 * torch.randn(scene.shape, generator=g)).clamp(0, 1)  # the rig stood still
     moved = torch.roll(scene, 12, dims=2)  # the rig moved on
     other_size = torch.rand(3, 32, 64, generator=g)
-    frames = [Frame(image, pts, K, torch.eye(4)) for image in (scene, moved, noisy, other_size, scene)]
+    with pytest.warns(UserWarning, match="principal point"):  # K is the 64 x 128 image's
+        frames = [Frame(image, pts, K, torch.eye(4)) for image in (scene, moved, noisy, other_size, scene)]
     assert repeated_scenes(frames) == [2, 4]  # not the moved scene (1) nor the other image size (3)
     assert repeated_scenes(frames, tolerance=0.0) == [4]
     assert repeated_scenes(frames[:2]) == []
     around = torch.stack([torch.eye(4)] * 4 + [torch.diag(torch.tensor([-1.0, 1.0, -1.0, 1.0]))])
     assert repeated_scenes(frames, mounts=around) == [2]  # frame 4 is another camera of the rig
+
+
+def test_a_principal_point_far_from_the_centre_warns_once_for_frames_that_share_k():
+    import warnings
+
+    from kcalib.data.frame import warn_off_centre_principal_point
+
+    K = torch.tensor([[721.5, 0.0, 609.6], [0.0, 721.5, 172.9], [0.0, 0.0, 1.0]])  # KITTI's camera 2, 1242 x 375
+    pts = torch.rand(200, 4, generator=torch.Generator().manual_seed(0)) + torch.tensor([0.0, 0.0, 5.0, 0.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Frame(torch.rand(3, 375, 1242), pts, K, torch.eye(4))  # its own size: silent
+        assert not warn_off_centre_principal_point(K, (375, 1242))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")  # Python's own: a message once per place
+        for name in ("a", "b", "c"):
+            Frame(torch.rand(3, 188, 621), pts, K, torch.eye(4), name=name)  # resized by half, K not
+    assert len(caught) == 1  # one message for the frames that share K, not one per frame
+    assert "(609.6, 172.9) lies far from the centre of the 621 x 188 image" in str(caught[0].message)
+    assert caught[0].filename == __file__  # it points at the caller's line, not at kcalib
+    with pytest.warns(UserWarning, match="1242 x 187 image"):
+        assert warn_off_centre_principal_point(K, (375 // 2, 1242))  # cropped to the top half
