@@ -801,3 +801,8 @@ def test_a_warning_is_one_line_that_names_the_command(tmp_path, capsys):
     assert f"kcalib check: warning: {tmp_path / 'f' / 'points' / 'a.npy'}: dropped 3 of {len(pts)} points" in err
     assert "UserWarning" not in err and "read_scan(" not in err  # no source line behind it
     assert warnings.showwarning is shown  # restored for the caller
+    np.save(tmp_path / "f" / "points" / "a.npy", frame.points.numpy()[:, :3])  # no intensity: kcalib's log warns
+    assert main(["check", "--data", str(tmp_path / "f"), "--out", str(tmp_path / "c"), "--force"]) == 2
+    err = capsys.readouterr().err
+    assert "kcalib check: warning: points of frame 'a': the intensity is constant" in err
+    assert "kcalib check: error: points of frame 'a': the intensity channel is constant" in err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import sys
 import warnings
 
@@ -15,6 +16,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning(args.command)
+    # kcalib's own log (kcalib.inputs, kcalib.data.bag) says its warnings the same way.
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setLevel(logging.WARNING)
+    handler.setFormatter(logging.Formatter(f"kcalib {args.command}: warning: %(message)s"))
+    logger = logging.getLogger("kcalib")
+    logger.addHandler(handler)
     try:
         return args.func(args)
     except FileExistsError as err:
@@ -28,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     finally:
         warnings.showwarning = shown
+        logger.removeHandler(handler)
 
 
 def _one_line_warning(command: str):
