@@ -782,7 +782,7 @@ def test_a_calibration_made_with_raised_points_says_so(tmp_path):
     assert record["lidar_elevation_deg"] == 0.2 and "apply the same" in record["lidar_elevation_note"]
 
 
-def test_a_warning_is_one_line_that_names_the_command(tmp_path, capsys):
+def test_a_warning_is_one_line_that_names_the_command(tmp_path, capsys, monkeypatch):
     import warnings
 
     import numpy as np
@@ -802,6 +802,7 @@ def test_a_warning_is_one_line_that_names_the_command(tmp_path, capsys):
     assert "UserWarning" not in err and "read_scan(" not in err  # no source line behind it
     assert warnings.showwarning is shown  # restored for the caller
     np.save(tmp_path / "f" / "points" / "a.npy", frame.points.numpy()[:, :3])  # no intensity: kcalib's log warns
+    monkeypatch.setattr("kcalib.inputs._SAID", set())  # it says so once a process
     assert main(["check", "--data", str(tmp_path / "f"), "--out", str(tmp_path / "c"), "--force"]) == 2
     err = capsys.readouterr().err
     assert "kcalib check: warning: points of frame 'a': the intensity is constant" in err

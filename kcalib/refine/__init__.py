@@ -12,6 +12,7 @@ from kcalib.refine.landscape import (
 )
 from kcalib.refine.local_search import DEFAULT_STAGES, RidgeWalk, SearchStage
 from kcalib.refine.objectives import OBJECTIVES, edge_alignment, prepare_frame, score
+from kcalib.refine.plausibility import column_coverage, implausible_extrinsic, lidar_up_in_camera
 from kcalib.refine.refine import PerFrameRefinement, RefineResult, calibrate_and_refine, refine, score_frames
 from kcalib.refine.rig_objective import RigObjective, camera_rig, reflectance_bins
 from kcalib.refine.search import RigCalibration, calibrate_rig, cameras_look_around, rotation_grid
@@ -30,10 +31,13 @@ __all__ = [
     "camera_rig",
     "cameras_look_around",
     "check_objective",
+    "column_coverage",
     "elevation_profile",
     "frames_needed",
     "health_check",
+    "implausible_extrinsic",
     "landscape",
+    "lidar_up_in_camera",
     "reflectance_bins",
     "rotation_grid",
     "OBJECTIVES",

@@ -41,6 +41,7 @@ from kornia.geometry.liegroup import Se3
 
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
+from kcalib.refine.plausibility import warn_if_implausible
 from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, range_split_for
 
 AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
@@ -205,6 +206,7 @@ def health_check(
     blur_px: float = 1.0,
     range_split_m: float | None = RANGE_SPLIT_M,
     seed: int = 0,
+    plausibility: bool = True,
     **sweeps,
 ) -> Landscape:
     """Check ``T_cam_lidar`` as ``kcalib check`` does: :func:`landscape` on :func:`check_objective`'s points.
@@ -220,6 +222,9 @@ def health_check(
         blur_px: pyramid level of the sweeps.
         range_split_m: the range split, metres (``None``: one histogram for every sweep).
         seed: seed of the point subsets and of the bootstrap.
+        plausibility: first warn when ``T_cam_lidar`` cannot be near a right extrinsic at all
+            (:func:`kcalib.refine.plausibility.implausible_extrinsic`: given inverted, or in other axes), where the
+            sweeps still find peaks.
         **sweeps: :func:`landscape`'s other arguments (ranges, steps, ``pair_steps``, ``bootstrap``, ``tolerances``).
 
     Returns:
@@ -233,6 +238,8 @@ def health_check(
         >>> health_check([frame], torch.eye(4), pair_steps=0, bootstrap=0).range_split_m is None  # one frame
         True
     """
+    if plausibility:
+        warn_if_implausible(frames, T_cam_lidar, mounts, "T_cam_lidar", "the verdicts around it say nothing")
     split = range_split_for(len(frames), range_split_m)
     whole = check_objective(frames, T_cam_lidar, mounts, seed)
     if split is None:

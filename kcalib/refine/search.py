@@ -69,6 +69,7 @@ from kcalib.refine.local_search import (
     walk_ridges,
     within_reach,
 )
+from kcalib.refine.plausibility import warn_if_implausible
 from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, range_split_for, rig_mounts
 
 
@@ -664,6 +665,7 @@ def calibrate_rig(
     repeated_names: list[str] = []
     if distinct_scenes:
         frames, mounts, repeated_names = _without_repeated_scenes(frames, mounts)
+    implausible = warn_if_implausible(frames, T_init, mounts, "T_init")
     if grid_candidates is None:
         grid_candidates = 3 if cameras_look_around(mounts) else 0
     if grid_candidates < 0:
@@ -796,7 +798,15 @@ def calibrate_rig(
     # The check `kcalib check` would make of the result, on the points its sweeps can bring into view.
     health = None
     if check:
-        health = health_check(frames, result_T, mounts, blur_px=last_blur, range_split_m=range_split_m, seed=seed)
+        health = health_check(
+            frames,
+            result_T,
+            mounts,
+            blur_px=last_blur,
+            range_split_m=range_split_m,
+            seed=seed,
+            plausibility=not implausible,  # said once, of the start
+        )
     score = float((new_scores if accepted else old_scores).mean())
     gains = {
         (f.name or f"frame {i}"): float(g) for i, (f, g) in enumerate(zip(frames, new_scores - old_scores, strict=True))
