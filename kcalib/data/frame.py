@@ -57,6 +57,7 @@ class Frame:
         check_transform(self.T_cam_lidar, f"T_cam_lidar{where}")
         self.camera_model = self.camera.model  # checks the model and the coefficients, and names the model once
         warn_off_centre_principal_point(self.K, self.image_size)
+        warn_if_not_metres(self.points)
 
     @property
     def camera(self) -> Camera:
@@ -96,6 +97,35 @@ def warn_off_centre_principal_point(K: torch.Tensor, image_size: tuple[int, int]
     warnings.warn(
         f"K's principal point ({cx:.1f}, {cy:.1f}) lies far from the centre of the {width} x {height} image: is K "
         "that of another image size (an image resized or cropped after calibration)? Scale K with the image",
+        stacklevel=4,
+    )
+    return True
+
+
+MAX_MEDIAN_RANGE_M = 150.0
+"""A scan whose median range exceeds this is taken for one in millimetres or centimetres (KITTI's: 8-12 m)."""
+
+
+def warn_if_not_metres(points: torch.Tensor) -> bool:
+    """Warn when a scan's median range (``(N, 3|4)`` points) exceeds :data:`MAX_MEDIAN_RANGE_M`; return whether it did.
+
+    kcalib takes points in metres. Some drivers write millimetres or centimetres; the rotation then still shows in
+    the image, but a translation in metres moves such points by nothing, and every search of it is blind. The
+    message holds no frame name, so the frames of one scanner warn once.
+
+    Example:
+        >>> warn_if_not_metres(torch.tensor([[5.0, 1.0, -1.5], [20.0, -3.0, 0.5]]))
+        False
+    """
+    if len(points) == 0:
+        return False
+    median = float(points[:, :3].double().norm(dim=1).median())
+    if median <= MAX_MEDIAN_RANGE_M:
+        return False
+    unit = "millimetres" if median > 100 * MAX_MEDIAN_RANGE_M else "centimetres"
+    warnings.warn(
+        f"the scan's median range is {median:.0f}: kcalib takes LiDAR points in metres; are they in {unit}? "
+        "Scale them, or no translation can be found",
         stacklevel=4,
     )
     return True

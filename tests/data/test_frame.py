@@ -11,6 +11,7 @@ K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
 def test_frame_takes_user_arrays_and_names_itself_in_errors():
     image = np.full((64, 128, 3), 128, dtype=np.uint8)  # what PIL or OpenCV give
     points = np.random.default_rng(0).uniform(0, 255, (500, 4)).astype(np.float32)
+    points[:, :3] /= 5.0  # metres, the intensity in 0-255
     frame = Frame(image, points, K, torch.eye(4), "cam0/000001", distortion=torch.tensor([-0.1, 0.01, 0.0, 0.0]))
     assert frame.image.shape == (3, 64, 128) and frame.image_size == (64, 128)
     assert frame.intensity_unit == "0-255" and float(frame.points[:, 3].max()) <= 1.0
@@ -74,3 +75,22 @@ def test_a_principal_point_far_from_the_centre_warns_once_for_frames_that_share_
     assert caught[0].filename == __file__  # it points at the caller's line, not at kcalib
     with pytest.warns(UserWarning, match="1242 x 187 image"):
         assert warn_off_centre_principal_point(K, (375 // 2, 1242))  # cropped to the top half
+
+
+def test_a_scan_in_millimetres_warns_once():
+    import warnings
+
+    from kcalib.data.frame import warn_if_not_metres
+
+    K = torch.tensor([[50.0, 0.0, 31.5], [0.0, 50.0, 15.5], [0.0, 0.0, 1.0]])
+    metres = torch.rand(500, 4, generator=torch.Generator().manual_seed(0)) * torch.tensor([40.0, 20.0, 3.0, 1.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Frame(torch.rand(3, 32, 64), metres, K, torch.eye(4))  # metres: silent
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        for _ in range(3):
+            Frame(torch.rand(3, 32, 64), metres * torch.tensor([1000.0, 1000.0, 1000.0, 1.0]), K, torch.eye(4))
+    assert len(caught) == 1 and "are they in millimetres?" in str(caught[0].message)
+    with pytest.warns(UserWarning, match="are they in centimetres"):
+        assert warn_if_not_metres(metres * 100)
