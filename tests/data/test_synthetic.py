@@ -85,6 +85,18 @@ def test_write_kitti_object_roundtrip(frames, tmp_path):
     assert torch.equal(KittiObjectFrames(tmp_path / "split")[0].points, frames[2].points)
 
 
+def _pixel_rays(K, size):
+    """``(H * W, 3)`` rays of a pinhole camera's pixel centres on the z = 1 plane, row by row, float64."""
+    h, w = size
+    rows, cols = torch.meshgrid(
+        torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij"
+    )
+    K = K.double()
+    return torch.stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], torch.ones_like(cols)], -1).reshape(
+        -1, 3
+    )
+
+
 def test_culling_gives_the_same_hits_as_testing_every_ray():
     from kcalib.data.synthetic import _camera_candidates, _lidar_candidates, _Scene
     from kcalib.geometry import invert_transform
@@ -92,13 +104,7 @@ def test_culling_gives_the_same_hits_as_testing_every_ray():
     frame = SyntheticFrames(1, seed=3, config=SMALL)[0]
     scene = _Scene(np.random.default_rng(3), 1.73, torch.device("cpu"))
     h, w = SMALL.image_size
-    rows, cols = torch.meshgrid(
-        torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij"
-    )
-    K = frame.K.double()
-    rays = torch.stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], torch.ones_like(cols)], -1).reshape(
-        -1, 3
-    )
+    rays = _pixel_rays(frame.K, (h, w))
     T_lidar_cam = invert_transform(frame.T_cam_lidar.double())
     dirs = rays @ T_lidar_cam[:3, :3].T
     dirs = (dirs / dirs.norm(dim=1, keepdim=True)).float()
@@ -125,11 +131,7 @@ def test_camera_culling_per_row_and_column_picks_the_pixels_the_per_pixel_test_p
     frame = SyntheticFrames(1, seed=5, config=SMALL)[0]
     scene = _Scene(np.random.default_rng(5), 1.73, torch.device("cpu"))
     h, w = SMALL.image_size
-    rows, cols = torch.meshgrid(
-        torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij"
-    )
-    K = frame.K.double()
-    xy = torch.stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1]], -1).reshape(-1, 2)
+    xy = _pixel_rays(frame.K, (h, w))[:, :2]
     assert _pixel_grid(xy, (h, w)) is not None
     bent = xy.clone()
     bent[:, 0] += 1e-3 * bent[:, 1] ** 2  # a lens: a column's rays no longer share one x
