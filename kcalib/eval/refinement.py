@@ -323,9 +323,30 @@ def evaluate_rig(
             summary[key]["success_interval"] = list(rate_interval(successes, len(kept)))
             summary[key]["start_kept"] = start_kept[key]
             summary[key]["refused_never_worse"] = refused_never_worse[key]
+    if single_frame and samples:
+        summary["single_frame"]["worse_by_frame"] = worse_by_frame(records)
     summary["winners"] = winners
     summary["misses"] = misses
     return RefineReport(summary, seconds / max(samples, 1), samples, records)
+
+
+def worse_by_frame(runs: Sequence[dict]) -> dict[str, int]:
+    """Count, per frame, the single-frame calibrations that ended farther from the truth than their start.
+
+    ``runs`` are :attr:`RefineReport.runs` records with their ``single_frame`` lists. A frame that fails from many
+    starts has a maximum of its own beside the truth: a property of the frame, not of the start. Most first.
+
+    Example:
+        >>> runs = [{"single_frame": [{"frame": "a", "never_worse": False}, {"frame": "b", "never_worse": True}]}] * 2
+        >>> worse_by_frame(runs)
+        {'a': 2}
+    """
+    worse: dict[str, int] = {}
+    for run in runs:
+        for alone in run.get("single_frame", []):
+            if not alone["never_worse"]:
+                worse[alone["frame"]] = worse.get(alone["frame"], 0) + 1
+    return dict(sorted(worse.items(), key=lambda item: (-item[1], item[0])))
 
 
 def _percent_range(interval: Sequence[float]) -> str:
@@ -411,6 +432,12 @@ def format_refine_table(report: RefineReport) -> str:
                 )
                 for label, s in kept
             )
+        )
+    worse = report.summary.get("single_frame", {}).get("worse_by_frame")
+    if worse:
+        lines.append(
+            "single frames that ended farther from the truth than they started: "
+            + ", ".join(f"{name} {count} of {report.samples}" for name, count in worse.items())
         )
     lines.append(f"{report.seconds_per_refinement:.1f} s per multi-frame calibration")
     return "\n".join(lines)

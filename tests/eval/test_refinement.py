@@ -113,3 +113,23 @@ def test_refine_table_lists_every_row_with_success_and_winners():
     assert "multi_frame (4 runs): success 15%-85%, never worse 30%-95%" in intervals and "initial" not in intervals
     misses = next(line for line in lines if line.startswith("multi-frame misses"))
     assert ": 3;" in misses and "objective's 2" in misses and "search's 1" in misses and "start kept 0" in misses
+    summary["single_frame"] = {**row, "worse_by_frame": {"training/000002": 3, "training/000005": 1}}
+    lines = format_refine_table(RefineReport(summary, 4.25, 4)).splitlines()
+    assert (
+        "single frames that ended farther from the truth than they started: training/000002 3 of 4, "
+        "training/000005 1 of 4" in lines
+    )
+
+
+def test_worse_by_frame_counts_each_frames_single_calibrations_that_moved_away():
+    from kcalib.eval.refinement import worse_by_frame
+
+    def run(*flags):
+        return {"single_frame": [{"frame": n, "never_worse": f} for n, f in zip("abc", flags, strict=True)]}
+
+    assert worse_by_frame([run(True, False, False), run(True, True, False), run(False, True, False)]) == {
+        "c": 3,
+        "b": 1,
+        "a": 1,
+    }
+    assert worse_by_frame([run(True, True, True)]) == {} and worse_by_frame([{"single_frame": []}]) == {}
