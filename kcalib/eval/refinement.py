@@ -43,7 +43,8 @@ class RefineReport:
     """Summaries (see :func:`kcalib.eval.summarize_errors`) of the input, the optional network, and refinements.
 
     ``runs`` holds one record per multi-frame run of :func:`evaluate_rig`: start and result errors, the winner,
-    the scores of the result and of the truth, why a miss happened, and the result's ``T_cam_lidar``; it is empty
+    the scores of the result and of the truth, why a miss happened, each frame's gain of the search result over the
+    start (:attr:`kcalib.refine.RigCalibration.frame_gains`), and the result's ``T_cam_lidar``; it is empty
     for :func:`evaluate_refinement`.
     """
 
@@ -269,6 +270,7 @@ def evaluate_rig(
                 "searched": _searched_record(result, T_gt),
                 "winner": result.winner,
                 "at_reach_edge": result.at_reach_edge,
+                "frame_gains": result.frame_gains,
                 "T_cam_lidar": result.T_cam_lidar.tolist(),
                 "result_score": result_score,
                 "truth_score": truth_score,

@@ -43,6 +43,7 @@ def test_evaluate_rig_reports_errors_success_and_winners():
     assert run["start"]["angle_deg"] == pytest.approx(float(start["angle_mean_deg"]), abs=1e-4)
     assert run["result"]["z_cm"] == pytest.approx(100 * result["z_m"], abs=1e-4)
     assert torch.tensor(run["T_cam_lidar"]).shape == (4, 4) and run["truth_score"] > 1.0
+    assert set(run["frame_gains"]) == {f.name for f in frames}
     missed = not (run["result"]["angle_deg"] <= 1.0 and run["result"]["translation_cm"] <= 5.0)
     assert (run["miss"] is not None) == missed and sum(report.summary["misses"].values()) == int(missed)
 
