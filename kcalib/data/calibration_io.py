@@ -24,6 +24,7 @@ non-zero coefficients rather than ignore them.
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -75,12 +76,29 @@ def _numbers(path: Path, key: str, values: object, sizes: tuple[int, ...]) -> np
     return array
 
 
+ROUNDED_ROTATION_TOLERANCE = 0.05
+"""A rotation block within this of orthonormal (max ``|R^T R - I|``) is taken for rounded numbers and snapped."""
+
+
 def _transform(path: Path, key: str, values: object) -> np.ndarray:
     array = _numbers(path, key, values, (12, 16))
     T = np.eye(4)
     T[:3] = array[:12].reshape(3, 4)
     if array.size == 16 and not np.allclose(array[12:], [0, 0, 0, 1]):
         raise ValueError(f"{path}: {key!r} last row must be 0 0 0 1, got {array[12:].tolist()}")
+    # Hand-typed or rounded extrinsics (a CAD value with 2 decimals) are a little off orthonormal: use the nearest
+    # rotation, and say so. Farther off, it is no rotation, and the checks downstream refuse it.
+    R = T[:3, :3]
+    error = float(np.abs(R.T @ R - np.eye(3)).max())
+    if 1e-5 < error <= ROUNDED_ROTATION_TOLERANCE and np.linalg.det(R) > 0:
+        U, _, Vt = np.linalg.svd(R)
+        nearest = U @ Vt
+        warnings.warn(
+            f"{path}: the rotation of {key!r} is {error:.2g} from orthonormal (max |R^T R - I|; rounded numbers?): "
+            "its nearest rotation is used",
+            stacklevel=4,
+        )
+        T[:3, :3] = nearest
     return T
 
 

@@ -107,3 +107,28 @@ def test_bad_files_name_the_file_and_the_problem(tmp_path):
         read_calibration_file(tmp_path / "d.csv")
     with pytest.raises(FileNotFoundError, match="none.yaml"):
         read_extrinsic(tmp_path / "none.yaml")
+
+
+def test_a_rounded_rotation_is_snapped_to_the_nearest_with_a_warning_and_a_wrong_one_refused(tmp_path):
+    import json
+    import warnings
+
+    from kcalib.geometry import vec_to_transform
+
+    T = vec_to_transform(torch.tensor([0.3, -0.2, 1.1], dtype=torch.float64), torch.tensor([0.1, -0.2, 0.3]))
+    rounded = T.numpy().round(2)  # a CAD value typed with 2 decimals: 2e-3 from orthonormal
+    (tmp_path / "cad.json").write_text(json.dumps({"T_cam_lidar": rounded.tolist()}))
+    with pytest.warns(UserWarning, match=r"cad.json: the rotation of 'T_cam_lidar' is 0.00\d+ from orthonormal"):
+        read = read_extrinsic(tmp_path / "cad.json").double()
+    R = read[:3, :3]
+    assert torch.allclose(R.T @ R, torch.eye(3, dtype=torch.float64), atol=1e-6)
+    assert torch.allclose(read, T, atol=0.01)  # the nearest rotation is the one that was rounded
+    (tmp_path / "exact.json").write_text(json.dumps({"T_cam_lidar": T.tolist()}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert torch.allclose(read_extrinsic(tmp_path / "exact.json").double(), T, atol=1e-6)  # silent
+    scaled = T.clone()
+    scaled[:3, :3] *= 1.2  # no rotation: far beyond rounding
+    (tmp_path / "scaled.json").write_text(json.dumps({"T_cam_lidar": scaled.tolist()}))
+    with pytest.raises(ValueError, match="must hold rotations"):
+        read_extrinsic(tmp_path / "scaled.json")
