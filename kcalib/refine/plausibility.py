@@ -28,6 +28,9 @@ MIN_COLUMN_COVERAGE = 0.5
 """Below this mean share of covered image columns an extrinsic is called implausible."""
 MIN_UP = 0.5
 """An extrinsic whose LiDAR z axis points down in the cameras by more than this (mean ``-y``) is implausible."""
+MAX_LEVER_ARM_M = 10.0
+"""An extrinsic that puts the LiDAR farther than this from the camera is implausible (one rig's sensors lie within a
+few metres: KITTI's 0.33 m, nuScenes' 0.3-1.1 m); a translation in millimetres or centimetres would."""
 
 
 def column_coverage(
@@ -93,11 +96,11 @@ def implausible_extrinsic(
 ) -> str | None:
     """Say why ``T_cam_lidar`` cannot be near a right extrinsic of these frames, or return ``None``.
 
-    Two tests. The LiDAR's z axis must not point down in the cameras (:func:`lidar_up_in_camera` below
-    ``-MIN_UP``, mean over the frames: a camera or LiDAR upside down). And the frames whose scan sees all around
-    (azimuths over :data:`ALL_AROUND_DEG`) must have their points over at least :data:`MIN_COLUMN_COVERAGE` of the
-    image's columns on average. When the inverse transform passes where ``T_cam_lidar`` fails, the message says
-    that it looks given in the other direction.
+    Three tests. The LiDAR must lie within :data:`MAX_LEVER_ARM_M` of the camera. Its z axis must not point down in
+    the cameras (:func:`lidar_up_in_camera` below ``-MIN_UP``, mean over the frames: a camera or LiDAR upside down).
+    And the frames whose scan sees all around (azimuths over :data:`ALL_AROUND_DEG`) must have their points over at
+    least :data:`MIN_COLUMN_COVERAGE` of the image's columns on average. When the inverse transform passes where
+    ``T_cam_lidar`` fails, the message says that it looks given in the other direction.
 
     Args:
         frames: the frames.
@@ -133,6 +136,12 @@ def implausible_extrinsic(
 
 def _failed_tests(frames: Sequence[Frame], T_cam_lidar: torch.Tensor, mounts: torch.Tensor | None) -> list[str]:
     reasons = []
+    distance = float(T_cam_lidar.detach().double()[:3, 3].norm())
+    if distance > MAX_LEVER_ARM_M:
+        reasons.append(
+            f"it puts the LiDAR {distance:.3g} m from the camera, where one rig's sensors lie within a few metres "
+            "(a translation in millimetres or centimetres?)"
+        )
     up = float(lidar_up_in_camera(frames, T_cam_lidar, mounts).mean())
     if up < -MIN_UP:
         reasons.append(

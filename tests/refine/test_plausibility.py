@@ -84,3 +84,14 @@ def test_calibrate_rig_and_the_check_warn_once_about_an_inverted_start():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         health_check([frame], frame.T_cam_lidar, pair_steps=0, bootstrap=0)  # a right one: silent
+
+
+def test_a_translation_in_millimetres_is_named():
+    frame = _ring_frame()
+    in_mm = frame.T_cam_lidar.clone()
+    in_mm[:3, 3] = torch.tensor([20.0, -80.0, -270.0])  # KITTI's lever arm, in millimetres
+    reason = implausible_extrinsic([frame], in_mm)
+    assert reason.startswith("it puts the LiDAR 282 m from the camera") and "millimetres or centimetres" in reason
+    in_m = frame.T_cam_lidar.clone()
+    in_m[:3, 3] = torch.tensor([0.02, -0.08, -0.27])
+    assert implausible_extrinsic([frame], in_m) is None
