@@ -2,12 +2,13 @@
 
 A start given in the wrong direction (camera -> LiDAR instead of LiDAR -> camera) or in other axes lies far beyond
 any search's reach, and around it the scores still have peaks: ``kcalib check`` called every axis of such a
-start ``ok`` or ``not observable`` on a real KITTI frame. Two things give it away. A LiDAR that sees all around puts
+start ``ok`` or ``not observable`` on a real KITTI frame. Three things give it away. A LiDAR that sees all around puts
 returns into every column of the image at a right extrinsic, and at any start within the paper's +-10 deg (every
 column of the 7 KITTI frames and of the 6 nuScenes cameras, at their calibrations and at 48 such starts); given the
 inverse of KITTI's calibration its rings stand on end and cover 29 % of the columns of ``training/000000``. And the
 LiDAR's z axis points up in an upright camera; the inverse of the nuScenes front camera's calibration covers every
-column too, but looks backwards upside down.
+column too, but looks backwards upside down. And one rig's sensors lie within a few metres of each other, where a
+translation given in millimetres puts them hundreds of metres apart.
 """
 
 from __future__ import annotations
