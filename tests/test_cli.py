@@ -33,13 +33,19 @@ def test_help_of_every_command(capsys):
 
 
 def test_demo(tmp_path, model_path, capsys):
-    assert main(["demo", "--model", str(model_path), "--out", str(tmp_path), "--seed", "1"]) == 0
+    assert main(["demo", "--model", str(model_path), "--out", str(tmp_path), "--seed", "1", "--frames", "2"]) == 0
     out = capsys.readouterr().out
     assert "initial" in out and "predicted" in out and "demo_overlay.png" in out and "demo_edges.png" in out
+    assert "rig calibration over 2 frames of this rig" in out and "the rig calibration, ground truth" in out
     assert (tmp_path / "demo_overlay.png").stat().st_size > 5000
     assert json.loads((tmp_path / "demo_calibration.json").read_text())["T_cam_lidar"]["child_frame"] == "lidar"
     assert main(["demo", "--model", str(model_path), "--out", str(tmp_path)]) == 2  # refuses to overwrite
     assert "--force" in capsys.readouterr().err
+    assert main(["demo", "--model", str(model_path), "--out", str(tmp_path / "alone"), "--frames", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "rig calibration" not in out and "the network, ground truth" in out
+    assert main(["demo", "--model", str(model_path), "--out", str(tmp_path / "x"), "--frames", "-1"]) == 2
+    assert "--frames must be >= 0" in capsys.readouterr().err
 
 
 def test_eval_writes_report_and_reuses_perturbations(tmp_path, model_path, capsys):

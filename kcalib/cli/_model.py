@@ -46,8 +46,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+DEMO_IMAGE_SIZE = (188, 621)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
-    """Run ``kcalib demo``: the network on one simulated frame, with pictures."""
+    """Run ``kcalib demo``: the network on one simulated frame, then the rig calibration over several, with pictures."""
     import torch
 
     from kcalib.data import SimulatorConfig, SyntheticFrames, split_seed, write_calibration
@@ -56,9 +59,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from kcalib.eval.metrics import summarize_errors
     from kcalib.geometry import pose_errors, random_miscalibration
 
+    if args.frames < 0:
+        raise ValueError(f"--frames must be >= 0, got {args.frames}")
     model, checkpoint = load_model_option(args.model)
-    size = model.config.image_size
-    frame = SyntheticFrames(1, seed=split_seed("test", 10_000 + args.seed), config=SimulatorConfig.kitti_like(size))[0]
+    # Half KITTI's size: the network resizes what it is given, and the rig search gains from the detail (4 frames of
+    # seeds 0-3: 0.02-0.05 deg / 0.9-1.9 cm at this size, 0.14-0.32 deg / 2.3-5.3 cm at the network's 96 x 320).
+    config = SimulatorConfig.kitti_like(DEMO_IMAGE_SIZE)
+    if args.frames:  # scenes of one rig: no per-scene mount, lever arm or focal jitter
+        config = replace(config, mount_rot_deg=0.0, lever_arm_m=0.0, focal_jitter=0.0)
+    scenes = SyntheticFrames(max(1, args.frames), seed=split_seed("test", 10_000 + args.seed), config=config)
+    frames = [scenes[i] for i in range(len(scenes))]
+    frame = frames[0]
     T_rand = random_miscalibration(1, 10.0, 0.25, generator=torch.Generator().manual_seed(args.seed))[0]
     T_init = T_rand @ frame.T_cam_lidar
     start = time.perf_counter()
@@ -79,16 +90,38 @@ def cmd_demo(args: argparse.Namespace) -> int:
     )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    figures = pictures(frame, T_init, T_pred, frame.T_cam_lidar, out / "demo", args.force)
-    result = write_calibration(out / "demo_calibration.json", T_pred, overwrite=args.force)
+    for path in (out / "demo_overlay.png", out / "demo_edges.png", out / "demo_calibration.json"):
+        if path.exists() and not args.force:
+            raise FileExistsError(f"{path} exists")
     print(f"kcalib demo: simulated scene {frame.name}, a random +-10 deg / +-0.25 m miscalibration (seed {args.seed}),")
     print(f"calibrated with {checkpoint}")
     print(format_table(report))
+    T_result, label = T_pred, "network"
+    if args.frames:
+        from kcalib.refine import calibrate_rig
+
+        rig = calibrate_rig(frames, T_init, model=model, check=False)
+        T_result, label = rig.T_cam_lidar, "rig calibration"
+        print(
+            f"rig calibration over {len(frames)} frames of this rig (kcalib.refine.calibrate_rig, the network's "
+            f"estimates among the candidates): {_say_errors(pose_errors(T_result[None], frame.T_cam_lidar[None]))} "
+            f"in {rig.seconds:.1f} s; winner: {rig.winner}"
+        )
+    figures = pictures(frame, T_init, T_result, frame.T_cam_lidar, out / "demo", args.force, label=label)
+    result = write_calibration(out / "demo_calibration.json", T_result, overwrite=args.force)
     print(
-        f"wrote {figures[0]} (RGB; depth with T_init, predicted, ground truth), {figures[1]} (image and LiDAR "
+        f"wrote {figures[0]} (RGB; depth with T_init, the {label}, ground truth), {figures[1]} (image and LiDAR "
         f"depth edges on a crop) and {result}"
     )
     return 0
+
+
+def _say_errors(errors) -> str:
+    """One pose's errors as ``0.05 deg / 0.4 cm (roll ..., X ... cm)``."""
+    rotation = ", ".join(f"{k} {float(getattr(errors, k)):.2f}" for k in ("roll", "pitch", "yaw"))
+    translation = ", ".join(f"{k.upper()} {100 * float(getattr(errors, k)):.1f}" for k in ("x", "y", "z"))
+    size = f"{float(errors.angle):.2f} deg / {100 * float(errors.translation):.1f} cm"
+    return f"{size} ({rotation} deg; {translation} cm)"
 
 
 def cmd_synth(args: argparse.Namespace) -> int:

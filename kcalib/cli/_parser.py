@@ -248,12 +248,19 @@ def build_parser() -> argparse.ArgumentParser:
     raw = argparse.RawDescriptionHelpFormatter
     p = sub.add_parser(
         "demo",
-        help="calibrate a simulated, randomly miscalibrated frame with the shipped model",
+        help="calibrate a simulated, randomly miscalibrated rig: the shipped model on one frame, then the rig search",
         epilog="example:\n  kcalib demo --seed 3 --out demo",
         formatter_class=raw,
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--model", help="CalibDNN or cascade checkpoint (default: the shipped model)")
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=4,
+        help="simulated frames of one rig for the rig calibration (kcalib.refine.calibrate_rig, the network's "
+        "estimates among its candidates); 0: the network alone (default: 4)",
+    )
     _add_output_options(p, "kcalib-demo")
     p.set_defaults(func=cmd_demo)
 
