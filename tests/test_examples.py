@@ -46,13 +46,19 @@ def test_calibrate_kitti_example(tmp_path):
     model = tmp_path / "tiny.pt"
     CalibDNN(CalibDNNConfig(image_size=(48, 160), width=4, aggregation_pool=1, head_grid=(1, 2))).save(model)
     done = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "calibrate_kitti.py"), "--split", str(split), "--model", str(model)],
+        [
+            *(sys.executable, str(ROOT / "examples" / "calibrate_kitti.py"), "--split", str(split)),
+            *("--model", str(model), "--ids", "000001", "000002", "000003"),
+        ],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=300,
     )
     assert done.returncode == 0, done.stderr[-2000:]
-    assert "before" in done.stdout and "after" in done.stdout
+    lines = done.stdout.splitlines()
+    labels = [line.split(":")[0].strip() for line in lines[:3]]
+    assert labels == ["start", "network on training/000001", "rig, 3 frames"]
+    assert lines[3].startswith("rig calibration: ")
 
 
 def test_scene_sensitivity_example_runs(tmp_path):
