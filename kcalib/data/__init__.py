@@ -4,6 +4,7 @@ from kcalib.data.bag import BagError, BagFrames, BagReport, open_bag, write_bag
 from kcalib.data.calibration_io import (
     Calibration,
     read_calibration_file,
+    read_camera,
     read_camera_and_extrinsic,
     read_extrinsic,
     read_intrinsics_and_extrinsic,
@@ -60,6 +61,7 @@ __all__ = [
     "prepare_network_inputs",
     "read_calib_file",
     "read_calibration_file",
+    "read_camera",
     "read_camera_and_extrinsic",
     "read_extrinsic",
     "read_image",

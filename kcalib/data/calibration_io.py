@@ -238,11 +238,26 @@ def read_camera_and_extrinsic(path: str | Path) -> tuple[Camera, torch.Tensor]:
     if calib.K is None or calib.T_cam_lidar is None:
         missing = " and ".join(n for n, v in (("K", calib.K), ("T_cam_lidar", calib.T_cam_lidar)) if v is None)
         raise ValueError(f"{calib.path}: missing {missing}")
+    return _camera_of(calib), calib.T_cam_lidar
+
+
+def read_camera(path: str | Path) -> Camera:
+    """Read the camera (``K``, distortion, model) from a calibration file, whether or not it holds an extrinsic.
+
+    Raises:
+        ValueError: naming the file, when ``K`` is missing or the coefficients do not fit the model.
+    """
+    calib = read_calibration_file(path)
+    if calib.K is None:
+        raise ValueError(f"{calib.path}: missing K")
+    return _camera_of(calib)
+
+
+def _camera_of(calib: Calibration) -> Camera:
     try:
-        camera = Camera(calib.K, calib.distortion, calib.distortion_model or "radtan")
+        return Camera(calib.K, calib.distortion, calib.distortion_model or "radtan")
     except ValueError as err:
         raise ValueError(f"{calib.path}: {err}") from None
-    return camera, calib.T_cam_lidar
 
 
 def read_intrinsics_and_extrinsic(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kcalib.data.calibration_io import read_calibration_file, read_camera_and_extrinsic, read_extrinsic
+from kcalib.data.calibration_io import read_calibration_file, read_camera, read_camera_and_extrinsic, read_extrinsic
 from kcalib.data.frame import Frame, FrameSelection, evenly_spaced
 from kcalib.data.kitti import (
     KittiObjectFrames,
@@ -404,7 +404,8 @@ def open_image_scan_pairs(
     Args:
         image, points: files, or folders paired with :func:`pair_by_stem`.
         calib: one calibration file for all frames, or a ``calib/`` folder with one per frame (matched by name).
-        init: a file whose extrinsic every frame carries instead of the calibration's.
+        init: a file whose extrinsic every frame carries instead of the calibration's (which then need hold ``K``
+            alone, with its lens).
 
     Returns:
         ``(frames, camera_frame)``: the frames, each with its camera (lens included) and the start extrinsic, and
@@ -419,17 +420,25 @@ def open_image_scan_pairs(
         raise ValueError(f"{image} and {points} must both be files or both be folders")
     pairs = pair_by_stem(image, points) if image.is_dir() else [(image, points)]
     calibs = [calibration_for(calib, image_file.stem) for image_file, _ in pairs]
-    cameras = [read_camera_and_extrinsic(c) for c in calibs]
-    T_file = cameras[0][1]
-    for c, (_, T) in zip(calibs, cameras, strict=True):
-        if not torch.allclose(T, T_file, atol=1e-4):
-            raise ValueError(
-                f"{c} and {calibs[0]} hold different extrinsics: these frames are not one rig "
-                "(calibrate them apart, or give one initial extrinsic)"
-            )
-    T_start = read_extrinsic(init) if init is not None else T_file
+    cameras = [read_camera(c) for c in calibs]
+    if init is not None:  # the calibration files need no extrinsic then
+        T_start = read_extrinsic(init)
+    else:
+        extrinsics = [read_calibration_file(c).T_cam_lidar for c in calibs]
+        for c, T in zip(calibs, extrinsics, strict=True):
+            if T is None:
+                raise ValueError(
+                    f"{c}: no extrinsic to start from (T_cam_lidar); give one there, or an initial extrinsic (a CAD "
+                    "value, the previous calibration)"
+                )
+            if not torch.allclose(T, extrinsics[0], atol=1e-4):
+                raise ValueError(
+                    f"{c} and {calibs[0]} hold different extrinsics: these frames are not one rig "
+                    "(calibrate them apart, or give one initial extrinsic)"
+                )
+        T_start = extrinsics[0]
     frames = [
         Frame(read_image(i), read_scan(p), camera.K, T_start, i.stem, camera.distortion, camera.model)
-        for (i, p), (camera, _) in zip(pairs, cameras, strict=True)
+        for (i, p), camera in zip(pairs, cameras, strict=True)
     ]
     return frames, read_calibration_file(calibs[0]).camera_frame

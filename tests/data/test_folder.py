@@ -193,3 +193,12 @@ def test_open_image_scan_pairs_is_one_rig_with_one_start(tmp_path):
     (tmp_path / "calib" / "000002.txt").symlink_to(root / "calib" / "000000.txt")  # another day's rig
     with pytest.raises(ValueError, match="hold different extrinsics: these frames are not one rig"):
         open_image_scan_pairs(tmp_path / "images", tmp_path / "scans", tmp_path / "calib")
+    # A calibration file with the camera alone (K, as the README's calib.yaml) and the start from init.
+    K = frames[0].K.tolist()
+    (tmp_path / "camera.yaml").write_text(f"K: {K}\n")
+    frames, _ = open_image_scan_pairs(
+        tmp_path / "images", tmp_path / "scans", tmp_path / "camera.yaml", tmp_path / "init.yaml"
+    )
+    assert all(float(f.T_cam_lidar[0, 3]) == 0.5 for f in frames) and frames[0].K.tolist() == K
+    with pytest.raises(ValueError, match="camera.yaml: no extrinsic to start from"):
+        open_image_scan_pairs(tmp_path / "images", tmp_path / "scans", tmp_path / "camera.yaml")
