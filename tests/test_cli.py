@@ -191,6 +191,13 @@ def test_calibrate_real_kitti_folder_gives_one_rig_extrinsic_and_its_check(tmp_p
     for name in ("check.png", "000001_overlay.png", "000002_overlay.png", "T_cam_lidar.yaml", "T_cam_lidar.txt"):
         assert (tmp_path / "r" / name).exists()
     assert main(args) == 2  # outputs are not overwritten without --force
+    capsys.readouterr()
+    # The result file is a whole calibration (K with the extrinsic): kcalib check takes it with the same inputs.
+    check = ["check", "--image", str(folder / "image_2"), "--points", str(folder / "velodyne")]
+    assert main([*check, "--calib", str(tmp_path / "r" / "T_cam_lidar.yaml"), "--out", str(tmp_path / "c")]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("kcalib check: 2 frame(s) of ") and "tz:" in out
+    assert main([*check, "--out", str(tmp_path / "c2")]) == 2  # --calib is needed with --image / --points
 
 
 def test_calibrate_takes_a_kitti_calib_folder_and_init_from_a_kitti_file(tmp_path, model_path, capsys):

@@ -333,12 +333,19 @@ and an edge picture of up to 8 frames (--pictures).
         epilog="""examples:
   kcalib check --data ../shared/data/kitti_object/training --ids 000001 000002 000003 --out check
   kcalib check --data my_rig_folder --calib result/T_cam_lidar.json --out check
+  kcalib check --image images/ --points scans/ --calib result/T_cam_lidar.yaml --out check   # K and T in --calib
   kcalib check --bag run_ros2/ --image-topic /cam/image --points-topic /points --calib result/T_cam_lidar.yaml \\
       --max-frames 10 --out check
 """,
     )
     _add_frame_options(p)
-    p.add_argument("--calib", help="T_cam_lidar to check (JSON/YAML/KITTI txt); default: the data's calibration")
+    p.add_argument("--image", help="instead of --data: an image file, or a folder of images (with --points, --calib)")
+    p.add_argument("--points", help="with --image: a scan, or a folder of scans (matched by name)")
+    p.add_argument(
+        "--calib",
+        help="T_cam_lidar to check (JSON/YAML/KITTI txt); default: the data's calibration; with --image/--points the "
+        "calibration file (K, lens and the extrinsic to check) or a calib/ folder, as kcalib calibrate takes it",
+    )
     p.add_argument("--blur", type=float, default=1.0, help="image blur of the check, pixels")
     p.add_argument(
         "--elevation-profile",

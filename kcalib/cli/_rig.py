@@ -44,7 +44,7 @@ def _calibrate_frames(args: argparse.Namespace):
         require_one_calibration(frames, args.camera_rig)
         T_init = read_extrinsic(args.init) if args.init else frames[0].T_cam_lidar
         camera = frames[0].name if args.camera_rig else camera_frame
-        names = {"parent": camera, "child": "lidar", "K": frames[0].K}
+        names = {"parent": camera, "child": "lidar", **_lens_of(frames[0])}
         return frames, T_init, names, None
     if args.camera_rig:
         raise ValueError("--camera-rig needs --data (frames that carry each camera's calibration)")
@@ -53,15 +53,20 @@ def _calibrate_frames(args: argparse.Namespace):
             raise ValueError("give --bag or --image/--points, not both")
         frames, report = bag_frames(args, args.calib, args.init)
         camera = report.camera_frame or (read_calibration_file(args.calib).camera_frame if args.calib else "camera")
-        names = {"parent": camera, "child": report.lidar_frame or "lidar", "K": frames[0].K}
+        names = {"parent": camera, "child": report.lidar_frame or "lidar", **_lens_of(frames[0])}
         return frames, frames[0].T_cam_lidar, names, report
     if not (args.image and args.points and args.calib):
         raise ValueError("give --image, --points and --calib (or --bag with its topics)")
     frames, camera_frame = open_image_scan_pairs(args.image, args.points, args.calib, args.init)
     frames = with_lidar_elevation(frames, args)
-    names = {"parent": camera_frame, "child": "lidar", "K": frames[0].K}
+    names = {"parent": camera_frame, "child": "lidar", **_lens_of(frames[0])}
     T_init = frames[0].T_cam_lidar
     return frames, T_init, names, None
+
+
+def _lens_of(frame) -> dict:
+    """Return a frame's camera as :func:`kcalib.data.write_calibration_files` takes it: K, distortion, model."""
+    return {"K": frame.K, "distortion": frame.distortion, "model": frame.camera_model}
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
@@ -98,7 +103,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             T_pred = model.calibrate(frame.image, frame.points, frame.camera, start)
             stem = file_stem(frame.name)
             written = write_calibration_files(
-                out, T_pred, stem=f"{stem}_T_cam_lidar", overwrite=args.force, **{**names, "K": frame.K}
+                out, T_pred, stem=f"{stem}_T_cam_lidar", overwrite=args.force, **{**names, **_lens_of(frame)}
             )
             written += pictures(frame, start, T_pred, None, out / stem, args.force, "network estimate")
             print(f"{frame.name}: wrote " + ", ".join(str(p) for p in written))
@@ -144,7 +149,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                 mount @ result.T_cam_lidar,
                 stem=f"{file_stem(frame.name)}_T_cam_lidar",
                 overwrite=args.force,
-                **{**names, "parent": frame.name, "K": frame.K},
+                **{**names, "parent": frame.name, **_lens_of(frame)},
             )
     written.append(write_json(out / "check.json", result.check.to_dict(), args.force))
     written.append(plot_landscape(result.check, out / "check.png", overwrite=args.force))
@@ -254,7 +259,15 @@ def cmd_check(args: argparse.Namespace) -> int:
     from kcalib.eval import plot_edge_check, plot_landscape
     from kcalib.refine import health_check
 
-    if args.bag:
+    if args.image or args.points:
+        if args.bag or args.data or not (args.image and args.points and args.calib):
+            raise ValueError("give --image, --points and --calib (K and the extrinsic to check), or --data, or --bag")
+        from kcalib.data.folder import open_image_scan_pairs
+
+        frames, _ = open_image_scan_pairs(args.image, args.points, args.calib)
+        frames = with_lidar_elevation(frames, args)
+        T = frames[0].T_cam_lidar
+    elif args.bag:
         if not args.calib:
             raise ValueError("--bag needs --calib: the extrinsic to check (and K unless the bag has camera info)")
         frames, _ = bag_frames(args, args.calib, None)
@@ -268,7 +281,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     check = health_check(frames, T, mounts, blur_px=args.blur, **range_split_option(args))
     print(
-        f"kcalib check: {len(frames)} frame(s) of {args.bag or args.data} around "
+        f"kcalib check: {len(frames)} frame(s) of {args.bag or args.data or args.image} around "
         f"{'--calib ' + args.calib if args.calib else 'the data calibration'}"
     )
     print(check.summary())
@@ -351,7 +364,7 @@ def cmd_refine(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     quality = {"refinement": {"objective": args.objective, "frames": len(frames), **result.to_dict()}}
-    names = {"parent": camera_frame, "child": lidar_frame, "K": frames[0].K}
+    names = {"parent": camera_frame, "child": lidar_frame, **_lens_of(frames[0])}
     written = write_calibration_files(out, result.T_cam_lidar, extra=quality, overwrite=args.force, **names)
     print(say_written(written, [file_stem(f.name) for f in frames]))
     return 0

@@ -142,11 +142,15 @@ def write_calibration(
     parent: str = "camera",
     child: str = "lidar",
     extra: dict | None = None,
+    distortion: torch.Tensor | None = None,
+    model: str = "radtan",
 ) -> Path:
     """Write ``T_cam_lidar`` (LiDAR -> camera) to ``.json``, ``.yaml``/``.yml`` or a KITTI object-layout ``.txt``.
 
     JSON and YAML hold :func:`calibration_record` (both directions, quaternion, the ROS
-    ``static_transform_publisher`` arguments, the frame names). The ``.txt`` is a KITTI object calibration, which
+    ``static_transform_publisher`` arguments, the frame names), and the camera when ``K`` is given (``K``, and ``D``
+    and ``model`` for a lens), so that the file is a whole calibration that every kcalib command reads back (``kcalib
+    check --image ... --calib FILE``). The ``.txt`` is a KITTI object calibration, which
     every KITTI tool reads as ``P2 @ R0_rect @ Tr_velo_to_cam``: ``Tr_velo_to_cam`` is the extrinsic, ``R0_rect``
     the identity and ``P2 = K [I | 0]``, because the extrinsic already maps into ``parent`` (camera 2, rectified, for
     KITTI data); it needs ``K``. An existing file is only replaced with ``overwrite=True``.
@@ -158,6 +162,8 @@ def write_calibration(
         K: ``(3, 3)`` camera matrix (needed for ``.txt``).
         parent, child: frame names (e.g. ``"camera_2_rectified"``, ``"lidar"``).
         extra: more fields for JSON/YAML.
+        distortion, model: the lens (OpenCV order; see :class:`kcalib.geometry.Camera`), written to JSON/YAML with
+            ``K``; the KITTI layout has no place for them.
     """
     path = Path(path)
     if path.exists() and not overwrite:
@@ -179,7 +185,12 @@ def write_calibration(
         ]
         path.write_text("\n".join(lines) + "\n")
         return path
-    record = calibration_record(T_cam_lidar, parent=parent, child=child, extra=extra)
+    camera = {}
+    if K is not None:
+        camera["K"] = K.detach().double().cpu().tolist()
+        if distortion is not None:
+            camera |= {"D": distortion.detach().double().cpu().tolist(), "model": model}
+    record = calibration_record(T_cam_lidar, parent=parent, child=child, extra={**camera, **(extra or {})})
     if suffix == ".json":
         path.write_text(json.dumps(record, indent=2))
     elif suffix in (".yaml", ".yml"):
@@ -201,6 +212,8 @@ def write_calibration_files(
     child: str = "lidar",
     extra: dict | None = None,
     overwrite: bool = False,
+    distortion: torch.Tensor | None = None,
+    model: str = "radtan",
 ) -> list[Path]:
     """Write ``T_cam_lidar`` in every format a user may need, into ``folder``.
 
@@ -217,6 +230,7 @@ def write_calibration_files(
         parent, child: frame names.
         extra: more fields for JSON/YAML (e.g. how the extrinsic was found).
         overwrite: replace existing files.
+        distortion, model: the lens, for JSON/YAML (:func:`write_calibration`).
 
     Returns:
         The paths written.
@@ -236,7 +250,9 @@ def write_calibration_files(
     folder.mkdir(parents=True, exist_ok=True)
     names = {"parent": parent, "child": child}
     for path in paths[:-1]:
-        write_calibration(path, T_cam_lidar, overwrite=True, K=K, extra=extra, **names)
+        write_calibration(
+            path, T_cam_lidar, overwrite=True, K=K, extra=extra, distortion=distortion, model=model, **names
+        )
     paths[-1].write_text(ros_snippets(T_cam_lidar, parent, child))
     return paths
 

@@ -75,6 +75,25 @@ def test_write_calibration_files_writes_every_format_or_nothing(tmp_path, T):
     assert torch.allclose(read_extrinsic(paths[0]), torch.eye(4), atol=1e-6)
 
 
+def test_json_and_yaml_carry_the_camera_so_that_the_file_is_a_whole_calibration(tmp_path, T):
+    from kcalib.data import read_camera, read_camera_and_extrinsic
+
+    K = torch.tensor([[721.5, 0.0, 609.6], [0.0, 721.5, 172.9], [0.0, 0.0, 1.0]])
+    D = torch.tensor([-0.28, 0.09, 1.2e-3, -8e-4, -0.012])
+    paths = write_calibration_files(tmp_path / "lens", T, K, distortion=D, model="radtan")
+    for path in paths[:2]:  # JSON, YAML
+        camera, read = read_camera_and_extrinsic(path)
+        assert torch.allclose(camera.K, K) and torch.allclose(camera.distortion, D) and camera.model == "radtan"
+        assert torch.allclose(read, T.float(), atol=1e-6)
+    assert read_camera(paths[2]).distortion is None  # the KITTI layout has no place for a lens
+    write_calibration(tmp_path / "pinhole.yaml", T, K=K)
+    assert read_camera(tmp_path / "pinhole.yaml").distortion is None
+    write_calibration(tmp_path / "bare.json", T)  # no K: the extrinsic alone, as before
+    assert "K" not in json.loads((tmp_path / "bare.json").read_text())
+    with pytest.raises(ValueError, match="bare.json: missing K"):
+        read_camera(tmp_path / "bare.json")
+
+
 def test_ros_static_transform_publisher_arguments(T):
     from scipy.spatial.transform import Rotation
 
