@@ -179,7 +179,7 @@ def drawn_result(result):
 
 
 def _say_pictures(drawn: int, count: int) -> None:
-    if drawn < count:
+    if 0 < drawn < count:  # none: asked for with --pictures 0
         print(f"pictures of {drawn} of {count} frames (--pictures N for more; each costs a few seconds)")
 
 
