@@ -60,14 +60,14 @@ def column_coverage(
     shares = []
     for frame, mount in zip(frames, mounts, strict=True):
         h, w = frame.image_size
-        T = (mount.double() @ T_cam_lidar.detach().double()).to(frame.points.dtype)
+        T = (mount.double() @ T_cam_lidar.detach().double().cpu()).to(frame.points)
         uv, _, valid = lidar_to_pixels(frame.points[None, :, :3], frame.camera.batched(1), T[None])
         u, v = uv[0, :, 0], uv[0, :, 1]
         inside = valid[0] & (u >= 0) & (u < w) & (v >= 0) & (v < h)
         bins = math.ceil(w / column_px)
-        covered = torch.zeros(bins, dtype=torch.bool)
+        covered = torch.zeros(bins, dtype=torch.bool, device=u.device)
         covered[(u[inside] / column_px).long().clamp(0, bins - 1)] = True
-        shares.append(covered.float().mean())
+        shares.append(covered.float().mean().cpu())
     return torch.stack(shares)
 
 
@@ -88,7 +88,7 @@ def lidar_up_in_camera(
         (tensor([1.]), tensor([0.]))
     """
     mounts = rig_mounts(mounts, len(frames))
-    rotations = mounts[:, :3, :3].double() @ T_cam_lidar.detach().double()[:3, :3]
+    rotations = mounts[:, :3, :3].double() @ T_cam_lidar.detach().double().cpu()[:3, :3]
     return (-rotations[:, 1, 2]).float()
 
 
@@ -137,7 +137,7 @@ def implausible_extrinsic(
 
 def _failed_tests(frames: Sequence[Frame], T_cam_lidar: torch.Tensor, mounts: torch.Tensor | None) -> list[str]:
     reasons = []
-    distance = float(T_cam_lidar.detach().double()[:3, 3].norm())
+    distance = float(T_cam_lidar.detach().double().cpu()[:3, 3].norm())
     if distance > MAX_LEVER_ARM_M:
         reasons.append(
             f"it puts the LiDAR {distance:.3g} m from the camera, where one rig's sensors lie within a few metres "
