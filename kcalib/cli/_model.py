@@ -63,7 +63,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise ValueError(f"--frames must be >= 0, got {args.frames}")
     model, checkpoint = load_model_option(args.model)
     # Half KITTI's size: the network resizes what it is given, and the rig search gains from the detail (4 frames of
-    # seeds 0-3: 0.02-0.05 deg / 0.9-1.9 cm at this size, 0.14-0.32 deg / 2.3-5.3 cm at the network's 96 x 320).
+    # seeds 0-3: 0.02-0.05 deg / 0.9-1.9 cm at this size, `kcalib demo --seed N`; 0.14-0.32 deg / 2.3-5.3 cm at the
+    # network's 96 x 320, a script not kept).
     config = SimulatorConfig.kitti_like(DEMO_IMAGE_SIZE)
     if args.frames:  # scenes of one rig: no per-scene mount, lever arm or focal jitter
         config = replace(config, mount_rot_deg=0.0, lever_arm_m=0.0, focal_jitter=0.0)

@@ -59,6 +59,19 @@ class Calibration:
     camera_frame: str
     path: Path
 
+    def camera(self) -> Camera:
+        """Return the :class:`~kcalib.geometry.Camera` (``K``, distortion, model) the file holds.
+
+        Raises:
+            ValueError: naming the file, when ``K`` is missing or the coefficients do not fit the model.
+        """
+        if self.K is None:
+            raise ValueError(f"{self.path}: missing K")
+        try:
+            return Camera(self.K, self.distortion, self.distortion_model or "radtan")
+        except ValueError as err:
+            raise ValueError(f"{self.path}: {err}") from None
+
 
 def _numbers(path: Path, key: str, values: object, sizes: tuple[int, ...]) -> np.ndarray:
     if isinstance(values, dict) and "data" in values:  # ROS camera_info blocks
@@ -238,7 +251,7 @@ def read_camera_and_extrinsic(path: str | Path) -> tuple[Camera, torch.Tensor]:
     if calib.K is None or calib.T_cam_lidar is None:
         missing = " and ".join(n for n, v in (("K", calib.K), ("T_cam_lidar", calib.T_cam_lidar)) if v is None)
         raise ValueError(f"{calib.path}: missing {missing}")
-    return _camera_of(calib), calib.T_cam_lidar
+    return calib.camera(), calib.T_cam_lidar
 
 
 def read_camera(path: str | Path) -> Camera:
@@ -247,17 +260,7 @@ def read_camera(path: str | Path) -> Camera:
     Raises:
         ValueError: naming the file, when ``K`` is missing or the coefficients do not fit the model.
     """
-    calib = read_calibration_file(path)
-    if calib.K is None:
-        raise ValueError(f"{calib.path}: missing K")
-    return _camera_of(calib)
-
-
-def _camera_of(calib: Calibration) -> Camera:
-    try:
-        return Camera(calib.K, calib.distortion, calib.distortion_model or "radtan")
-    except ValueError as err:
-        raise ValueError(f"{calib.path}: {err}") from None
+    return read_calibration_file(path).camera()
 
 
 def read_intrinsics_and_extrinsic(path: str | Path) -> tuple[torch.Tensor, torch.Tensor]:

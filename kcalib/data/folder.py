@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kcalib.data.calibration_io import read_calibration_file, read_camera, read_camera_and_extrinsic, read_extrinsic
+from kcalib.data.calibration_io import read_calibration_file, read_camera_and_extrinsic, read_extrinsic
 from kcalib.data.frame import Frame, FrameSelection, evenly_spaced
 from kcalib.data.kitti import (
     KittiObjectFrames,
@@ -419,26 +419,26 @@ def open_image_scan_pairs(
     if image.is_dir() != points.is_dir():
         raise ValueError(f"{image} and {points} must both be files or both be folders")
     pairs = pair_by_stem(image, points) if image.is_dir() else [(image, points)]
-    calibs = [calibration_for(calib, image_file.stem) for image_file, _ in pairs]
-    cameras = [read_camera(c) for c in calibs]
+    calibrations = [read_calibration_file(calibration_for(calib, image_file.stem)) for image_file, _ in pairs]
+    cameras = [c.camera() for c in calibrations]
     if init is not None:  # the calibration files need no extrinsic then
         T_start = read_extrinsic(init)
     else:
-        extrinsics = [read_calibration_file(c).T_cam_lidar for c in calibs]
-        for c, T in zip(calibs, extrinsics, strict=True):
-            if T is None:
+        first = calibrations[0]
+        for c in calibrations:
+            if c.T_cam_lidar is None:
                 raise ValueError(
-                    f"{c}: no extrinsic to start from (T_cam_lidar); give one there, or an initial extrinsic (a CAD "
-                    "value, the previous calibration)"
+                    f"{c.path}: no extrinsic to start from (T_cam_lidar); give one there, or an initial extrinsic (a "
+                    "CAD value, the previous calibration)"
                 )
-            if not torch.allclose(T, extrinsics[0], atol=1e-4):
+            if not torch.allclose(c.T_cam_lidar, first.T_cam_lidar, atol=1e-4):
                 raise ValueError(
-                    f"{c} and {calibs[0]} hold different extrinsics: these frames are not one rig "
+                    f"{c.path} and {first.path} hold different extrinsics: these frames are not one rig "
                     "(calibrate them apart, or give one initial extrinsic)"
                 )
-        T_start = extrinsics[0]
+        T_start = first.T_cam_lidar
     frames = [
         Frame(read_image(i), read_scan(p), camera.K, T_start, i.stem, camera.distortion, camera.model)
         for (i, p), camera in zip(pairs, cameras, strict=True)
     ]
-    return frames, read_calibration_file(calibs[0]).camera_frame
+    return frames, calibrations[0].camera_frame

@@ -122,12 +122,13 @@ def implausible_extrinsic(
         >>> implausible_extrinsic([frame], to_camera.T)[:34]  # the camera looks up: the ring lands on one row
         'it puts the scans over 12% of the '
     """
-    reasons = _failed_tests(frames, T_cam_lidar, mounts)
+    all_around = torch.tensor([_sees_all_around(frame.points) for frame in frames])
+    reasons = _failed_tests(frames, T_cam_lidar, mounts, all_around)
     if not reasons:
         return None
     message = "; ".join(reasons)
     inverse = torch.linalg.inv(T_cam_lidar.detach().double())
-    if not _failed_tests(frames, inverse, mounts):
+    if not _failed_tests(frames, inverse, mounts, all_around):
         return (
             f"{message}; its inverse passes: it looks given as camera -> LiDAR, where T_cam_lidar maps LiDAR points "
             "into the camera (p_cam = T @ p_lidar)"
@@ -135,7 +136,17 @@ def implausible_extrinsic(
     return f"{message}: check its direction (LiDAR -> camera) and its axes (camera: x right, y down, z forward)"
 
 
-def _failed_tests(frames: Sequence[Frame], T_cam_lidar: torch.Tensor, mounts: torch.Tensor | None) -> list[str]:
+def _sees_all_around(points: torch.Tensor) -> bool:
+    if len(points) == 0:
+        return False
+    azimuth = torch.atan2(points[:, 1], points[:, 0])
+    return bool(torch.rad2deg(azimuth.max() - azimuth.min()) >= ALL_AROUND_DEG)
+
+
+def _failed_tests(
+    frames: Sequence[Frame], T_cam_lidar: torch.Tensor, mounts: torch.Tensor | None, all_around: torch.Tensor
+) -> list[str]:
+    """Say which tests ``T_cam_lidar`` fails, one sentence each; ``all_around (F,)``: the frames judged by coverage."""
     reasons = []
     distance = float(T_cam_lidar.detach().double().cpu()[:3, 3].norm())
     if distance > MAX_LEVER_ARM_M:
@@ -149,13 +160,8 @@ def _failed_tests(frames: Sequence[Frame], T_cam_lidar: torch.Tensor, mounts: to
             f"it points the LiDAR's z axis (up on common LiDARs) down in the camera ({up:+.2f} up), as if one of the "
             "two were upside down"
         )
-    all_around = []
-    for frame in frames:
-        azimuth = torch.atan2(frame.points[:, 1], frame.points[:, 0])
-        spread = torch.rad2deg(azimuth.max() - azimuth.min()) if len(azimuth) else torch.tensor(0.0)
-        all_around.append(bool(spread >= ALL_AROUND_DEG))
-    if any(all_around):
-        coverage = float(column_coverage(frames, T_cam_lidar, mounts)[torch.tensor(all_around)].mean())
+    if bool(all_around.any()):
+        coverage = float(column_coverage(frames, T_cam_lidar, mounts)[all_around].mean())
         if coverage < MIN_COLUMN_COVERAGE:
             reasons.append(
                 f"it puts the scans over {coverage:.0%} of the images' columns, where a LiDAR that sees all around "
