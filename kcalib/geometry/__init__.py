@@ -8,7 +8,7 @@ from kcalib.geometry.camera import (
     scale_intrinsics,
     transform_points,
 )
-from kcalib.geometry.lidar import raise_elevation
+from kcalib.geometry.lidar import raise_elevation, surface_incidence
 from kcalib.geometry.metrics import PoseErrors, geodesic_error, pose_errors
 from kcalib.geometry.motion import deskew_points, rigid_twist, sweep_time_offsets
 from kcalib.geometry.se3 import (
@@ -34,6 +34,7 @@ __all__ = [
     "random_miscalibration",
     "rigid_twist",
     "scale_intrinsics",
+    "surface_incidence",
     "sweep_time_offsets",
     "transform_points",
     "transform_to_vec",

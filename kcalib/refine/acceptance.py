@@ -4,8 +4,8 @@
 over the frames (or point subsets of one or two frames) above a number of standard errors, a small move that most
 frames and most halves of their images prefer, and with one or two frames a gain on both halves of the image.
 :func:`mean_edge_alignment` is the depth-edge cue it checks a result of one or two frames against, and
-:func:`judge` the whole decision: the test, then that veto or, with 3 or more frames, the edges' rescue of a gain
-under the bar.
+:func:`judge` the whole decision: the test, then that veto and the surfaces' incidence (:func:`incidence_gain`, one
+or two frames), or, with 3 or more frames, the edges' rescue of a gain under the bar.
 """
 
 from __future__ import annotations
@@ -216,6 +216,26 @@ def mean_edge_alignment(
     return tuple(float(v) for v in edge_alignments(frames, mounts, poses).mean(1))
 
 
+def incidence_gain(
+    objective: RigObjective, T: torch.Tensor, T_start: torch.Tensor, blur_px: float, folds: int
+) -> float:
+    """Mean gain of ``T`` over ``T_start`` (``(4, 4)`` each) on ``objective`` scored on ``folds`` point subsets a frame.
+
+    ``objective`` is meant to score the surfaces' incidence (``RigObjective(cues=("incidence",))``), a cue that does
+    not share reflectance NMI's false maxima; the vetoes of :func:`judge` and the veto's record use it.
+
+    Example:
+        >>> from kcalib.data import Frame
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(3000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> frame = Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))
+        >>> incidence_gain(RigObjective([frame], torch.eye(4), cues=("incidence",)), torch.eye(4), torch.eye(4), 1.0, 8)
+        0.0
+    """
+    with torch.no_grad():
+        return float((objective.scores(T, blur_px, folds) - objective.scores(T_start, blur_px, folds)).mean())
+
+
 @dataclass
 class Judgement:
     """What :func:`judge` decided about a search result.
@@ -226,6 +246,9 @@ class Judgement:
         vetoed: it passed, and the depth edges fit it worse than the start (the edge veto refused it).
         rescued: it was refused for a gain under the bar, and the depth edges of every frame prefer it.
         edge_scores: the mean depth-edge alignment of the result and of the start, where the edges were asked.
+        incidence_vetoed: it passed (and the edges did not refuse it), and the surfaces' incidence scores it no
+            higher than the start (the incidence veto refused it).
+        incidence_gain: the mean gain of the result over the start by the surfaces' incidence, where it was asked.
     """
 
     accepted: bool
@@ -233,6 +256,8 @@ class Judgement:
     vetoed: bool = False
     rescued: bool = False
     edge_scores: tuple[float, float] | None = None
+    incidence_vetoed: bool = False
+    incidence_gain: float | None = None
 
 
 def judge(
@@ -243,11 +268,16 @@ def judge(
     edge_veto: bool,
     edge_rescue: bool,
     rescue_beyond: tuple[float, float] | None,
+    incidence: RigObjective | None = None,
 ) -> Judgement:
-    """Decide whether the search result ``T (4, 4)`` replaces ``test.T_start``: :class:`NeverWorse`, then the edges.
+    """Decide whether the search result ``T (4, 4)`` replaces ``test.T_start``: :class:`NeverWorse`, then the vetoes.
 
     With ``edge_veto`` a result the test passed is refused when :func:`mean_edge_alignment` prefers the start (NMI's
-    false maxima on one or two frames can outscore the truth). With ``edge_rescue`` a result refused for a positive
+    false maxima on one or two frames can outscore the truth). With ``incidence``, the same frames scored by the
+    surfaces' incidence (``RigObjective(cues=("incidence",))``, occlusion seen from ``T``), a result is then refused
+    when that cue scores it no higher than the start over ``test.folds`` point subsets (:func:`incidence_gain`): a
+    cue of the scans' shape alone, which a false maximum of their reflectance seldom fools. With ``edge_rescue`` a
+    result refused for a positive
     mean gain under the bar (no other reason), at least ``rescue_beyond`` ``(deg, m)`` from the start (any result when
     ``None``, see :func:`is_small_move`), is accepted when the depth edges of every frame prefer it
     (:func:`edge_alignments`): the frames' gains disagree because some have a false maximum near the start. ``T`` and
@@ -265,11 +295,16 @@ def judge(
         (False, True)
     """
     accepted, refusal = test(T)
+    edge_scores = None
     if accepted and edge_veto:
         scores = mean_edge_alignment(frames, mounts, (T, test.T_start))
         edge_scores = (scores[0], scores[1])
         if edge_scores[0] < edge_scores[1]:
             return Judgement(False, refusal, vetoed=True, edge_scores=edge_scores)
+    if accepted and incidence is not None:
+        gain = incidence_gain(incidence, T, test.T_start, test.blur_px, test.folds)
+        return Judgement(gain > 0, refusal, edge_scores=edge_scores, incidence_vetoed=gain <= 0, incidence_gain=gain)
+    if accepted:
         return Judgement(True, refusal, edge_scores=edge_scores)
     if not accepted and edge_rescue and not is_small_move(test.T_start, T, rescue_beyond):
         with torch.no_grad():  # the samples the test judged (point folds with 1-2 frames)

@@ -17,6 +17,13 @@ dozen at a time, ``POSE_POINT_BUDGET``: larger batches outgrow the CPU's caches)
 - **Near and far points** (``range_split_m``, optional) can each have a joint histogram of their own, the frame's
   score the mean of the two NMIs, so the few far points, which fix the rotation, weigh as much as the many near
   ones, which fix the translation.
+- **Cues** (``cues``): what of a point is matched with the grey level. ``"reflectance"`` (the default) is its
+  intensity; ``"incidence"`` how squarely its surface faces the LiDAR (:func:`kcalib.geometry.surface_incidence`),
+  the scene's shape alone, needing no intensity. Each cue has a joint histogram of its own and a frame's score is
+  the mean of their NMIs. The incidence places the rotation nearly as well as the reflectance and the translation
+  far worse (5 KITTI development frames from +-2 deg / +-10 cm: 0.17 deg / 9.0 cm against 0.09 deg / 1.20 cm; both
+  together 0.10 deg / 3.3 cm, Z 5.8 cm), but it is fooled by other poses than the reflectance is, so with one or
+  two frames :func:`kcalib.refine.calibrate_rig` asks it to confirm a result (``incidence_veto``).
 - **Sample size.** A histogram of few samples overestimates mutual information (Miller-Madow corrects the entropies
   to first order), so a pose that pushes most points out of the image would look well aligned. A frame's excess
   ``NMI - 1`` is scaled by ``min(1, n / (coverage * n_ref))``, where ``n`` counts its points in the image and
@@ -38,6 +45,7 @@ from kornia.filters import gaussian_blur2d
 
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
+from kcalib.geometry.lidar import surface_incidence
 from kcalib.render import window_min
 
 POSE_POINT_BUDGET = 250_000
@@ -46,6 +54,9 @@ POSE_POINT_BUDGET = 250_000
 RANGE_SPLIT_M = 15.0
 """Range (m) at which the rig search's local stage and the health check split each frame's points in two (see
 :class:`RigObjective`'s ``range_split_m``)."""
+
+CUES = ("reflectance", "incidence")
+"""What :class:`RigObjective` can match with the grey level: the points' intensity, their surfaces' incidence."""
 
 
 def range_split_for(frames: int, range_split_m: float | None = RANGE_SPLIT_M) -> float | None:
@@ -87,8 +98,9 @@ def reflectance_bins(intensity: torch.Tensor, bins: int, name: str = "points") -
     if intensity.numel() == 0 or float(intensity.max() - intensity.min()) == 0.0:
         raise ValueError(
             f"{name}: the intensity channel is constant, so NMI has nothing to match, and no "
-            "substitute works (NMI of grey level against range left all six axes unobservable on 5 "
-            "KITTI frames); give points with intensity or reflectance"
+            "substitute places the translation (NMI of grey level against range left all six axes unobservable on 5 "
+            "KITTI frames, against the surfaces' incidence the translation 9 cm off); give points with intensity or "
+            "reflectance"
         )
     sorted_values, _ = torch.sort(intensity)
     # Equal intensities share the bin of their first rank, so ties (KITTI's many zeros) are not split at random.
@@ -121,6 +133,10 @@ class RigObjective:
             weighed by their count, the many near points rule, and along the ridges where a sideways shift trades
             with a turn they cannot tell the two apart; far points fix the rotation whatever the translation.
             ``None`` (default): one histogram of all points. The occlusion test sees all points either way.
+        cues: what of the points is matched with the grey level, each with its own histograms (see the module
+            docstring): ``"reflectance"`` (the intensity column) and ``"incidence"``
+            (:func:`kcalib.geometry.surface_incidence`, computed on the points kept around ``T_ref``, before any
+            ``max_points`` subset, about 0.1 s per 30k points).
 
     Example:
         >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
@@ -145,6 +161,7 @@ class RigObjective:
         mounts: torch.Tensor | None = None,
         reach_m: float = 0.0,
         range_split_m: float | None = None,
+        cues: Sequence[str] = ("reflectance",),
     ) -> None:
         if len(frames) == 0:
             raise ValueError("frames is empty")
@@ -169,32 +186,32 @@ class RigObjective:
         self.points: list[torch.Tensor] = []
         self.rbins: list[torch.Tensor] = []
         self.range_split_m = range_split_m
+        self.cues = tuple(cues)
+        unknown = [c for c in self.cues if c not in CUES]
+        if unknown or not self.cues or len(set(self.cues)) != len(self.cues):
+            raise ValueError(f"cues must be distinct names from {CUES}, got {cues!r}")
         self.parts = 1 if range_split_m is None else 2
         self.part_of: list[torch.Tensor | None] = []  # per point: 0 near, 1 far (None: one part)
         self._gray = [f.image.float().mean(0) for f in self.frames]
         self._blurred: dict[tuple[int, float], torch.Tensor] = {}
         for i, frame in enumerate(self.frames):
             name = f"points of frame {frame.name!r}" if frame.name else "points"
-            if frame.points.shape[1] < 4:
+            if frame.points.shape[1] < 4 and "reflectance" in self.cues:
                 raise ValueError(
                     f"{name} have no intensity column (shape {tuple(frame.points.shape)}); NMI needs "
-                    "it and no substitute works without it (see reflectance_bins)"
+                    "it and no substitute places the translation without it (see reflectance_bins)"
                 )
             keep = self._within_view(frame, self.mounts[i] @ T_ref.float(), margin_deg, reach_m)
             pts = frame.points[keep].float()
+            values = [pts[:, 3] if cue == "reflectance" else surface_incidence(pts) for cue in self.cues]
             if max_points is not None and len(pts) > max_points:
-                pts = pts[torch.randperm(len(pts), generator=generator)[:max_points]]
+                chosen = torch.randperm(len(pts), generator=generator)[:max_points]
+                pts, values = pts[chosen], [v[chosen] for v in values]
             self.points.append(pts[:, :3].contiguous())
-            rbins = reflectance_bins(pts[:, 3], bins, name)
             part = None
             if range_split_m is not None:
                 part = (pts[:, :3].norm(dim=1) >= range_split_m).long()
-                for k in range(2):
-                    chosen = part == k
-                    # Each part binned by its own quantiles (far returns are weaker); too few keep the frame's bins.
-                    if int(chosen.sum()) >= min_points and float(pts[chosen, 3].max() - pts[chosen, 3].min()) > 0:
-                        rbins[chosen] = reflectance_bins(pts[chosen, 3], bins, name)
-            self.rbins.append(rbins)
+            self.rbins.append(torch.stack([self._point_bins(v, part, name) for v in values]))
             self.part_of.append(part)
         self.visible = [torch.ones(len(p), dtype=torch.bool) for p in self.points]
         # Frames with lens distortion project through kcalib.geometry.Camera; pinhole ones take the folded fast path.
@@ -207,6 +224,17 @@ class RigObjective:
             self._to_grid.append(norm @ frame.K.float())
         self.set_reference(T_ref)
         self.reference_counts = self.in_image_counts(T_ref)
+
+    def _point_bins(self, values: torch.Tensor, part: torch.Tensor | None, name: str) -> torch.Tensor:
+        """Bin one cue's ``values (N,)`` by quantiles, each range part by its own when it has enough points."""
+        binned = reflectance_bins(values, self.bins, name)
+        if part is not None:
+            for k in range(2):
+                chosen = part == k
+                # Each part binned by its own quantiles (far returns are weaker); too few keep the frame's bins.
+                if int(chosen.sum()) >= self.min_points and float(values[chosen].max() - values[chosen].min()) > 0:
+                    binned[chosen] = reflectance_bins(values[chosen], self.bins, name)
+        return binned
 
     @staticmethod
     def _within_view(frame: Frame, T: torch.Tensor, margin_deg: float, reach_m: float = 0.0) -> torch.Tensor:
@@ -254,7 +282,7 @@ class RigObjective:
             self.visible[i] = visible.any(0)
             masks.append(visible[:, self.visible[i]].contiguous())
         self._active = [
-            (p[v].T.contiguous(), r[v].contiguous(), None if k is None else k[v].contiguous())
+            (p[v].T.contiguous(), r[:, v].contiguous(), None if k is None else k[v].contiguous())
             for p, r, k, v in zip(self.points, self.rbins, self.part_of, self.visible, strict=True)
         ]
         # With one reference every active point is visible; with several, each pose keeps its own reference's points.
@@ -348,12 +376,12 @@ class RigObjective:
             pts, rbins, part = self._active[i]
             seen = None if self._masks is None else self._masks[i]
             if folds > 1 and partition == "interleaved":
-                pts, rbins = pts[:, fold::folds], rbins[fold::folds]
+                pts, rbins = pts[:, fold::folds], rbins[:, fold::folds]
                 part = None if part is None else part[fold::folds]
                 seen = None if seen is None else seen[:, fold::folds]
             elif folds > 1:
                 strip = (self._column_positions()[i] * folds).long() == fold
-                pts, rbins = pts[:, strip], rbins[strip]
+                pts, rbins = pts[:, strip], rbins[:, strip]
                 part = None if part is None else part[strip]
             reference = self.coverage * float(self.reference_counts[i]) / folds
             # Poses a few dozen at a time: the (poses x points) intermediates of larger batches outgrow the CPU's
@@ -423,16 +451,23 @@ class RigObjective:
         low = level.detach().floor().clamp_(0, self.bins - 2)
         frac = level - low
         cells = self.bins * self.bins
-        index = low.long().mul_(self.bins).add_(rbins)
+        index = low.long().mul_(self.bins)
         if part is not None:
             index = index + part * cells  # each range part has a joint histogram of its own
+        histograms = len(rbins) * self.parts
+        if len(rbins) > 1:  # and each cue has its own (one per range part): the same samples, other bins
+            index = torch.cat([index + (rbins[c] + c * self.parts * cells) for c in range(len(rbins))], 1)
+            weight = weight.repeat(1, len(rbins))
+            frac = frac.repeat(1, len(rbins))
+        else:
+            index = index + rbins[0]
         upper = frac * weight
-        hist = torch.zeros(len(T), self.parts * cells, dtype=g.dtype)
+        hist = torch.zeros(len(T), histograms * cells, dtype=g.dtype)
         hist = hist.scatter_add(1, index, weight - upper).scatter_add(1, index + self.bins, upper)
-        hist = hist.view(len(T), self.parts, cells)
+        hist = hist.view(len(T), histograms, cells)
         count = hist.sum(2, keepdim=True)
         p = hist / count.clamp_min(1e-9)
-        joint = p.view(len(T), self.parts, self.bins, self.bins)
+        joint = p.view(len(T), histograms, self.bins, self.bins)
         marginals = _entropy(joint.sum(3)) + _entropy(joint.sum(2))
         # Miller-Madow: a histogram of n samples underestimates entropy by (occupied bins - 1) / 2n, most of
         # all the joint one; without it, poses that push points out of the image score higher.
@@ -442,7 +477,7 @@ class RigObjective:
         nmi = marginals / (_entropy(p) + occupied(p) / (2 * n)).clamp_min(1e-9)  # (P, parts)
         # A part with too few points in the image carries no information: it scores 1 (independent).
         nmi = torch.where(count[..., 0] >= self.min_points, nmi, torch.ones_like(nmi)).mean(1)
-        total = count.sum(1)[:, 0]
+        total = count.sum(1)[:, 0] / len(rbins)
         share = (total / max(1.0, reference)).clamp(max=1.0)
         nmi = 1.0 + (nmi - 1.0) * share
         return torch.where(total >= self.min_points, nmi, torch.ones_like(nmi))

@@ -30,10 +30,12 @@
    by the objective's scatter. A result that passes from one or two frames is still refused when it does not also score
    above the start on the left and on the right half of the images (halves share no structure; a false maximum
    aligns one side at the other's expense), or when its LiDAR depth edges fit the image edges worse than the
-   start's (:func:`~kcalib.refine.edge_alignment`, mean over frames): independent evidence against NMI's false
-   maxima. With 3 or more frames, a move beyond 1 deg or 10 cm whose mean gain is positive but under the bar still
-   replaces the start when the depth edges of every frame prefer it: the frames' gains disagree then because some
-   have a false maximum near the start. The tests live in :mod:`kcalib.refine.acceptance`.
+   start's (:func:`~kcalib.refine.edge_alignment`, mean over frames), or when the surfaces' incidence (a cue of the
+   scans' shape alone, :func:`kcalib.geometry.surface_incidence`) scores it no higher than the start: independent
+   evidence against NMI's false maxima. With 3 or more frames, a move beyond 1 deg or 10 cm whose mean gain is
+   positive but under the bar still replaces the start when the depth edges of every frame prefer it: the frames'
+   gains disagree then because some have a false maximum near the start. The tests live in
+   :mod:`kcalib.refine.acceptance`.
 """
 
 from __future__ import annotations
@@ -110,6 +112,8 @@ class RigCalibration:
             search's result (``T_searched``, taken or not) lies at the edge of the search's reach (``max_rot_deg``,
             ``max_trans_m``): the start may be farther off than the reach allows, or the search ran into the edge
             of a false maximum.
+        incidence_gain: the search result's mean gain over the start by the surfaces' incidence
+            (``incidence_veto``; the result is kept only if it is positive), when it was asked.
     """
 
     T_cam_lidar: torch.Tensor
@@ -130,6 +134,7 @@ class RigCalibration:
     T_searched: torch.Tensor | None = None
     rescued_by_edges: bool = False
     at_reach_edge: list[str] = field(default_factory=list)
+    incidence_gain: float | None = None
 
     @property
     def correction(self) -> dict[str, float]:
@@ -189,6 +194,7 @@ class RigCalibration:
             "translation_axes_kept_at_start": self.kept_axes,
             "translation_axes_held_as_given": self.held,
             "edge_scores_result_start": self.edge_scores,
+            "incidence_gain": self.incidence_gain,
             "frame_gains": self.frame_gains,
             "frames_left_out_repeating_a_scene": self.repeats,
             "correction_from_start_cm_deg": self.correction,
@@ -476,6 +482,8 @@ def _winner_text(best: str, judgement: Judgement, held: Mapping[str, str]) -> st
         winner += f" ({refusal})"
     if judgement.vetoed:
         winner += " (the search result's depth edges fit the image worse than the start's)"
+    if judgement.incidence_vetoed:
+        winner += " (the surfaces' incidence scores the search result no higher than the start)"
     if accepted and held:
         reasons: dict[str, list[str]] = {}
         for axis in (a for a in TRANSLATION_AXES if a in held):
@@ -508,6 +516,7 @@ def calibrate_rig(
     hold: Sequence[str] = (),
     check: bool = True,
     edge_veto: bool | None = None,
+    incidence_veto: bool | None = None,
     edge_rescue: bool | None = None,
     both_sides: bool | None = None,
     consensus_within: tuple[float, float] | None = (1.0, 0.1),
@@ -593,6 +602,14 @@ def calibrate_rig(
             the start by :func:`kcalib.refine.edge_alignment`; ``None`` (default): only with fewer than 3 frames,
             where NMI's false maxima can outscore the truth (with 5 development frames from the paper's range NMI
             was right and the veto refused a good result in 1 of 8 runs: 0.13 -> 0.35 deg).
+        incidence_veto: keep the start when the surfaces' incidence (``RigObjective(cues=("incidence",))``, the
+            scans' shape alone) scores the search result no higher than the start, over the acceptance test's point
+            subsets, after the other tests passed it; ``None`` (default): only with fewer than 3 frames. A false
+            maximum of the reflectance is seldom one of the incidence: single frames from +-2 deg / +-10 cm were
+            never worse in 92 % of 40 runs on the 5 development frames (88 % without; rotation 0.61 against 0.68
+            deg), from the paper's range with the network in 90 % (80 %); on the report frames 100 % on 000114 /
+            000007 (100 %; rotation 0.57 against 0.50 deg: it refused some good results too) and 000000 (unchanged),
+            96 % on the nuScenes cameras (92 %). About 0.5 s more per calibration (the surfaces' normals).
         edge_rescue: with 3 or more frames, a search result at least ``consensus_within`` away from the start (any
             result when that is ``None``) whose mean gain over the frames is positive but under the standard-error
             bar still replaces the start when the depth edges of every frame prefer it
@@ -757,6 +774,7 @@ def calibrate_rig(
     keep_translation = few if keep_translation is None else keep_translation
     keep_unobservable = few if keep_unobservable is None else keep_unobservable
     edge_veto = few if edge_veto is None else edge_veto
+    incidence_veto = few if incidence_veto is None else incidence_veto
     edge_rescue = not few if edge_rescue is None else edge_rescue
     both_sides = few if both_sides is None else both_sides
     last_blur = stages[-1].blur_px
@@ -788,7 +806,13 @@ def calibrate_rig(
     with torch.no_grad():
         new_scores = wide.scores(T, last_blur)
         old_scores = wide.scores(T_start, last_blur)
-    judgement = judge(accepts, T, frames, mounts, edge_veto, edge_rescue, consensus_within)
+    by_incidence = None
+    if incidence_veto:
+        by_incidence = RigObjective(
+            frames, T_start, max_points=max_points, seed=seed, mounts=mounts, cues=("incidence",)
+        )
+        by_incidence.set_reference(T)
+    judgement = judge(accepts, T, frames, mounts, edge_veto, edge_rescue, consensus_within, by_incidence)
     accepted = judgement.accepted
     result_T = T if accepted else T_start
     reached = correction_between(T_start, T).abs() >= 0.98 * bound  # float rounding of a clamped axis
@@ -830,4 +854,5 @@ def calibrate_rig(
         T.to(T_init.dtype),
         judgement.rescued,
         at_edge,
+        judgement.incidence_gain,
     )

@@ -2,7 +2,7 @@ import torch
 
 from kcalib.geometry import vec_to_transform
 from kcalib.refine import RigObjective
-from kcalib.refine.acceptance import NeverWorse, gains_on_both_sides, most_frames_gain
+from kcalib.refine.acceptance import NeverWorse, gains_on_both_sides, incidence_gain, judge, most_frames_gain
 from tests.refine.conftest import rotated
 
 
@@ -84,3 +84,23 @@ def test_the_halves_test_refuses_a_pose_that_gains_on_one_side_only(frame):
     start = rotated(T, 1, 1.0)  # a yaw error: the truth is better on both sides
     assert gains_on_both_sides(objective, T, start, 1.0)
     assert not gains_on_both_sides(objective, start, T, 1.0)
+
+
+def test_the_incidence_veto_refuses_a_result_the_surfaces_score_no_higher_than_the_start(frame):
+    T = frame.T_cam_lidar
+    start = rotated(T, 0, 1.0)
+    incidence = RigObjective([frame], T, cues=("incidence",))
+    # The surfaces' incidence prefers the truth to a start 1 deg off in pitch, and not the other way round.
+    assert incidence_gain(incidence, T, start, 1.0, 8) > 0 > incidence_gain(incidence, start, T, 1.0, 8)
+    passes = NeverWorse(_FixedScores(start, [1.0, 1.0], [1.1, 1.2]), start, 1.0, folds=1, errors=1.0, both_sides=False)
+    frames, mounts = [frame], torch.eye(4)[None]
+    kept = judge(passes, T, frames, mounts, False, False, None, incidence)
+    assert kept.accepted and not kept.incidence_vetoed and kept.incidence_gain > 0
+    # Started at the truth, a result 1 deg off that the reflectance test passed is refused by the surfaces.
+    passes.T_start = T
+    passes.objective = _FixedScores(T, [1.0, 1.0], [1.1, 1.2])
+    vetoed = judge(passes, start, frames, mounts, False, False, None, incidence)
+    assert not vetoed.accepted and vetoed.incidence_vetoed and vetoed.incidence_gain < 0
+    assert judge(passes, start, frames, mounts, False, False, None).accepted  # not asked: not vetoed
+    refused = NeverWorse(_FixedScores(T, [1.0, 1.0], [0.9, 0.8]), T, 1.0, folds=1, errors=1.0, both_sides=False)
+    assert judge(refused, start, frames, mounts, False, False, None, incidence).incidence_gain is None  # not reached

@@ -184,3 +184,28 @@ def test_a_range_split_scores_the_mean_of_the_near_and_far_points_nmi(frame):
     assert r.grad is not None and torch.isfinite(r.grad).all() and r.grad.abs().sum() > 0
     with pytest.raises(ValueError, match="range_split_m must be None or > 0"):
         RigObjective([frame], frame.T_cam_lidar, range_split_m=0.0)
+
+
+def test_each_cue_has_a_histogram_of_its_own_and_the_scores_are_their_mean(frame):
+    poses = torch.stack([frame.T_cam_lidar] + [rotated(frame.T_cam_lidar, a, 0.5) for a in range(3)])
+    default = RigObjective([frame], frame.T_cam_lidar)
+    reflectance = RigObjective([frame], frame.T_cam_lidar, cues=("reflectance",))
+    incidence = RigObjective([frame], frame.T_cam_lidar, cues=("incidence",))
+    both = RigObjective([frame], frame.T_cam_lidar, cues=("reflectance", "incidence"))
+    assert torch.equal(default.scores(poses), reflectance.scores(poses))
+    expected = (reflectance.scores(poses) + incidence.scores(poses)) / 2
+    torch.testing.assert_close(both.scores(poses), expected, atol=1e-6, rtol=0)
+    assert not torch.allclose(incidence.scores(poses), reflectance.scores(poses), atol=1e-4)
+    assert float(incidence.scores(poses)[0, 0]) > float(incidence.scores(poses)[1:, 0].max())  # peaks at the truth
+    # The incidence needs no intensity column; point folds split both cues alike.
+    bare = Frame(frame.image, frame.points[:, :3], frame.K, frame.T_cam_lidar, "bare")
+    torch.testing.assert_close(
+        RigObjective([bare], frame.T_cam_lidar, cues=("incidence",)).scores(poses), incidence.scores(poses)
+    )
+    assert both.scores(poses, folds=4).shape == (4, 4)
+    r = torch.zeros(3, requires_grad=True)
+    both.scores(vec_to_transform(r, torch.zeros(3)) @ poses[1], 2.0).sum().backward()
+    assert r.grad is not None and torch.isfinite(r.grad).all() and r.grad.abs().sum() > 0
+    for wrong in ((), ("colour",), ("incidence", "incidence")):
+        with pytest.raises(ValueError, match="cues must be distinct names from"):
+            RigObjective([frame], frame.T_cam_lidar, cues=wrong)

@@ -97,6 +97,25 @@ def test_calibrate_rig_keeps_the_start_when_one_half_of_the_image_disagrees(fram
     assert unchecked.accepted
 
 
+def test_calibrate_rig_keeps_the_start_when_the_surfaces_incidence_disagrees(frame, monkeypatch):
+    T = frame.T_cam_lidar
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    taken = calibrate_rig([frame], start, **quick)  # the simulated surfaces agree with the reflectance
+    assert taken.accepted and taken.incidence_gain > 0 and taken.to_dict()["incidence_gain"] == taken.incidence_gain
+    cues = []
+    # A stand-in for the surfaces' verdict: the NMI winner must then be refused, and the reason said.
+    monkeypatch.setattr(acceptance, "incidence_gain", lambda objective, *args: cues.append(objective.cues) or -1e-3)
+    result = calibrate_rig([frame], start, **quick)
+    assert cues == [("incidence",)] and not result.accepted and torch.equal(result.T_cam_lidar, start)
+    assert "the surfaces' incidence scores the search result no higher than the start" in result.winner
+    assert result.incidence_gain == -1e-3
+    unchecked = calibrate_rig([frame], start, incidence_veto=False, **quick)
+    assert unchecked.accepted and unchecked.incidence_gain is None
+    three = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)  # 3 or more frames: not asked
+    assert len(cues) == 1 and three.incidence_gain is None
+
+
 def test_two_frames_hold_the_translation_unless_told_otherwise(frame):
     T = frame.T_cam_lidar
     start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
@@ -275,7 +294,8 @@ def test_a_far_ascent_is_raced_against_the_candidate_as_given(frame, monkeypatch
         return moved, objective.scores(search.perturb(T_start, moved), blurs[-1]).mean(1)
 
     monkeypatch.setattr(search, "_ascend", astray)
-    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 6, 24, coarse=False),), check=False)
+    # The race is under test, not the vetoes after it (the simulated surfaces refuse this small gain).
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 6, 24, coarse=False),), check=False, incidence_veto=False)
     raced = calibrate_rig([frame], start, **quick)
     assert raced.winner.startswith("start as given -> search")
     assert float(pose_errors(raced.T_cam_lidar[None], T[None]).angle) < 0.5
@@ -331,7 +351,7 @@ def test_a_range_split_reaches_the_local_search_with_three_frames_only(frame, mo
     assert not walked and len(placed) == 2
     built.clear(), placed.clear(), held.clear()
     calibrate_rig([frame] * 2, start, range_split_m=12.0, distinct_scenes=False, **quick)
-    assert built == [None, None] and not placed and not walked  # no split, no Z step, no walk
+    assert set(built) == {None} and not placed and not walked  # no split, no Z step, no walk
     built.clear(), held.clear()
     calibrate_rig([frame] * 3, start, range_split_m=12.0, hold=["tz"], distinct_scenes=False, **quick)
     assert sorted(built, key=str) == [12.0, None] and not placed and not walked  # Z held: not placed again
