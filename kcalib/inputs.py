@@ -88,7 +88,11 @@ def normalize_intensity(points: torch.Tensor, name: str = "points") -> tuple[tor
     if unit not in _SAID:
         _SAID.add(unit)
         if unit == "constant":
-            logger.warning("%s: the intensity is constant; NMI has nothing to match (edges still work)", name)
+            logger.warning(
+                "%s: the intensity is constant; the rig calibration and its check match the surfaces' incidence "
+                "instead (the rotation only)",
+                name,
+            )
         elif unit != "0-1":
             logger.info("%s: intensity in %s, scaled to 0-1", name, unit)
     if divisor == 1.0:

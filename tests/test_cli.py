@@ -816,7 +816,9 @@ def test_a_warning_is_one_line_that_names_the_command(tmp_path, capsys, monkeypa
     assert warnings.showwarning is shown  # restored for the caller
     np.save(tmp_path / "f" / "points" / "a.npy", frame.points.numpy()[:, :3])  # no intensity: kcalib's log warns
     monkeypatch.setattr("kcalib.inputs._SAID", set())  # it says so once a process
-    assert main(["check", "--data", str(tmp_path / "f"), "--out", str(tmp_path / "c"), "--force"]) == 2
-    err = capsys.readouterr().err
+    assert main(["check", "--data", str(tmp_path / "f"), "--out", str(tmp_path / "c"), "--force"]) == 0
+    err, out = capsys.readouterr()[::-1]
     assert "kcalib check: warning: points of frame 'a': the intensity is constant" in err
-    assert "kcalib check: error: points of frame 'a': the intensity channel is constant" in err
+    assert "kcalib check: warning: 1 of 1 scans have no intensity (or a constant one): a; the rotation" in err
+    # The surfaces' incidence judges the rotation only: no verdict on the translation.
+    assert out.count("not observable from the surfaces' incidence (scans without intensity)") == 3

@@ -14,7 +14,7 @@ from kcalib.geometry import PoseErrors, pose_errors, random_miscalibration
 from kcalib.refine.local_search import DEFAULT_STAGES, TRANSLATION_AXES
 from kcalib.refine.objectives import prepare_frame
 from kcalib.refine.refine import refine, score_frames
-from kcalib.refine.rig_objective import RigObjective
+from kcalib.refine.rig_objective import RigObjective, cues_for
 from kcalib.refine.search import RigCalibration, calibrate_rig
 
 MISS_CAUSES = ("objective", "search", "start kept")
@@ -78,12 +78,14 @@ def miss_cause(result: RigCalibration, result_score: float, truth_score: float) 
     return "search" if result.accepted else "start kept"
 
 
-def _scores_at(frames: Sequence[Frame], poses: torch.Tensor, mounts: torch.Tensor | None, blur_px: float) -> list:
+def _scores_at(
+    frames: Sequence[Frame], poses: torch.Tensor, mounts: torch.Tensor | None, blur_px: float, cues: Sequence[str]
+) -> list:
     """Mean rig score over the frames at each of ``poses`` ``(P, 4, 4)``, the first pose's point set for all.
 
-    All points as one, as the acceptance test scores them (the local search may split them by range).
+    All points as one, as the acceptance test scores them (the local search may split them by range), by ``cues``.
     """
-    objective = RigObjective(frames, poses[0], mounts=mounts)
+    objective = RigObjective(frames, poses[0], mounts=mounts, cues=cues)
     objective.set_reference(poses)
     with torch.no_grad():
         return objective.scores(poses, blur_px).mean(-1).tolist()
@@ -232,6 +234,7 @@ def evaluate_rig(
         search_kwargs = {**search_kwargs, "max_rot_deg": reach[0], "max_trans_m": reach[1]}
     T_gt = frames[0].T_cam_lidar if mounts is None else torch.linalg.inv(mounts[0]) @ frames[0].T_cam_lidar
     T_rand = random_miscalibration(samples, max_rot_deg, max_trans_m, torch.Generator().manual_seed(seed))
+    search_kwargs = {"cues": cues_for(frames), **search_kwargs}  # decided (and warned of) once
     rows: dict[str, list] = {"initial": [], "multi_frame": []}
     if single_frame:
         rows["single_frame"] = []
@@ -257,7 +260,8 @@ def evaluate_rig(
         winner = winner_kind(result.winner)
         winners[winner] = winners.get(winner, 0) + 1
         end = pose_errors(result.T_cam_lidar[None], T_gt[None])
-        truth_score, result_score = _scores_at(frames, torch.stack([T_gt, result.T_cam_lidar]), mounts, blur_px)
+        poses = torch.stack([T_gt, result.T_cam_lidar])
+        truth_score, result_score = _scores_at(frames, poses, mounts, blur_px, search_kwargs["cues"])
         missed = not (float(end.angle) <= SUCCESS_DEG and float(end.translation) <= SUCCESS_M)
         cause = miss_cause(result, result_score, truth_score) if missed else None
         if cause is not None:

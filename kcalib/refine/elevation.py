@@ -22,7 +22,7 @@ from kcalib.geometry.lidar import raise_elevation
 from kcalib.refine.acceptance import significantly_better
 from kcalib.refine.landscape import perturb
 from kcalib.refine.local_search import SearchStage, cross_entropy_stage
-from kcalib.refine.rig_objective import RigObjective, rig_mounts
+from kcalib.refine.rig_objective import RigObjective, cues_for, rig_mounts
 
 PROFILE_STAGE = SearchStage(1.0, 0.2, 0.02, generations=6, population=32, coarse=False)
 """The search at each offset: a short cross-entropy search at 1 px of blur about the given extrinsic."""
@@ -116,9 +116,10 @@ def elevation_profile(
     T = T_cam_lidar.detach().float()
     bound = torch.tensor([max_trans_m] * 3 + [math.radians(max_rot_deg)] * 3, dtype=torch.float64)
     scores, poses, per_frame = [], [], []
+    cues = cues_for(frames)
     for delta in degrees:
         raised = [dataclasses.replace(f, points=raise_elevation(f.points, delta)) for f in frames]
-        objective = RigObjective(raised, T, margin_deg=4.0, seed=seed, mounts=mounts)
+        objective = RigObjective(raised, T, margin_deg=4.0, seed=seed, mounts=mounts, cues=cues)
         generator = torch.Generator().manual_seed(seed)
         xi, best = cross_entropy_stage(objective, T, torch.zeros(6, dtype=torch.float64), stage, bound, generator)
         pose = perturb(T, xi[None])[0]

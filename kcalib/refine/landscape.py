@@ -42,7 +42,7 @@ from kornia.geometry.liegroup import Se3
 from kcalib._checks import check_transform
 from kcalib.data.frame import Frame
 from kcalib.refine.plausibility import warn_if_implausible
-from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, range_split_for
+from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, cues_for, range_split_for
 
 AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
 PAIRS = (("tx", "ry"), ("ty", "rx"), ("tz", "rx"))
@@ -55,6 +55,10 @@ UNITS = {"t": ("cm", 100.0), "r": ("deg", 180.0 / math.pi)}
 # its tx peak moved 0.6 cm, and the tz peak of the 2 report frames of that rig 11 cm.
 CHECK_MARGIN_DEG = 4.0
 CHECK_REACH_M = 0.25
+
+
+SHAPE_ONLY_VERDICT = "not observable from the surfaces' incidence (scans without intensity)"
+"""The verdict on a translation axis checked without the reflectance (see :func:`health_check`)."""
 
 
 @dataclass
@@ -167,6 +171,7 @@ def check_objective(
     mounts: torch.Tensor | None = None,
     seed: int = 0,
     range_split_m: float | None = None,
+    cues: Sequence[str] = ("reflectance",),
 ) -> RigObjective:
     """Build the multi-frame objective that checks ``T_cam_lidar``: the points its sweeps can bring into view.
 
@@ -177,6 +182,7 @@ def check_objective(
         seed: seed of the point subsets.
         range_split_m: :class:`~kcalib.refine.rig_objective.RigObjective`'s ``range_split_m`` (``None``: one
             histogram of all points).
+        cues: :class:`~kcalib.refine.rig_objective.RigObjective`'s ``cues``.
 
     Returns:
         :class:`~kcalib.refine.rig_objective.RigObjective` with its occlusion seen from ``T_cam_lidar``.
@@ -196,6 +202,7 @@ def check_objective(
         seed=seed,
         mounts=mounts,
         range_split_m=range_split_m,
+        cues=cues,
     )
 
 
@@ -207,6 +214,7 @@ def health_check(
     range_split_m: float | None = RANGE_SPLIT_M,
     seed: int = 0,
     plausibility: bool = True,
+    cues: Sequence[str] | None = None,
     **sweeps,
 ) -> Landscape:
     """Check ``T_cam_lidar`` as ``kcalib check`` does: :func:`landscape` on :func:`check_objective`'s points.
@@ -225,6 +233,9 @@ def health_check(
         plausibility: first warn when ``T_cam_lidar`` cannot be near a right extrinsic at all
             (:func:`kcalib.refine.plausibility.implausible_extrinsic`: given inverted, or in other axes), where the
             sweeps still find peaks.
+        cues: what of the points the sweeps match with the grey level (``RigObjective``'s ``cues``; ``None``:
+            :func:`~kcalib.refine.rig_objective.cues_for` the frames: their reflectance, or without it their
+            surfaces' incidence, whose translation verdicts say little).
         **sweeps: :func:`landscape`'s other arguments (ranges, steps, ``pair_steps``, ``bootstrap``, ``tolerances``).
 
     Returns:
@@ -240,12 +251,21 @@ def health_check(
     """
     if plausibility:
         warn_if_implausible(frames, T_cam_lidar, mounts, "T_cam_lidar", "the verdicts around it say nothing")
+    cues = cues_for(frames) if cues is None else tuple(cues)
     split = range_split_for(len(frames), range_split_m)
-    whole = check_objective(frames, T_cam_lidar, mounts, seed)
+    whole = check_objective(frames, T_cam_lidar, mounts, seed, cues=cues)
     if split is None:
-        return landscape(whole, T_cam_lidar, blur_px=blur_px, seed=seed, **sweeps)
-    parts = check_objective(frames, T_cam_lidar, mounts, seed, range_split_m=split)
-    return landscape(parts, T_cam_lidar, blur_px=blur_px, seed=seed, forward_objective=whole, **sweeps)
+        checked = landscape(whole, T_cam_lidar, blur_px=blur_px, seed=seed, **sweeps)
+    else:
+        parts = check_objective(frames, T_cam_lidar, mounts, seed, range_split_m=split, cues=cues)
+        checked = landscape(parts, T_cam_lidar, blur_px=blur_px, seed=seed, forward_objective=whole, **sweeps)
+    if "reflectance" not in cues:
+        # The incidence's translation peaks are broad and its Z peak lies about 10 cm back (5 KITTI frames at their
+        # calibration): a verdict on them would name an error that is not there.
+        for axis in ("tx", "ty", "tz"):
+            checked.axes[axis].verdict = SHAPE_ONLY_VERDICT
+            checked.axes[axis].frames_needed = None
+    return checked
 
 
 def perturb(T: torch.Tensor, xi: torch.Tensor) -> torch.Tensor:

@@ -37,6 +37,7 @@ Studholme's NMI ``(H(g) + H(r)) / H(g, r)`` lies in ``[1, 2]``; higher is better
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 
 import torch
@@ -57,6 +58,32 @@ RANGE_SPLIT_M = 15.0
 
 CUES = ("reflectance", "incidence")
 """What :class:`RigObjective` can match with the grey level: the points' intensity, their surfaces' incidence."""
+
+
+def cues_for(frames: Sequence[Frame]) -> tuple[str, ...]:
+    """Choose the cues :class:`RigObjective` scores ``frames`` by: their reflectance, or without it their surfaces.
+
+    ``("reflectance",)`` when every frame's scan has an intensity that varies; else ``("incidence",)`` (the
+    surfaces' incidence, :func:`kcalib.geometry.surface_incidence`, which places the rotation and not the
+    translation), with a warning that names the frames without intensity.
+
+    Example:
+        >>> K = torch.tensor([[100.0, 0.0, 63.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]])
+        >>> pts = torch.rand(2000, 4) * torch.tensor([4.0, 2.0, 1.0, 1.0]) + torch.tensor([-2.0, -1.0, 5.0, 0.0])
+        >>> cues_for([Frame(torch.rand(3, 64, 128), pts, K, torch.eye(4))])
+        ('reflectance',)
+    """
+    bare = [f.name or f"frame {i}" for i, f in enumerate(frames) if f.intensity_unit in ("none", "constant")]
+    if not bare:
+        return ("reflectance",)
+    warnings.warn(
+        f"{len(bare)} of {len(frames)} scans have no intensity (or a constant one): {', '.join(bare[:5])}"
+        + (" ..." if len(bare) > 5 else "")
+        + "; the rotation is calibrated from the surfaces' incidence, and the translation stays at the start (with the "
+        "incidence alone it ended 9 cm off on 5 KITTI frames)",
+        stacklevel=3,
+    )
+    return ("incidence",)
 
 
 def range_split_for(frames: int, range_split_m: float | None = RANGE_SPLIT_M) -> float | None:

@@ -72,7 +72,7 @@ from kcalib.refine.local_search import (
     within_reach,
 )
 from kcalib.refine.plausibility import warn_if_implausible
-from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, range_split_for, rig_mounts
+from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, cues_for, range_split_for, rig_mounts
 
 
 @dataclass
@@ -114,6 +114,8 @@ class RigCalibration:
             of a false maximum.
         incidence_gain: the search result's mean gain over the start by the surfaces' incidence
             (``incidence_veto``; the result is kept only if it is positive), when it was asked.
+        cues: what of the points the objective matched with the grey level (``"reflectance"``, or
+            ``"incidence"`` for scans without intensity; see :func:`calibrate_rig`).
     """
 
     T_cam_lidar: torch.Tensor
@@ -135,6 +137,7 @@ class RigCalibration:
     rescued_by_edges: bool = False
     at_reach_edge: list[str] = field(default_factory=list)
     incidence_gain: float | None = None
+    cues: tuple[str, ...] = ("reflectance",)
 
     @property
     def correction(self) -> dict[str, float]:
@@ -195,6 +198,7 @@ class RigCalibration:
             "translation_axes_held_as_given": self.held,
             "edge_scores_result_start": self.edge_scores,
             "incidence_gain": self.incidence_gain,
+            "cues": list(self.cues),
             "frame_gains": self.frame_gains,
             "frames_left_out_repeating_a_scene": self.repeats,
             "correction_from_start_cm_deg": self.correction,
@@ -415,7 +419,7 @@ def _search_paths(
     T = perturb(T_start, xi[None])[0]
     if split is not None and "tz" not in hold:
         # The split found the rotation and the lateral axes; Z, which only near points see, had half its weight.
-        whole = RigObjective(frames, T, max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts)
+        whole = RigObjective(frames, T, max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts, cues=wide.cues)
         T = forward_on_all_points(whole, T, stages[-1].blur_px)
         if ridge_walk is not None:
             T = walk_ridges(fine, T, stages[-1].blur_px, ridge_walk)
@@ -446,17 +450,20 @@ def _without_repeated_scenes(
 
 def _held_axes(
     given: Sequence[str],
-    keep_translation: bool,
+    keep_translation: str,
     keep_unobservable: bool,
     objective: RigObjective,
     T: torch.Tensor,
     blur_px: float,
     seed: int,
 ) -> dict[str, str]:
-    """Return the translation axes the result keeps at the start, each with the reason (see :func:`calibrate_rig`)."""
+    """Return the translation axes the result keeps at the start, each with the reason (see :func:`calibrate_rig`).
+
+    ``keep_translation``: why all three are kept (``""``: they are not).
+    """
     held = dict.fromkeys(given, "held as given")
     if keep_translation:
-        held.update({a: "fewer than 3 frames" for a in TRANSLATION_AXES if a not in held})
+        held.update({a: keep_translation for a in TRANSLATION_AXES if a not in held})
     elif keep_unobservable and len(held) < 3:
         # An axis the frames cannot see stays where the start put it: the search would only have moved it by noise.
         probe = landscape(objective, T, blur_px=blur_px, pair_steps=0, bootstrap=100, seed=seed)
@@ -523,6 +530,7 @@ def calibrate_rig(
     mounts: torch.Tensor | None = None,
     distinct_scenes: bool = True,
     range_split_m: float | None = RANGE_SPLIT_M,
+    cues: Sequence[str] | None = None,
     seed: int = 0,
 ) -> RigCalibration:
     """Calibrate one rig from frames that share its extrinsic, training-free, with a network's help if given.
@@ -587,12 +595,12 @@ def calibrate_rig(
             frames, where the acceptance test has no independent frames to go by (on 5 KITTI frames the search's
             forward translation beat the start's on average although its bootstrap spread was 8 cm). By default
             ``keep_translation`` holds all three there; this applies when it is ``False``.
-        keep_translation: the translation keeps the start's value on every axis, and the rotation is searched again
-            with it held; ``None`` (default): only with fewer than 3 frames. On single development frames from +-2
-            deg / +-10 cm every run whose translation ended farther from the truth than the start had moved it (e.g.
-            Z 0.5 -> 12 cm), and one or two frames' translation gained nothing on average (three development pairs
-            from +-2 deg / +-10 cm: 4.09-5.74 cm against 4.64 at the start, never worse in 62-88% of runs; held,
-            100%). Takes precedence over ``keep_unobservable``.
+        keep_translation: the translation keeps the start's value on every axis, and the rotation is searched again with
+            it held; ``None`` (default): only with fewer than 3 frames, or without the reflectance (``cues``). On single
+            development frames from +-2 deg / +-10 cm every run whose translation ended farther from the truth than the
+            start had moved it (e.g. Z 0.5 -> 12 cm), and one or two frames' translation gained nothing on average
+            (three development pairs from +-2 deg / +-10 cm: 4.09-5.74 cm against 4.64 at the start, never worse in
+            62-88% of runs; held, 100%). Takes precedence over ``keep_unobservable``.
         hold: translation axes (``"tx"``, ``"ty"``, ``"tz"``, camera frame) to keep at ``T_init``'s value whatever
             the frames say, e.g. a lever arm measured on the rig; the other axes are searched with them held.
             Forward (``"tz"``) is the axis to hold when it is known: a single KITTI frame's optimum along it
@@ -651,6 +659,13 @@ def calibrate_rig(
             points see; Z placed afterwards on all points gets it back (see ``docs/experiments.md``, "Near and far
             points weighed alike"). ``None``: one histogram, no Z step. One or two frames never split (their far
             points' rotation is noisier).
+        cues: what of the points the objective matches with the grey level (:class:`RigObjective`'s ``cues``);
+            ``None`` (default): :func:`~kcalib.refine.rig_objective.cues_for` the frames: their reflectance, or,
+            when a scan has no intensity, their surfaces' incidence, with a warning. Without the reflectance the
+            translation keeps the start's value (``keep_translation``), and the incidence veto is not asked. Scans
+            stripped of their intensity, the 5 development frames from +-2 deg / +-10 cm: rotation 0.11 deg (0.72 at
+            the start; 0.09 with the intensity), never worse 100 %; each frame alone 0.69 deg, never worse 88 %;
+            with the translation searched it ended 9.0 cm off (4.6 at the start).
         seed: seed of the search and the point subsets.
 
     Returns:
@@ -683,6 +698,7 @@ def calibrate_rig(
     if distinct_scenes:
         frames, mounts, repeated_names = _without_repeated_scenes(frames, mounts)
     implausible = warn_if_implausible(frames, T_init, mounts, "T_init")
+    cues = cues_for(frames) if cues is None else tuple(cues)
     if grid_candidates is None:
         grid_candidates = 3 if cameras_look_around(mounts) else 0
     if grid_candidates < 0:
@@ -703,14 +719,14 @@ def calibrate_rig(
     pool = _candidate_pool(frames, T_start, model, candidates, mounts)
     sparse = None
     if grid_candidates or any(st.coarse for st in stages):
-        sparse = RigObjective(frames, T_start, max_points=coarse_points, seed=seed, mounts=mounts)
+        sparse = RigObjective(frames, T_start, max_points=coarse_points, seed=seed, mounts=mounts, cues=cues)
     grid_step = 5.0
     grid: dict[str, torch.Tensor] = {}
     if sparse is not None and grid_candidates and max_rot_deg >= grid_step:
         extent = grid_step * (max_rot_deg // grid_step)
         grid = rotation_grid(sparse, T_start, grid_candidates, step_deg=grid_step, extent_deg=extent)
         pool.update(grid)
-    wide = RigObjective(frames, T_start, max_points=max_points, seed=seed, mounts=mounts)
+    wide = RigObjective(frames, T_start, max_points=max_points, seed=seed, mounts=mounts, cues=cues)
     ranking, xi, xi_given = _screen_candidates(
         wide, T_start, pool, bound, ascent_blurs, ascent_steps, ascent_lr, max_candidates, always=list(grid)
     )
@@ -733,6 +749,7 @@ def calibrate_rig(
                 seed=seed,
                 mounts=mounts,
                 range_split_m=split,
+                cues=cues,
             ),
         )
         for name, path in starts.items()
@@ -762,7 +779,14 @@ def calibrate_rig(
         # best by the objective the search maximised, seen from one point set.
         ends = torch.stack([found.T for found in searches])
         referee = RigObjective(
-            frames, ends[0], max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts, range_split_m=split
+            frames,
+            ends[0],
+            max_points=max_points,
+            margin_deg=4.0,
+            seed=seed,
+            mounts=mounts,
+            range_split_m=split,
+            cues=cues,
         )
         referee.set_reference(ends)
         with torch.no_grad():
@@ -771,10 +795,17 @@ def calibrate_rig(
     T, best_name, history, fine = searches[0].T, searches[0].name, searches[0].history, searches[0].fine
 
     few = len(frames) < 3  # the acceptance test then has no independent frames to go by
-    keep_translation = few if keep_translation is None else keep_translation
+    shape_only = "reflectance" not in cues  # the incidence places the rotation, not the translation
+    if keep_translation is None or keep_translation:
+        reason = (
+            "fewer than 3 frames" if few else "no intensity, and the incidence does not place it" if shape_only else ""
+        )
+        translation_reason = (reason or "asked") if keep_translation else reason
+    else:
+        translation_reason = ""
     keep_unobservable = few if keep_unobservable is None else keep_unobservable
     edge_veto = few if edge_veto is None else edge_veto
-    incidence_veto = few if incidence_veto is None else incidence_veto
+    incidence_veto = few and "incidence" not in cues if incidence_veto is None else incidence_veto
     edge_rescue = not few if edge_rescue is None else edge_rescue
     both_sides = few if both_sides is None else both_sides
     last_blur = stages[-1].blur_px
@@ -797,7 +828,7 @@ def calibrate_rig(
     # returned, so only that one is tested (testing the 6-D result first kept the start whenever its discarded
     # translation moves did not pay).
     given = [a for a in TRANSLATION_AXES if a in hold]
-    held = _held_axes(given, keep_translation, keep_unobservable, fine, T, last_blur, seed)
+    held = _held_axes(given, translation_reason, keep_unobservable, fine, T, last_blur, seed)
     frozen = [a for a in TRANSLATION_AXES if a in held]
     if frozen:
         T = hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
@@ -829,7 +860,8 @@ def calibrate_rig(
             blur_px=last_blur,
             range_split_m=range_split_m,
             seed=seed,
-            plausibility=not implausible,  # said once, of the start
+            plausibility=not implausible,
+            cues=cues,  # said once, of the start
         )
     score = float((new_scores if accepted else old_scores).mean())
     gains = {
@@ -855,4 +887,5 @@ def calibrate_rig(
         judgement.rescued,
         at_edge,
         judgement.incidence_gain,
+        cues,
     )

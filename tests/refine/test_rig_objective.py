@@ -209,3 +209,23 @@ def test_each_cue_has_a_histogram_of_its_own_and_the_scores_are_their_mean(frame
     for wrong in ((), ("colour",), ("incidence", "incidence")):
         with pytest.raises(ValueError, match="cues must be distinct names from"):
             RigObjective([frame], frame.T_cam_lidar, cues=wrong)
+
+
+def test_scans_without_intensity_are_scored_by_their_surfaces_with_a_warning(frame):
+    from kcalib.refine.rig_objective import cues_for
+
+    bare = Frame(frame.image, frame.points[:, :3], frame.K, frame.T_cam_lidar, "bare")
+    flat = Frame(
+        frame.image,
+        torch.cat([frame.points[:, :3], torch.ones(len(frame.points), 1)], 1),
+        frame.K,
+        frame.T_cam_lidar,
+        "flat",
+    )
+    assert cues_for([frame, frame]) == ("reflectance",)
+    with pytest.warns(
+        UserWarning,
+        match=r"2 of 3 scans have no intensity \(or a constant one\): bare, flat; the "
+        "rotation is calibrated from the surfaces' incidence",
+    ):
+        assert cues_for([frame, bare, flat]) == ("incidence",)

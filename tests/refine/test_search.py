@@ -116,6 +116,28 @@ def test_calibrate_rig_keeps_the_start_when_the_surfaces_incidence_disagrees(fra
     assert len(cues) == 1 and three.incidence_gain is None
 
 
+def test_scans_without_intensity_calibrate_the_rotation_by_their_surfaces(frame):
+    T = frame.T_cam_lidar
+    bare = Frame(frame.image, frame.points[:, :3], frame.K, T, "bare")
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5)
+    with pytest.warns(UserWarning, match="the rotation is calibrated from the surfaces' incidence"):
+        result = calibrate_rig([bare] * 3, start, distinct_scenes=False, **quick)
+    assert result.cues == ("incidence",) and result.to_dict()["cues"] == ["incidence"]
+    assert (
+        result.kept_axes == ["tx", "ty", "tz"] and "no intensity, and the incidence does not place it" in result.winner
+    )
+    assert torch.equal(result.T_cam_lidar[:3, 3], start[:3, 3]) and result.incidence_gain is None  # no second cue
+    after = pose_errors(result.T_cam_lidar[None], T[None])
+    assert float(after.angle) < float(pose_errors(start[None], T[None]).angle)  # 1.18 -> 0.82 deg, 5.5 cm held off
+    assert {result.check.axes[a].verdict for a in ("tx", "ty", "tz")} == {
+        "not observable from the surfaces' incidence (scans without intensity)"
+    }
+    assert not result.reliable
+    asked = calibrate_rig([frame] * 3, start, distinct_scenes=False, keep_translation=True, check=False, **quick)
+    assert asked.cues == ("reflectance",) and "kept at the start: asked" in asked.winner
+
+
 def test_two_frames_hold_the_translation_unless_told_otherwise(frame):
     T = frame.T_cam_lidar
     start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
