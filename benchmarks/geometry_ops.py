@@ -13,7 +13,9 @@ Velodyne delivers it) and a 1242x375 image with KITTI's camera-2 intrinsics, at 
 - soft splat: the same formulas through plain autograd (``index_add`` per tap), forward + backward;
 - Chamfer 20k x 20k: chunked ``torch.cdist`` brute force, both directions, forward + backward;
 - window minimum 5x5 of a depth map (the refinement's occlusion test): ``-F.max_pool2d(-x)``;
-- deskew a 120k-point sweep (15 m/s, turning at 0.4 rad/s): kornia's ``Se3.exp`` of one twist per point.
+- deskew a 120k-point sweep (15 m/s, turning at 0.4 rad/s): kornia's ``Se3.exp`` of one twist per point;
+- the surfaces' incidence of the 120k-point scan (CPU): the same 12-neighbour plane fits with numpy
+  (``scipy.spatial.cKDTree`` + ``np.linalg.eigh`` per point, in one batch).
 """
 
 from __future__ import annotations
@@ -28,7 +30,14 @@ from _common import camera, kitti_like_scan, timed_ms
 from kornia.geometry.liegroup import Se3
 from kornia.geometry.linalg import transform_points as kornia_transform_points
 
-from kcalib.geometry import Camera, deskew_points, lidar_to_pixels, sweep_time_offsets, transform_points
+from kcalib.geometry import (
+    Camera,
+    deskew_points,
+    lidar_to_pixels,
+    surface_incidence,
+    sweep_time_offsets,
+    transform_points,
+)
 from kcalib.losses import chamfer_distance
 from kcalib.render import depth_map, soft_depth_map, window_min
 from kcalib.render.splat import _axis_weights
@@ -51,6 +60,17 @@ def numpy_zbuffer(pts: torch.Tensor, K: torch.Tensor, T: torch.Tensor) -> list[n
         depth[np.isinf(depth)] = 0.0
         out.append(depth)
     return out
+
+
+def numpy_incidence(points: np.ndarray, neighbours: int = 12) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    xyz = points[:, :3].astype(np.float64)
+    _, index = cKDTree(xyz).query(xyz, k=neighbours, workers=-1)
+    patch = xyz[index] - xyz[index].mean(1, keepdims=True)
+    _, vectors = np.linalg.eigh(np.einsum("nki,nkj->nij", patch, patch))
+    ray = xyz / np.linalg.norm(xyz, axis=1, keepdims=True).clip(1e-12)
+    return np.abs((vectors[:, :, 0] * ray).sum(1))
 
 
 LENS = torch.tensor([-0.28, 0.09, 1.2e-3, -8e-4, -0.012])
@@ -261,6 +281,16 @@ def main() -> None:
         timed_ms(se3_per_point, device, max(3, args.repeats // 10)),
         "float64 inside both",
     )
+
+    if device.type == "cpu":
+        record(
+            "surface_incidence 120k",
+            1,
+            timed_ms(lambda: surface_incidence(scan), device, max(3, args.repeats // 10)),
+            "cKDTree + numpy eigh",
+            timed_ms(lambda: numpy_incidence(scan.numpy()), device, max(3, args.repeats // 10)),
+            "12 neighbours a plane",
+        )
 
     print(f"device: {device}, torch {torch.__version__}, threads {torch.get_num_threads()}; medians in ms")
     print(f"{'op':<28} {'B':>2} {'kcalib':>9} {'baseline':<24} {'base ms':>9} {'ratio':>6}  note")
