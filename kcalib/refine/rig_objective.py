@@ -22,8 +22,9 @@ dozen at a time, ``POSE_POINT_BUDGET``: larger batches outgrow the CPU's caches)
   the scene's shape alone, needing no intensity. Each cue has a joint histogram of its own and a frame's score is
   the mean of their NMIs. The incidence places the rotation nearly as well as the reflectance and the translation
   far worse (5 KITTI development frames from +-2 deg / +-10 cm: 0.17 deg / 9.0 cm against 0.09 deg / 1.20 cm; both
-  together 0.10 deg / 3.3 cm, Z 5.8 cm), but it is fooled by other poses than the reflectance is, so with one or
-  two frames :func:`kcalib.refine.calibrate_rig` asks it to confirm a result (``incidence_veto``).
+  together 0.10 deg / 3.3 cm, Z 5.8 cm), but other poses fool it than fool the reflectance, so with one or two
+  frames :func:`kcalib.refine.calibrate_rig` refuses a result it scores no higher than the start
+  (``incidence_veto``), and scans without intensity are scored by it alone (:func:`cues_for`).
 - **Sample size.** A histogram of few samples overestimates mutual information (Miller-Madow corrects the entropies
   to first order), so a pose that pushes most points out of the image would look well aligned. A frame's excess
   ``NMI - 1`` is scaled by ``min(1, n / (coverage * n_ref))``, where ``n`` counts its points in the image and
@@ -127,7 +128,7 @@ def reflectance_bins(intensity: torch.Tensor, bins: int, name: str = "points") -
             f"{name}: the intensity channel is constant, so NMI has nothing to match, and no "
             "substitute places the translation (NMI of grey level against range left all six axes unobservable on 5 "
             "KITTI frames, against the surfaces' incidence the translation 9 cm off); give points with intensity or "
-            "reflectance"
+            "reflectance, or score the surfaces' incidence alone for the rotation (cues=('incidence',))"
         )
     sorted_values, _ = torch.sort(intensity)
     # Equal intensities share the bin of their first rank, so ties (KITTI's many zeros) are not split at random.
@@ -226,7 +227,8 @@ class RigObjective:
             if frame.points.shape[1] < 4 and "reflectance" in self.cues:
                 raise ValueError(
                     f"{name} have no intensity column (shape {tuple(frame.points.shape)}); NMI needs "
-                    "it and no substitute places the translation without it (see reflectance_bins)"
+                    "it and no substitute places the translation without it (see reflectance_bins; cues=('incidence',) "
+                    "scores the surfaces alone, for the rotation)"
                 )
             keep = self._within_view(frame, self.mounts[i] @ T_ref.float(), margin_deg, reach_m)
             pts = frame.points[keep].float()

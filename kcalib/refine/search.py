@@ -450,7 +450,7 @@ def _without_repeated_scenes(
 
 def _held_axes(
     given: Sequence[str],
-    keep_translation: str,
+    translation_reason: str,
     keep_unobservable: bool,
     objective: RigObjective,
     T: torch.Tensor,
@@ -459,11 +459,11 @@ def _held_axes(
 ) -> dict[str, str]:
     """Return the translation axes the result keeps at the start, each with the reason (see :func:`calibrate_rig`).
 
-    ``keep_translation``: why all three are kept (``""``: they are not).
+    ``translation_reason``: why all three are kept (``""``: they are not).
     """
     held = dict.fromkeys(given, "held as given")
-    if keep_translation:
-        held.update({a: keep_translation for a in TRANSLATION_AXES if a not in held})
+    if translation_reason:
+        held.update({a: translation_reason for a in TRANSLATION_AXES if a not in held})
     elif keep_unobservable and len(held) < 3:
         # An axis the frames cannot see stays where the start put it: the search would only have moved it by noise.
         probe = landscape(objective, T, blur_px=blur_px, pair_steps=0, bootstrap=100, seed=seed)
