@@ -234,7 +234,8 @@ def evaluate_rig(
         search_kwargs = {**search_kwargs, "max_rot_deg": reach[0], "max_trans_m": reach[1]}
     T_gt = frames[0].T_cam_lidar if mounts is None else torch.linalg.inv(mounts[0]) @ frames[0].T_cam_lidar
     T_rand = random_miscalibration(samples, max_rot_deg, max_trans_m, torch.Generator().manual_seed(seed))
-    search_kwargs = {"cues": cues_for(frames), **search_kwargs}  # decided (and warned of) once
+    if "cues" not in search_kwargs:
+        search_kwargs = {**search_kwargs, "cues": cues_for(frames)}  # decided (and warned of) once
     rows: dict[str, list] = {"initial": [], "multi_frame": []}
     if single_frame:
         rows["single_frame"] = []

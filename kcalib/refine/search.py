@@ -736,24 +736,16 @@ def calibrate_rig(
     if ascent_reach is not None and _moved_beyond(xi, xi_given, *ascent_reach):
         starts[best_name + " as given"] = xi_given
     split = range_split_for(len(frames), range_split_m)
+
     # The local search stays within a few degrees of its start: only points that can reach the image from there.
     # Built once for all restarts (each search sets the references it scores from).
-    paths = {
-        name: (
-            path,
-            RigObjective(
-                frames,
-                perturb(T_start, path[None])[0],
-                max_points=max_points,
-                margin_deg=4.0,
-                seed=seed,
-                mounts=mounts,
-                range_split_m=split,
-                cues=cues,
-            ),
+    def near(T: torch.Tensor) -> RigObjective:
+        """Build the objective of the points that can reach the image within a few degrees of ``T``."""
+        return RigObjective(
+            frames, T, max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts, range_split_m=split, cues=cues
         )
-        for name, path in starts.items()
-    }
+
+    paths = {name: (path, near(perturb(T_start, path[None])[0])) for name, path in starts.items()}
     searches = [
         _search_paths(
             frames,
@@ -778,16 +770,7 @@ def calibrate_rig(
         # Each search ends where its draws left it along the objective's flat ridges, some in a lower basin: keep the
         # best by the objective the search maximised, seen from one point set.
         ends = torch.stack([found.T for found in searches])
-        referee = RigObjective(
-            frames,
-            ends[0],
-            max_points=max_points,
-            margin_deg=4.0,
-            seed=seed,
-            mounts=mounts,
-            range_split_m=split,
-            cues=cues,
-        )
+        referee = near(ends[0])
         referee.set_reference(ends)
         with torch.no_grad():
             values = referee.scores(ends, stages[-1].blur_px).mean(1)
