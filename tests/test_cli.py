@@ -722,6 +722,20 @@ def test_a_result_at_the_edge_of_the_reach_is_a_warning(capsys):
     assert "reach" not in capsys.readouterr().out
 
 
+def test_a_search_result_whose_rotation_the_frames_cannot_see_is_a_warning_with_advice(capsys):
+    from kcalib.cli._rig import print_rig
+    from kcalib.refine import RigCalibration
+
+    winner = "start (the frames cannot see the search result's rx, rz: a false maximum)"
+    refused = RigCalibration(torch.eye(4), 1.1, 1.09, {}, winner, False, 1.0, unseen_rotation=["rx", "rz"])
+    print_rig(refused, 3, None)
+    out = capsys.readouterr().out
+    assert "warning: the frames cannot see the search result's rx, rz" in out and "the start was kept" in out
+    assert "--model" in out
+    print_rig(RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start -> search", True, 1.0), 3, None)
+    assert "cannot see" not in capsys.readouterr().out
+
+
 def test_a_move_along_an_axis_the_frames_cannot_observe_suggests_holding_it(capsys):
     from kcalib.cli._rig import print_rig
     from kcalib.refine import RigCalibration

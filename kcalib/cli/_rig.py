@@ -211,6 +211,13 @@ def print_rig(result, count: int, checkpoint) -> None:
             f"kept the start; the search's result, not taken, lay {_say_move(proposed)} from it "
             "(search_result_T_cam_lidar in the calibration file)"
         )
+    if result.unseen_rotation:
+        print(
+            f"warning: the frames cannot see the search result's {', '.join(result.unseen_rotation)}: it sits on a "
+            "false maximum, so the start was kept; the start is probably farther off than the search reaches from "
+            "it: give a start within a few degrees, or the network's estimates (--model; the default unless "
+            "--no-network)"
+        )
     if result.at_reach_edge:
         print(
             f"warning: the search's result lies at the edge of its reach along {', '.join(result.at_reach_edge)}: the "

@@ -164,6 +164,8 @@ def winner_kind(winner: str) -> str:
         >>> winner_kind("start (the search result gains +2.5e-04 on average over 8 point subsets of 2 frames: under "
         ...             "4 standard errors, 2.0e-03)")
         'start (a gain below the bar)'
+        >>> winner_kind("start (the frames cannot see the search result's rx, rz: a false maximum)")
+        'start (the frames cannot see the rotation: a false maximum)'
         >>> winner_kind("network median -> search (it gains +4.1e-03 on average over 5 frames: under 1 standard error, "
         ...             "5.0e-03; the depth edges of every frame prefer it)")
         'network median -> search (a gain below the bar; the depth edges of every frame prefer it)'
@@ -174,6 +176,7 @@ def winner_kind(winner: str) -> str:
         winner,
     )
     winner = re.sub(r"the search result gains [^)]*", "a gain below the bar", winner)
+    winner = re.sub(r"cannot see the search result's [^:]*:", "cannot see the rotation:", winner)
     winner = re.sub(r"it gains [^;]*;", "a gain below the bar;", winner)
     winner = re.sub(r"(the search result scores below the start): [^)]*", r"\1", winner)
     if not winner.startswith("network on "):

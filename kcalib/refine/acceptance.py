@@ -249,6 +249,8 @@ class Judgement:
         incidence_vetoed: it passed (and the edges did not refuse it), and the surfaces' incidence scores it no
             higher than the start (the incidence veto refused it).
         incidence_gain: the mean gain of the result over the start by the surfaces' incidence, where it was asked.
+        unseen_rotation: it passed every other test, and the health check around it finds these rotation axes not
+            observable (``calibrate_rig``'s ``unobservable_veto``): a false maximum, refused.
     """
 
     accepted: bool
@@ -258,6 +260,7 @@ class Judgement:
     edge_scores: tuple[float, float] | None = None
     incidence_vetoed: bool = False
     incidence_gain: float | None = None
+    unseen_rotation: tuple[str, ...] = ()
 
 
 def judge(

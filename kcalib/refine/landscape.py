@@ -236,7 +236,8 @@ def health_check(
         cues: what of the points the sweeps match with the grey level (``RigObjective``'s ``cues``; ``None``:
             :func:`~kcalib.refine.rig_objective.cues_for` the frames: their reflectance, or without it their
             surfaces' incidence, whose translation verdicts say little).
-        **sweeps: :func:`landscape`'s other arguments (ranges, steps, ``pair_steps``, ``bootstrap``, ``tolerances``).
+        **sweeps: :func:`landscape`'s other arguments (ranges, steps, ``pair_steps``, ``bootstrap``, ``tolerances``,
+            ``axes``).
 
     Returns:
         :class:`Landscape`.
@@ -253,16 +254,19 @@ def health_check(
         warn_if_implausible(frames, T_cam_lidar, mounts, "T_cam_lidar", "the verdicts around it say nothing")
     cues = cues_for(frames) if cues is None else tuple(cues)
     split = range_split_for(len(frames), range_split_m)
-    whole = check_objective(frames, T_cam_lidar, mounts, seed, cues=cues)
     if split is None:
+        whole = check_objective(frames, T_cam_lidar, mounts, seed, cues=cues)
         checked = landscape(whole, T_cam_lidar, blur_px=blur_px, seed=seed, **sweeps)
     else:
         parts = check_objective(frames, T_cam_lidar, mounts, seed, range_split_m=split, cues=cues)
+        # Only the sweeps that move tz score all points as one.
+        swept_tz = "tz" in sweeps.get("axes", AXES)
+        whole = check_objective(frames, T_cam_lidar, mounts, seed, cues=cues) if swept_tz else None
         checked = landscape(parts, T_cam_lidar, blur_px=blur_px, seed=seed, forward_objective=whole, **sweeps)
     if "reflectance" not in cues:
         # The incidence's translation peaks are broad and its Z peak lies about 10 cm back (5 KITTI frames at their
         # calibration): a verdict on them would name an error that is not there.
-        for axis in ("tx", "ty", "tz"):
+        for axis in (a for a in ("tx", "ty", "tz") if a in checked.axes):
             checked.axes[axis].verdict = SHAPE_ONLY_VERDICT
             checked.axes[axis].frames_needed = None
     return checked
@@ -378,6 +382,7 @@ def landscape(
     tolerances: CheckTolerances | None = None,
     seed: int = 0,
     forward_objective: RigObjective | None = None,
+    axes: Sequence[str] = AXES,
 ) -> Landscape:
     """Sweep the multi-frame objective around ``T_cam_lidar`` and judge each axis.
 
@@ -395,6 +400,8 @@ def landscape(
         seed: seed of the bootstrap.
         forward_objective: the objective of the sweeps that move tz (the tz axis and the tz-rx pair), on the same
             frames; ``None``: ``objective`` (see :func:`health_check`).
+        axes: the axes to sweep and judge (:data:`AXES` by default); the result's ``axes`` holds only these, and a
+            pair is swept only when both its axes are.
 
     Returns:
         :class:`Landscape`.
@@ -423,6 +430,10 @@ def landscape(
         raise ValueError(
             f"forward_objective must score the frames of objective ({len(objective)}), got {len(forward_objective)}"
         )
+    unknown = [a for a in axes if a not in AXES]
+    if unknown or isinstance(axes, str) or not axes:
+        raise ValueError(f"axes must be a non-empty sequence of names from {AXES}, got {axes!r}")
+    swept = tuple(axes)
     forward_objective = forward_objective or objective
     tol = tolerances or CheckTolerances()
     generator = torch.Generator().manual_seed(seed)
@@ -432,6 +443,11 @@ def landscape(
     axes: dict[str, AxisCheck] = {}
     with torch.no_grad():
         for index, axis in enumerate(AXES):
+            if axis not in swept:
+                # Its bootstrap's draws all the same: each axis' verdict is the one the full check gives.
+                for _ in range(bootstrap if n_frames > 1 else 0):
+                    torch.randint(n_frames, (n_frames,), generator=generator)
+                continue
             offsets = trans if index < 3 else torch.deg2rad(rot.double()).float()
             unit, factor = UNITS[axis[0]]
             xi = torch.zeros(len(offsets), 6)
@@ -469,7 +485,7 @@ def landscape(
             )
         pairs = {}
         if pair_steps:
-            for first, second in PAIRS:
+            for first, second in (pair for pair in PAIRS if pair[0] in swept and pair[1] in swept):
                 grids = []
                 for axis in (first, second):
                     span = trans_range_m if axis[0] == "t" else math.radians(rot_range_deg) / 2

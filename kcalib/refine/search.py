@@ -44,7 +44,7 @@ import math
 import time
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import torch
 from kornia.geometry.liegroup import Se3
@@ -59,6 +59,7 @@ from kcalib.refine.landscape import AXES, Landscape, health_check, landscape, pe
 from kcalib.refine.local_search import (
     DEFAULT_STAGES,
     RIDGE_WALK,
+    ROTATION_AXES,
     SECOND_PASS,
     TRANSLATION_AXES,
     RidgeWalk,
@@ -116,6 +117,9 @@ class RigCalibration:
             (``incidence_veto``; the result is kept only if it is positive), when it was asked.
         cues: what of the points the objective matched with the grey level (``"reflectance"``, or
             ``"incidence"`` for scans without intensity; see :func:`calibrate_rig`).
+        unseen_rotation: the rotation axes the health check around the search result found not observable, when
+            that refused it (``unobservable_veto``): the search likely ended on a false maximum, and the start was
+            probably farther off than the search reaches from it (a network's estimate or a closer start helps).
     """
 
     T_cam_lidar: torch.Tensor
@@ -138,6 +142,7 @@ class RigCalibration:
     at_reach_edge: list[str] = field(default_factory=list)
     incidence_gain: float | None = None
     cues: tuple[str, ...] = ("reflectance",)
+    unseen_rotation: list[str] = field(default_factory=list)
 
     @property
     def correction(self) -> dict[str, float]:
@@ -199,6 +204,7 @@ class RigCalibration:
             "edge_scores_result_start": self.edge_scores,
             "incidence_gain": self.incidence_gain,
             "cues": list(self.cues),
+            "search_result_rotation_not_observable": self.unseen_rotation,
             "frame_gains": self.frame_gains,
             "frames_left_out_repeating_a_scene": self.repeats,
             "correction_from_start_cm_deg": self.correction,
@@ -491,6 +497,10 @@ def _winner_text(best: str, judgement: Judgement, held: Mapping[str, str]) -> st
         winner += " (the search result's depth edges fit the image worse than the start's)"
     if judgement.incidence_vetoed:
         winner += " (the surfaces' incidence scores the search result no higher than the start)"
+    if judgement.unseen_rotation:
+        winner += (
+            f" (the frames cannot see the search result's {', '.join(judgement.unseen_rotation)}: a false maximum)"
+        )
     if accepted and held:
         reasons: dict[str, list[str]] = {}
         for axis in (a for a in TRANSLATION_AXES if a in held):
@@ -524,6 +534,7 @@ def calibrate_rig(
     check: bool = True,
     edge_veto: bool | None = None,
     incidence_veto: bool | None = None,
+    unobservable_veto: bool | None = None,
     edge_rescue: bool | None = None,
     both_sides: bool | None = None,
     consensus_within: tuple[float, float] | None = (1.0, 0.1),
@@ -618,6 +629,14 @@ def calibrate_rig(
             deg), from the paper's range with the network in 90 % (80 %); on the report frames 100 % on 000114 /
             000007 (100 %; rotation 0.57 against 0.50 deg: it refused some good results too) and 000000 (unchanged),
             96 % on the nuScenes cameras (92 %). About 0.5 s more per calibration (the surfaces' normals).
+        unobservable_veto: keep the start when the health check around the search result (the sweeps of
+            :func:`~kcalib.refine.health_check` along the rotation axes, whose verdicts the final check repeats)
+            finds one of its rotation axes not observable, after the other tests passed it; ``None`` (default): with 3
+            or more frames and the reflectance. The frames agree about the rotation at a right extrinsic; at a false
+            maximum that one frame carries they do not. On the 5 development frames from the paper's range without a
+            network, all 22 of 24 results that ended more than 1 deg / 5 cm off (5-17 deg) had one to three rotation
+            axes not observable and the 2 good ones none; no result within 1 deg / 5 cm of 48 with the network or from
+            +-2 deg / +-10 cm had one. About 0.4 s per calibration.
         edge_rescue: with 3 or more frames, a search result at least ``consensus_within`` away from the start (any
             result when that is ``None``) whose mean gain over the frames is positive but under the standard-error
             bar still replaces the start when the depth edges of every frame prefer it
@@ -827,6 +846,24 @@ def calibrate_rig(
         )
         by_incidence.set_reference(T)
     judgement = judge(accepts, T, frames, mounts, edge_veto, edge_rescue, consensus_within, by_incidence)
+    if unobservable_veto is None:
+        unobservable_veto = not few and not shape_only
+    if judgement.accepted and unobservable_veto:
+        probe = health_check(
+            frames,
+            T,
+            mounts,
+            blur_px=last_blur,
+            range_split_m=range_split_m,
+            seed=seed,
+            plausibility=False,
+            cues=cues,
+            pair_steps=0,
+            axes=ROTATION_AXES,
+        )
+        unseen = tuple(a for a, c in probe.axes.items() if c.verdict.startswith("not observable"))
+        if unseen:
+            judgement = replace(judgement, accepted=False, unseen_rotation=unseen)
     accepted = judgement.accepted
     result_T = T if accepted else T_start
     reached = correction_between(T_start, T).abs() >= 0.98 * bound  # float rounding of a clamped axis
@@ -871,4 +908,5 @@ def calibrate_rig(
         at_edge,
         judgement.incidence_gain,
         cues,
+        list(judgement.unseen_rotation),
     )

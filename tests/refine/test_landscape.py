@@ -143,3 +143,28 @@ def test_health_check_splits_with_three_frames_and_scores_tz_on_all_points(kitti
     # Two frames, or no split asked for: one histogram throughout.
     assert health_check(kitti[:2], T, **short).range_split_m is None
     assert health_check(kitti, T, range_split_m=None, **short).axes["tx"].score == whole.axes["tx"].score
+
+
+def test_landscape_sweeps_only_the_axes_asked_and_the_pairs_of_them():
+    peaked = _PeakedAt([0.03, 0.0, 0.05])
+    rotation = landscape(peaked, torch.eye(4), pair_steps=5, bootstrap=0, axes=("rx", "ry", "rz"))
+    assert sorted(rotation.axes) == ["rx", "ry", "rz"] and rotation.pairs == {}  # every pair has a translation axis
+    some = landscape(peaked, torch.eye(4), pair_steps=5, bootstrap=0, axes=("tz", "rx"))
+    assert sorted(some.axes) == ["rx", "tz"] and list(some.pairs) == ["tz-rx"]
+    full = landscape(peaked, torch.eye(4), pair_steps=0, bootstrap=0)
+    assert some.axes["tz"].score == full.axes["tz"].score  # the same sweep, only fewer of them
+    for bad in (("rx", "yaw"), (), "rx"):
+        with pytest.raises(ValueError, match="axes must be a non-empty sequence"):
+            landscape(peaked, torch.eye(4), pair_steps=0, bootstrap=0, axes=bad)
+
+
+def test_health_check_of_the_rotation_alone_gives_the_full_checks_verdicts(kitti):
+    T = rotated(kitti[0].T_cam_lidar, 1, 0.5)
+    short = dict(trans_range_m=0.04, rot_range_deg=0.4, pair_steps=0, bootstrap=20)
+    full = health_check(kitti, T, **short)
+    rotation = health_check(kitti, T, axes=("rx", "ry", "rz"), **short)
+    assert sorted(rotation.axes) == ["rx", "ry", "rz"]
+    for axis in ("rx", "ry", "rz"):
+        assert rotation.axes[axis].verdict == full.axes[axis].verdict
+        assert rotation.axes[axis].score == full.axes[axis].score
+        assert rotation.axes[axis].uncertainty == full.axes[axis].uncertainty  # the same bootstrap draws

@@ -116,6 +116,37 @@ def test_calibrate_rig_keeps_the_start_when_the_surfaces_incidence_disagrees(fra
     assert len(cues) == 1 and three.incidence_gain is None
 
 
+def test_calibrate_rig_keeps_the_start_when_the_frames_cannot_see_the_results_rotation(frame, monkeypatch):
+    import kcalib.refine.search as search
+
+    T = frame.T_cam_lidar
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    taken = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)  # the frames agree: all observable
+    assert taken.accepted and taken.unseen_rotation == []
+    assert taken.to_dict()["search_result_rotation_not_observable"] == []
+    probes = []
+
+    def blind_to_roll(frames, T_check, *args, **kwargs):
+        checked = health_check(frames, T_check, *args, **kwargs)
+        probes.append((T_check, kwargs.get("axes")))
+        checked.axes["rx"].verdict = "not observable from these frames"
+        return checked
+
+    # A stand-in check that cannot see the result's roll: the search result must be refused, and the reason said.
+    health_check = search.health_check
+    monkeypatch.setattr(search, "health_check", blind_to_roll)
+    result = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)
+    assert [axes for _, axes in probes] == [("rx", "ry", "rz")] and torch.equal(probes[0][0], result.T_searched)
+    assert not result.accepted and torch.equal(result.T_cam_lidar, start) and result.unseen_rotation == ["rx"]
+    assert "the frames cannot see the search result's rx: a false maximum" in result.winner
+    assert result.to_dict()["search_result_rotation_not_observable"] == ["rx"]
+    unchecked = calibrate_rig([frame] * 3, start, distinct_scenes=False, unobservable_veto=False, **quick)
+    assert unchecked.accepted and len(probes) == 1
+    single = calibrate_rig([frame], start, **quick)  # 1-2 frames: not asked (their check has no frames to resample)
+    assert single.accepted and len(probes) == 1
+
+
 def test_scans_without_intensity_calibrate_the_rotation_by_their_surfaces(frame):
     T = frame.T_cam_lidar
     bare = Frame(frame.image, frame.points[:, :3], frame.K, T, "bare")
@@ -378,11 +409,14 @@ def test_a_range_split_reaches_the_local_search_with_three_frames_only(frame, mo
     calibrate_rig([frame] * 3, start, range_split_m=12.0, hold=["tz"], distinct_scenes=False, **quick)
     assert sorted(built, key=str) == [12.0, None] and not placed and not walked  # Z held: not placed again
     assert [axes for axes, _ in held] == [["tz"]]  # only the caller's axis held (search.hold_translation)
-    # The check of the result is asked for the same split (kcalib.refine.health_check applies the 3-frame rule).
-    asked = []
-    monkeypatch.setattr(search, "health_check", lambda *args, **kwargs: asked.append(kwargs["range_split_m"]))
+    # The check of the result, and the probe of its rotation before it, are asked for the same split
+    # (kcalib.refine.health_check applies the 3-frame rule).
+    asked, check = [], search.health_check
+    monkeypatch.setattr(
+        search, "health_check", lambda *args, **kwargs: asked.append(kwargs["range_split_m"]) or check(*args, **kwargs)
+    )
     calibrate_rig([frame] * 3, start, range_split_m=12.0, distinct_scenes=False, **{**quick, "check": True})
-    assert asked == [12.0]
+    assert asked == [12.0, 12.0]
 
 
 def test_the_depth_edges_of_every_frame_rescue_a_gain_under_the_bar(frame, monkeypatch):
