@@ -635,8 +635,9 @@ def calibrate_rig(
             or more frames and the reflectance. The frames agree about the rotation at a right extrinsic; at a false
             maximum that one frame carries they do not. On the 5 development frames from the paper's range without a
             network, all 22 of 24 results that ended more than 1 deg / 5 cm off (5-17 deg) had one to three rotation
-            axes not observable and the 2 good ones none; no result within 1 deg / 5 cm of 48 with the network or from
-            +-2 deg / +-10 cm had one. About 0.4 s per calibration.
+            axes not observable and the 2 good ones none; of 96 results of the development frames, RIG7 and the nuScenes
+            rig (from the paper's range with the network, or from +-2 deg / +-10 cm) none within 1 deg / 5 cm had
+            one. About 0.5 s per calibration.
         edge_rescue: with 3 or more frames, a search result at least ``consensus_within`` away from the start (any
             result when that is ``None``) whose mean gain over the frames is positive but under the standard-error
             bar still replaces the start when the depth edges of every frame prefer it
