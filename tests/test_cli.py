@@ -736,6 +736,24 @@ def test_a_search_result_whose_rotation_the_frames_cannot_see_is_a_warning_with_
     assert "cannot see" not in capsys.readouterr().out
 
 
+def test_a_result_whose_rotation_the_frames_disagree_about_is_called_far_off_not_short_of_frames(capsys):
+    from kcalib.cli._rig import print_rig
+    from kcalib.refine import RigCalibration
+    from kcalib.refine.landscape import AXES, AxisCheck, Landscape
+
+    def axis(name, verdict):
+        unit = "cm" if name.startswith("t") else "deg"
+        return AxisCheck(name, unit, [0.0], [1.0], [[1.0]], 0.0, [0.0], 1.0, 0.1, 1e-3, 0.0, False, verdict)
+
+    verdicts = {a: "not observable from these frames" if a in ("tz", "ry") else "ok" for a in AXES}
+    check = Landscape(torch.eye(4), ["a", "b", "c"], 1.0, {a: axis(a, v) for a, v in verdicts.items()})
+    print_rig(RigCalibration(torch.eye(4), 1.1, 1.09, {}, "network median -> search", True, 1.0, check), 3, None)
+    out = capsys.readouterr().out
+    assert "the frames disagree about the rotation (ry not observable)" in out
+    assert "warning: the frames disagree about this extrinsic's rotation: it is probably far off" in out
+    assert "add frames" not in out
+
+
 def test_a_move_along_an_axis_the_frames_cannot_observe_suggests_holding_it(capsys):
     from kcalib.cli._rig import print_rig
     from kcalib.refine import RigCalibration

@@ -238,7 +238,13 @@ def print_rig(result, count: int, checkpoint) -> None:
                 f"{', '.join(unsearched)} stayed at the start (not searched from these frames): their lines say "
                 "whether the frames see them off, not that the start is right there"
             )
-        if not result.reliable:
+        if result.check.unseen_rotation:
+            if not result.unseen_rotation:  # else said above, of the search result the start replaced
+                print(
+                    "warning: the frames disagree about this extrinsic's rotation: it is probably far off; give a "
+                    "start within a few degrees, or the network's estimates (--model)"
+                )
+        elif not result.reliable:
             needed = max(
                 (a.frames_needed or 0 for name, a in result.check.axes.items() if name not in result.held), default=0
             )

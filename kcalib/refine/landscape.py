@@ -126,10 +126,28 @@ class Landscape:
         off = [a for a in self.axes.values() if a.verdict.startswith("off")]
         return max(off, key=lambda a: a.gain).axis if off else None
 
+    @property
+    def unseen_rotation(self) -> list[str]:
+        """The rotation axes not observable from 3 or more frames: the sign of a false maximum (else empty).
+
+        At a right extrinsic the frames agree about the rotation; at a false maximum that one frame carries they do
+        not (on the 5 KITTI development frames every one of 22 results 5-17 deg off had one to three such axes, and
+        none of 96 results within 1 deg / 5 cm of them, RIG7 and the nuScenes rig had one). One or two frames have no
+        spread over frames to go by: empty.
+        """
+        if len(self.frames) < 3:
+            return []
+        return [a for a in ("rx", "ry", "rz") if a in self.axes and self.axes[a].verdict.startswith("not observable")]
+
     def summary(self) -> str:
         """One line per axis: peak, uncertainty and verdict."""
         if self.ok:
             lines = ["every axis ok"]
+        elif self.unseen_rotation:
+            lines = [
+                f"the frames disagree about the rotation ({', '.join(self.unseen_rotation)} not observable): at a "
+                "right extrinsic they agree, so this one is probably far off, on a false maximum"
+            ]
         elif self.worst_axis:
             lines = [f"worst axis: {self.worst_axis}"]
         elif all(a.verdict.startswith("not observable") for a in self.axes.values()):

@@ -862,9 +862,8 @@ def calibrate_rig(
             pair_steps=0,
             axes=ROTATION_AXES,
         )
-        unseen = tuple(a for a, c in probe.axes.items() if c.verdict.startswith("not observable"))
-        if unseen:
-            judgement = replace(judgement, accepted=False, unseen_rotation=unseen)
+        if probe.unseen_rotation:
+            judgement = replace(judgement, accepted=False, unseen_rotation=tuple(probe.unseen_rotation))
     accepted = judgement.accepted
     result_T = T if accepted else T_start
     reached = correction_between(T_start, T).abs() >= 0.98 * bound  # float rounding of a clamped axis

@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from kcalib.refine import RigObjective, check_objective, frames_needed, health_check, landscape
-from kcalib.refine.landscape import CHECK_MARGIN_DEG, AxisCheck, Landscape
+from kcalib.refine.landscape import AXES, CHECK_MARGIN_DEG, AxisCheck, Landscape
 from tests.refine.conftest import rotated
 
 
@@ -168,3 +168,20 @@ def test_health_check_of_the_rotation_alone_gives_the_full_checks_verdicts(kitti
         assert rotation.axes[axis].verdict == full.axes[axis].verdict
         assert rotation.axes[axis].score == full.axes[axis].score
         assert rotation.axes[axis].uncertainty == full.axes[axis].uncertainty  # the same bootstrap draws
+
+
+def test_rotation_axes_not_observable_from_three_frames_are_the_sign_of_a_false_maximum():
+    def axis(name, verdict):
+        unit = "cm" if name.startswith("t") else "deg"
+        return AxisCheck(name, unit, [0.0], [1.0], [[1.0]], 0.0, [0.0], 1.0, 0.1, 1e-3, 0.0, False, verdict)
+
+    def check(frames, unseen):
+        verdicts = {a: "not observable from these frames" if a in unseen else "ok" for a in AXES}
+        return Landscape(torch.eye(4), frames, 1.0, {a: axis(a, v) for a, v in verdicts.items()})
+
+    far = check(["a", "b", "c"], ("tz", "rx", "rz"))
+    assert far.unseen_rotation == ["rx", "rz"]
+    assert far.summary().splitlines()[0].startswith("the frames disagree about the rotation (rx, rz not observable)")
+    assert check(["a", "b", "c"], ("tz",)).unseen_rotation == []  # Z alone: too few frames, not a wrong rotation
+    assert check(["a", "b"], ("rx",)).unseen_rotation == []  # two frames: no spread over frames to go by
+    assert "not every axis is observable" in check(["a", "b"], ("rx",)).summary()
