@@ -154,8 +154,11 @@ class Landscape:
             lines = ["no axis is observable from these frames"]
         else:
             lines = ["no axis is off, but not every axis is observable from these frames"]
+        far_off = bool(self.unseen_rotation)  # more frames would not help there: no frame count is advised
         for a in self.axes.values():
-            more = f" (about {a.frames_needed} frames like these would make it observable)" if a.frames_needed else ""
+            more = ""
+            if a.frames_needed and not far_off:
+                more = f" (about {a.frames_needed} frames like these would make it observable)"
             free = ""
             if a.profiled_uncertainty is not None:
                 partners = " or ".join(
