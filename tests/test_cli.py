@@ -750,7 +750,7 @@ def test_a_result_whose_rotation_the_frames_disagree_about_is_called_far_off_not
     print_rig(RigCalibration(torch.eye(4), 1.1, 1.09, {}, "network median -> search", True, 1.0, check), 3, None)
     out = capsys.readouterr().out
     assert "the frames disagree about the rotation (ry not observable)" in out
-    assert "warning: the frames disagree about this extrinsic's rotation: it is probably far off" in out
+    assert "warning: the frames disagree about this extrinsic's rotation: it is probably off by a degree" in out
     assert "add frames" not in out
 
 

@@ -241,8 +241,8 @@ def print_rig(result, count: int, checkpoint) -> None:
         if result.check.unseen_rotation:
             if not result.unseen_rotation:  # else said above, of the search result the start replaced
                 print(
-                    "warning: the frames disagree about this extrinsic's rotation: it is probably far off; give a "
-                    "start within a few degrees, or the network's estimates (--model)"
+                    "warning: the frames disagree about this extrinsic's rotation: it is probably off by a degree or "
+                    "more; give a start within a few degrees, or the network's estimates (--model)"
                 )
         elif not result.reliable:
             needed = max(

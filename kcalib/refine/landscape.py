@@ -45,6 +45,7 @@ from kcalib.refine.plausibility import warn_if_implausible
 from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, cues_for, range_split_for
 
 AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
+ROTATION_AXES = AXES[3:]
 PAIRS = (("tx", "ry"), ("ty", "rx"), ("tz", "rx"))
 UNITS = {"t": ("cm", 100.0), "r": ("deg", 180.0 / math.pi)}
 # The check scores the points that its sweeps (2 deg, 20 cm) can bring into view, with a margin: within 4 deg of the
@@ -132,24 +133,25 @@ class Landscape:
 
         At a right extrinsic the frames agree about the rotation; at a false maximum that one frame carries they do
         not (on the 5 KITTI development frames every one of 22 results 5-17 deg off had one to three such axes, and
-        none of 96 results within 1 deg / 5 cm of them, RIG7 and the nuScenes rig had one). One or two frames have no
-        spread over frames to go by: empty.
+        none of 96 results within 1 deg / 5 cm of them, RIG7 and the nuScenes rig had one). 1 deg off along one
+        rotation axis is enough: on 3 of them, the other rotation axes were not observable in 5 of 6 such moves. One
+        or two frames have no spread over frames to go by: empty.
         """
         if len(self.frames) < 3:
             return []
-        return [a for a in ("rx", "ry", "rz") if a in self.axes and self.axes[a].verdict.startswith("not observable")]
+        return [a for a in ROTATION_AXES if a in self.axes and self.axes[a].verdict.startswith("not observable")]
 
     def summary(self) -> str:
         """One line per axis: peak, uncertainty and verdict."""
         if self.ok:
             lines = ["every axis ok"]
+        elif self.worst_axis:
+            lines = [f"worst axis: {self.worst_axis}"]
         elif self.unseen_rotation:
             lines = [
                 f"the frames disagree about the rotation ({', '.join(self.unseen_rotation)} not observable): at a "
-                "right extrinsic they agree, so this one is probably far off, on a false maximum"
+                "right extrinsic they agree, so this one is probably off by a degree or more (a false maximum)"
             ]
-        elif self.worst_axis:
-            lines = [f"worst axis: {self.worst_axis}"]
         elif all(a.verdict.startswith("not observable") for a in self.axes.values()):
             lines = ["no axis is observable from these frames"]
         else:

@@ -46,7 +46,6 @@ class SearchStage:
 
 
 TRANSLATION_AXES = ("tx", "ty", "tz")
-ROTATION_AXES = ("rx", "ry", "rz")
 
 DEFAULT_STAGES = (
     SearchStage(4.0, 1.0, 0.05, 12, 48, coarse=False),

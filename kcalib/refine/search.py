@@ -34,7 +34,9 @@
    scans' shape alone, :func:`kcalib.geometry.surface_incidence`) scores it no higher than the start: independent
    evidence against NMI's false maxima. With 3 or more frames, a move beyond 1 deg or 10 cm whose mean gain is
    positive but under the bar still replaces the start when the depth edges of every frame prefer it: the frames'
-   gains disagree then because some have a false maximum near the start. The tests live in
+   gains disagree then because some have a false maximum near the start. Last, with 3 or more frames, a result
+   around which the health check finds a rotation axis not observable is refused: at a right extrinsic the frames
+   agree about the rotation, at a false maximum that one frame carries they do not. The tests live in
    :mod:`kcalib.refine.acceptance`.
 """
 
@@ -55,11 +57,10 @@ from kcalib.geometry.metrics import pose_errors
 from kcalib.geometry.se3 import extrinsic_change
 from kcalib.models.calibrator import Calibrator
 from kcalib.refine.acceptance import Judgement, NeverWorse, judge
-from kcalib.refine.landscape import AXES, Landscape, health_check, landscape, perturb
+from kcalib.refine.landscape import AXES, ROTATION_AXES, Landscape, health_check, landscape, perturb
 from kcalib.refine.local_search import (
     DEFAULT_STAGES,
     RIDGE_WALK,
-    ROTATION_AXES,
     SECOND_PASS,
     TRANSLATION_AXES,
     RidgeWalk,

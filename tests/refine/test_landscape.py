@@ -184,6 +184,8 @@ def test_rotation_axes_not_observable_from_three_frames_are_the_sign_of_a_false_
     assert far.summary().splitlines()[0].startswith("the frames disagree about the rotation (rx, rz not observable)")
     far.axes["rx"].frames_needed = 52
     assert "frames like these" not in far.summary()  # more frames would not help a wrong extrinsic
+    far.axes["ry"].verdict = "off by about +1.0 deg"  # an axis the check can name still heads the summary
+    assert far.summary().splitlines()[0] == "worst axis: ry" and far.unseen_rotation == ["rx", "rz"]
     assert check(["a", "b", "c"], ("tz",)).unseen_rotation == []  # Z alone: too few frames, not a wrong rotation
     assert check(["a", "b"], ("rx",)).unseen_rotation == []  # two frames: no spread over frames to go by
     assert "not every axis is observable" in check(["a", "b"], ("rx",)).summary()
