@@ -492,17 +492,18 @@ class RigObjective:
             index = index + rbins[0]
         upper = frac * weight
         hist = torch.zeros(len(T), histograms * cells, dtype=g.dtype)
-        hist = hist.scatter_add(1, index, weight - upper).scatter_add(1, index + self.bins, upper)
+        hist.scatter_add_(1, index, weight - upper).scatter_add_(1, index + self.bins, upper)
         hist = hist.view(len(T), histograms, cells)
         count = hist.sum(2, keepdim=True)
         p = hist / count.clamp_min(1e-9)
         joint = p.view(len(T), histograms, self.bins, self.bins)
-        marginals = _entropy(joint.sum(3)) + _entropy(joint.sum(2))
+        rows, columns = joint.sum(3), joint.sum(2)
+        marginals = _entropy(rows) + _entropy(columns)
         # Miller-Madow: a histogram of n samples underestimates entropy by (occupied bins - 1) / 2n, most of
         # all the joint one; without it, poses that push points out of the image score higher.
         n = count[..., 0].clamp_min(1.0)
         occupied = lambda q: (q > 0).sum(-1).to(q.dtype) - 1  # noqa: E731
-        marginals = marginals + (occupied(joint.sum(3)) + occupied(joint.sum(2))) / (2 * n)
+        marginals = marginals + (occupied(rows) + occupied(columns)) / (2 * n)
         nmi = marginals / (_entropy(p) + occupied(p) / (2 * n)).clamp_min(1e-9)  # (P, parts)
         # A part with too few points in the image carries no information: it scores 1 (independent).
         nmi = torch.where(count[..., 0] >= self.min_points, nmi, torch.ones_like(nmi)).mean(1)
