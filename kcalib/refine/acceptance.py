@@ -5,14 +5,15 @@ over the frames (or point subsets of one or two frames) above a number of standa
 frames and most halves of their images prefer, and with one or two frames a gain on both halves of the image.
 :func:`mean_edge_alignment` is the depth-edge cue it checks a result of one or two frames against, and
 :func:`judge` the whole decision: the test, then that veto and the surfaces' incidence (:func:`incidence_gain`, one
-or two frames), or, with 3 or more frames, the edges' rescue of a gain under the bar.
+or two frames), or, with 3 or more frames, the edges' rescue of a gain under the bar, and last the check of the
+result's rotation.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 
 import torch
 
@@ -272,6 +273,7 @@ def judge(
     edge_rescue: bool,
     rescue_beyond: tuple[float, float] | None,
     incidence: RigObjective | None = None,
+    unseen_rotation: Callable[[torch.Tensor], Sequence[str]] | None = None,
 ) -> Judgement:
     """Decide whether the search result ``T (4, 4)`` replaces ``test.T_start``: :class:`NeverWorse`, then the vetoes.
 
@@ -283,9 +285,11 @@ def judge(
     result refused for a positive
     mean gain under the bar (no other reason), at least ``rescue_beyond`` ``(deg, m)`` from the start (any result when
     ``None``, see :func:`is_small_move`), is accepted when the depth edges of every frame prefer it
-    (:func:`edge_alignments`): the frames' gains disagree because some have a false maximum near the start. ``T`` and
-    ``test.T_start`` are ``T_cam_lidar`` (LiDAR -> the reference camera); ``frames`` and ``mounts (F, 4, 4)`` are
-    those of ``test.objective``.
+    (:func:`edge_alignments`): the frames' gains disagree because some have a false maximum near the start. Last,
+    ``unseen_rotation(T)`` (the rotation axes the health check around ``T`` finds not observable, see
+    :attr:`kcalib.refine.Landscape.unseen_rotation`) refuses a result that passed everything else when it names any:
+    at a right extrinsic the frames agree about the rotation. ``T`` and ``test.T_start`` are ``T_cam_lidar`` (LiDAR ->
+    the reference camera); ``frames`` and ``mounts (F, 4, 4)`` are those of ``test.objective``.
 
     Example:
         >>> from kcalib.data import Frame
@@ -297,6 +301,25 @@ def judge(
         >>> judgement.accepted, judgement.refusal.startswith("the search result")  # the start itself gains nothing
         (False, True)
     """
+    judgement = _test_and_edge_vetoes(test, T, frames, mounts, edge_veto, edge_rescue, rescue_beyond, incidence)
+    if judgement.accepted and unseen_rotation is not None:
+        unseen = tuple(unseen_rotation(T))
+        if unseen:
+            return replace(judgement, accepted=False, unseen_rotation=unseen)
+    return judgement
+
+
+def _test_and_edge_vetoes(
+    test: NeverWorse,
+    T: torch.Tensor,
+    frames: Sequence[Frame],
+    mounts: torch.Tensor,
+    edge_veto: bool,
+    edge_rescue: bool,
+    rescue_beyond: tuple[float, float] | None,
+    incidence: RigObjective | None,
+) -> Judgement:
+    """:func:`judge` up to the rotation's check: the test, the edge and incidence vetoes, the edges' rescue."""
     accepted, refusal = test(T)
     edge_scores = None
     if accepted and edge_veto:

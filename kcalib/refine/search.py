@@ -46,7 +46,7 @@ import math
 import time
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import torch
 from kornia.geometry.liegroup import Se3
@@ -847,13 +847,14 @@ def calibrate_rig(
             frames, T_start, max_points=max_points, seed=seed, mounts=mounts, cues=("incidence",)
         )
         by_incidence.set_reference(T)
-    judgement = judge(accepts, T, frames, mounts, edge_veto, edge_rescue, consensus_within, by_incidence)
     if unobservable_veto is None:
         unobservable_veto = not few and not shape_only
-    if judgement.accepted and unobservable_veto:
-        probe = health_check(
+
+    def unseen_rotation(T_result: torch.Tensor) -> list[str]:
+        """Return the rotation axes the final check would find not observable around ``T_result``."""
+        return health_check(
             frames,
-            T,
+            T_result,
             mounts,
             blur_px=last_blur,
             range_split_m=range_split_m,
@@ -862,9 +863,19 @@ def calibrate_rig(
             cues=cues,
             pair_steps=0,
             axes=ROTATION_AXES,
-        )
-        if probe.unseen_rotation:
-            judgement = replace(judgement, accepted=False, unseen_rotation=tuple(probe.unseen_rotation))
+        ).unseen_rotation
+
+    judgement = judge(
+        accepts,
+        T,
+        frames,
+        mounts,
+        edge_veto,
+        edge_rescue,
+        consensus_within,
+        by_incidence,
+        unseen_rotation if unobservable_veto else None,
+    )
     accepted = judgement.accepted
     result_T = T if accepted else T_start
     reached = correction_between(T_start, T).abs() >= 0.98 * bound  # float rounding of a clamped axis

@@ -104,3 +104,20 @@ def test_the_incidence_veto_refuses_a_result_the_surfaces_score_no_higher_than_t
     assert judge(passes, start, frames, mounts, False, False, None).accepted  # not asked: not vetoed
     refused = NeverWorse(_FixedScores(T, [1.0, 1.0], [0.9, 0.8]), T, 1.0, folds=1, errors=1.0, both_sides=False)
     assert judge(refused, start, frames, mounts, False, False, None, incidence).incidence_gain is None  # not reached
+
+
+def test_judge_refuses_last_a_result_whose_rotation_the_frames_cannot_see(frame):
+    T = frame.T_cam_lidar
+    start = rotated(T, 0, 1.0)
+    passes = NeverWorse(_FixedScores(start, [1.0, 1.0], [1.1, 1.2]), start, 1.0, folds=1, errors=1.0, both_sides=False)
+    frames, mounts = [frame], torch.eye(4)[None]
+    asked = []
+    blind = judge(passes, T, frames, mounts, False, False, None, None, lambda pose: asked.append(pose) or ["rz"])
+    assert [torch.equal(p, T) for p in asked] == [True]  # the result is checked, not the start
+    assert not blind.accepted and blind.unseen_rotation == ("rz",) and blind.refusal == ""
+    seen = judge(passes, T, frames, mounts, False, False, None, None, lambda pose: [])
+    assert seen.accepted and seen.unseen_rotation == ()
+    refused = NeverWorse(_FixedScores(start, [1.0, 1.0], [0.9, 0.8]), start, 1.0, folds=1, errors=1.0, both_sides=False)
+    asked.clear()
+    judge(refused, T, frames, mounts, False, False, None, None, lambda pose: asked.append(pose) or ["rz"])
+    assert asked == []  # a result the test refused is not checked
