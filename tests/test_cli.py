@@ -101,11 +101,12 @@ def test_eval_with_per_frame_refinement(tmp_path, model_path, capsys):
 
 
 def test_cli_choices_are_the_library_ones():
-    from kcalib.cli._parser import CHECK_AXES, REFINE_OBJECTIVES
-    from kcalib.refine import AXES, OBJECTIVES
+    from kcalib.cli import _parser
+    from kcalib.refine import AXES, OBJECTIVES, search
 
-    assert set(REFINE_OBJECTIVES) == set(OBJECTIVES)
-    assert CHECK_AXES == AXES
+    assert set(_parser.REFINE_OBJECTIVES) == set(OBJECTIVES)
+    assert _parser.CHECK_AXES == AXES
+    assert (_parser.VETO_RESTARTS, _parser.RESTART_BATCH) == (search.VETO_RESTARTS, search.RESTART_BATCH)
 
 
 def test_cascade_joins_models_and_evaluates(tmp_path, model_path, capsys):

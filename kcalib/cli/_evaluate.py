@@ -142,6 +142,7 @@ def cmd_eval_refine(args: argparse.Namespace) -> int:
             model=model,
             mounts=mounts,
             grid_candidates=args.grid_candidates,
+            veto_restarts=args.veto_restarts,
             hold=args.hold,
             restarts=args.restarts,
             reach=(reach["max_rot_deg"], reach["max_trans_m"]) if reach else None,

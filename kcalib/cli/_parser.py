@@ -25,6 +25,9 @@ REFINE_OBJECTIVES = ("nmi", "edges", "soft_edges")  # kcalib.refine.OBJECTIVES, 
 CHECK_AXES = ("tx", "ty", "tz", "rx", "ry", "rz")  # kcalib.refine.AXES, likewise
 
 
+VETO_RESTARTS, RESTART_BATCH = 3, 8  # kcalib.refine.search's, likewise
+
+
 def _add_output_options(p: argparse.ArgumentParser, default: str | None = None, what: str = "output folder") -> None:
     if default is None:
         p.add_argument("--out", required=True, help=what)
@@ -114,6 +117,19 @@ def _add_grid_option(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="the N best poses of a 5-deg rotation grid about the start join the candidates (default: 3 when the "
         "cameras look around, with --camera-rig two cameras 90 deg or more apart, else 0; kcalib.refine.rotation_grid)",
+    )
+
+
+def _add_veto_restarts_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--veto-restarts",
+        type=int,
+        default=VETO_RESTARTS,
+        metavar="N",
+        help="when the frames cannot see the search result's rotation (a false maximum), search again up to N times "
+        f"from the next {RESTART_BATCH} poses of a rotation grid about the start that every frame scores well "
+        f"(default {VETO_RESTARTS}; each costs about the search's time again; 0: keep the start; "
+        "kcalib.refine.calibrate_rig's veto_restarts)",
     )
 
 
@@ -309,6 +325,7 @@ and an edge picture of up to 8 frames (--pictures).
     )
     p.add_argument("--no-network", action="store_true", help="search from --init alone (no network candidates)")
     _add_grid_option(p)
+    _add_veto_restarts_option(p)
     _add_hold_option(p, "kept at --init's value, e.g. a lever arm measured on the rig; the rest is searched")
     _add_reach_option(p)
     _add_range_split_option(p)
@@ -417,6 +434,7 @@ and an edge picture of up to 8 frames (--pictures).
     p.add_argument("--model", help="start from this CalibDNN's per-frame estimates")
     p.add_argument("--no-single", action="store_true", help="skip the single-frame refinements")
     _add_grid_option(p)
+    _add_veto_restarts_option(p)
     _add_hold_option(p, "taken as known: every start has the truth's value there, and the calibration holds it")
     _add_reach_option(p)
     _add_range_split_option(p)

@@ -122,6 +122,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             seed=args.seed,
             mounts=mounts if args.camera_rig else None,
             grid_candidates=args.grid_candidates,
+            veto_restarts=args.veto_restarts,
             hold=args.hold,
             restarts=args.restarts,
             **reach_option(args),
@@ -212,11 +213,20 @@ def print_rig(result, count: int, checkpoint) -> None:
             "(search_result_T_cam_lidar in the calibration file)"
         )
     if result.unseen_rotation:
+        tried = ""
+        if result.veto_restarts:
+            plural = "s" * (result.veto_restarts > 1)
+            tried = f" (and {result.veto_restarts} restart{plural} from a rotation grid found none)"
         print(
             f"warning: the frames cannot see the search result's {', '.join(result.unseen_rotation)}: it sits on a "
-            "false maximum, so the start was kept; the start is probably farther off than the search reaches from "
-            "it: give a start within a few degrees, or the network's estimates (--model; the default unless "
+            f"false maximum, so the start was kept{tried}; the start is probably farther off than the search reaches "
+            "from it: give a start within a few degrees, or the network's estimates (--model; the default unless "
             "--no-network)"
+        )
+    elif result.veto_restarts and result.accepted:
+        print(
+            "the first search ended on a false maximum (the frames could not see its rotation); this result comes "
+            f"from restart {result.veto_restarts}, from poses of a rotation grid about the start"
         )
     if result.at_reach_edge:
         print(

@@ -169,6 +169,8 @@ def winner_kind(winner: str) -> str:
         >>> winner_kind("network median -> search (it gains +4.1e-03 on average over 5 frames: under 1 standard error, "
         ...             "5.0e-03; the depth edges of every frame prefer it)")
         'network median -> search (a gain below the bar; the depth edges of every frame prefer it)'
+        >>> winner_kind("restart 2: rotation grid 11 -> search")  # after a false maximum, whichever restart and pose
+        'restart: a rotation grid pose -> search'
     """
     winner = re.sub(
         r"a move of [\d.]+ deg / [\d.]+ cm that only \d+ of \d+ (frames|frame halves) prefer",
@@ -178,6 +180,8 @@ def winner_kind(winner: str) -> str:
     winner = re.sub(r"the search result gains [^)]*", "a gain below the bar", winner)
     winner = re.sub(r"cannot see the search result's [^:]*:", "cannot see the rotation:", winner)
     winner = re.sub(r"it gains [^;]*;", "a gain below the bar;", winner)
+    winner = re.sub(r"restart \d+: rotation grid \d+", "restart: a rotation grid pose", winner)
+    winner = re.sub(r"and \d+ restarts? from", "and the restarts from", winner)
     winner = re.sub(r"(the search result scores below the start): [^)]*", r"\1", winner)
     if not winner.startswith("network on "):
         return winner
@@ -278,6 +282,7 @@ def evaluate_rig(
                 "searched": _searched_record(result, T_gt),
                 "winner": result.winner,
                 "at_reach_edge": result.at_reach_edge,
+                "veto_restarts": result.veto_restarts,
                 "frame_gains": result.frame_gains,
                 "T_cam_lidar": result.T_cam_lidar.tolist(),
                 "result_score": result_score,

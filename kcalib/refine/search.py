@@ -76,6 +76,11 @@ from kcalib.refine.local_search import (
 from kcalib.refine.plausibility import warn_if_implausible
 from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, cues_for, range_split_for, rig_mounts
 
+VETO_RESTARTS = 3
+"""How many times :func:`calibrate_rig` searches again after its result is refused as a false maximum."""
+RESTART_BATCH = 8
+"""Rotation-grid poses ascended together in each of those restarts."""
+
 
 @dataclass
 class RigCalibration:
@@ -121,6 +126,8 @@ class RigCalibration:
         unseen_rotation: the rotation axes the health check around the search result found not observable, when
             that refused it (``unobservable_veto``): the search likely ended on a false maximum, and the start was
             probably farther off than the search reaches from it (a network's estimate or a closer start helps).
+        veto_restarts: how many times the search ran again, from poses of a rotation grid about the start, after
+            that veto refused its first result (``veto_restarts``); the winner then reads ``"restart k: ..."``.
     """
 
     T_cam_lidar: torch.Tensor
@@ -144,6 +151,7 @@ class RigCalibration:
     incidence_gain: float | None = None
     cues: tuple[str, ...] = ("reflectance",)
     unseen_rotation: list[str] = field(default_factory=list)
+    veto_restarts: int = 0
 
     @property
     def correction(self) -> dict[str, float]:
@@ -206,6 +214,7 @@ class RigCalibration:
             "incidence_gain": self.incidence_gain,
             "cues": list(self.cues),
             "search_result_rotation_not_observable": self.unseen_rotation,
+            "restarts_after_a_false_maximum": self.veto_restarts,
             "frame_gains": self.frame_gains,
             "frames_left_out_repeating_a_scene": self.repeats,
             "correction_from_start_cm_deg": self.correction,
@@ -297,6 +306,7 @@ def rotation_grid(
     blur_px: float = 4.0,
     step_deg: float = 5.0,
     extent_deg: float = 10.0,
+    by: str = "mean",
 ) -> dict[str, torch.Tensor]:
     """Return the ``top`` best rotations of a grid about the start, the translation held: candidates for far starts.
 
@@ -309,6 +319,8 @@ def rotation_grid(
         T_start: ``(4, 4)`` extrinsic (LiDAR -> camera) at the grid's centre.
         top: how many poses to return.
         blur_px, step_deg, extent_deg: the grid's blur (pixels), spacing and half-width (degrees).
+        by: rank the poses by the frames' ``"mean"`` score or by their ``"worst"`` (the lowest frame's): a pose
+            that one frame's false maximum carries ranks high by the mean, and not by the worst frame.
 
     Returns:
         ``"rotation grid k" -> (4, 4)``, best first.
@@ -324,6 +336,8 @@ def rotation_grid(
         raise ValueError(f"top must be >= 0, got {top}")
     if step_deg <= 0 or extent_deg < step_deg:
         raise ValueError(f"need 0 < step_deg <= extent_deg, got step_deg={step_deg}, extent_deg={extent_deg}")
+    if by not in ("mean", "worst"):
+        raise ValueError(f'by must be "mean" or "worst", got {by!r}')
     if top == 0:
         return {}
     half = int(extent_deg // step_deg)
@@ -332,7 +346,8 @@ def rotation_grid(
     omega = omega[omega.abs().sum(1) > 0]  # the start is a candidate already
     poses = decoupled(T_start, torch.cat([torch.zeros_like(omega), omega], 1))
     with torch.no_grad():
-        scores = objective.scores(poses, blur_px).mean(1)
+        per_frame = objective.scores(poses, blur_px)
+    scores = per_frame.mean(1) if by == "mean" else per_frame.min(1).values
     best = scores.argsort(descending=True)[:top]
     return {f"rotation grid {k}": poses[j] for k, j in enumerate(best.tolist())}
 
@@ -385,6 +400,21 @@ class _Search:
     name: str
     history: list[float]
     fine: RigObjective
+
+
+@dataclass
+class _Attempt:
+    """One pass of :func:`calibrate_rig` over a pool of candidates: the search's result and what judged it."""
+
+    T: torch.Tensor
+    name: str
+    history: list[float]
+    ranking: dict[str, float]
+    held: dict[str, str]
+    frozen: list[str]
+    new_scores: torch.Tensor
+    old_scores: torch.Tensor
+    judgement: Judgement
 
 
 def _search_paths(
@@ -536,6 +566,7 @@ def calibrate_rig(
     edge_veto: bool | None = None,
     incidence_veto: bool | None = None,
     unobservable_veto: bool | None = None,
+    veto_restarts: int = VETO_RESTARTS,
     edge_rescue: bool | None = None,
     both_sides: bool | None = None,
     consensus_within: tuple[float, float] | None = (1.0, 0.1),
@@ -639,6 +670,13 @@ def calibrate_rig(
             axes not observable and the 2 good ones none; of 96 results of the development frames, RIG7 and the nuScenes
             rig (from the paper's range with the network, or from +-2 deg / +-10 cm) none within 1 deg / 5 cm had
             one. About 0.5 s per calibration.
+        veto_restarts: when that veto refuses the search result, search again up to this many times, each time
+            from the next :data:`RESTART_BATCH` poses of the rotation grid about the start (5 deg apart within
+            ``max_rot_deg``, the start's translation) ranked by their worst frame's score, until a result passes
+            every test (the winner then reads ``"restart k: rotation grid j -> search"``); ``0``: the start is kept.
+            Ranked by the frames' mean, the grid puts first the poses one frame's false maximum carries, 15-20 deg
+            off; ranked by the worst frame, the poses every frame scores well. Each restart costs about the search's
+            time again (10-15 s on 5 KITTI frames), spent only where the veto refused. Needs ``max_rot_deg >= 5``.
         edge_rescue: with 3 or more frames, a search result at least ``consensus_within`` away from the start (any
             result when that is ``None``) whose mean gain over the frames is positive but under the standard-error
             bar still replaces the start when the depth edges of every frame prefer it
@@ -726,8 +764,8 @@ def calibrate_rig(
         raise ValueError(f"grid_candidates must be >= 0, got {grid_candidates}")
     if ascent_reach is not None and (len(ascent_reach) != 2 or min(ascent_reach) < 0):
         raise ValueError(f"ascent_reach must be None or (deg, m), both >= 0, got {ascent_reach!r}")
-    if restarts < 0:
-        raise ValueError(f"restarts must be >= 0, got {restarts}")
+    if restarts < 0 or veto_restarts < 0:
+        raise ValueError(f"restarts and veto_restarts must be >= 0, got {restarts} and {veto_restarts}")
     if not (max_rot_deg > 0 and max_trans_m > 0):
         raise ValueError(f"max_rot_deg and max_trans_m must be positive, got {max_rot_deg} and {max_trans_m}")
     if consensus_within is not None and (len(consensus_within) != 2 or min(consensus_within) <= 0):
@@ -748,14 +786,6 @@ def calibrate_rig(
         grid = rotation_grid(sparse, T_start, grid_candidates, step_deg=grid_step, extent_deg=extent)
         pool.update(grid)
     wide = RigObjective(frames, T_start, max_points=max_points, seed=seed, mounts=mounts, cues=cues)
-    ranking, xi, xi_given = _screen_candidates(
-        wide, T_start, pool, bound, ascent_blurs, ascent_steps, ascent_lr, max_candidates, always=list(grid)
-    )
-    best_name = next(iter(ranking))
-    # An ascent that went far may have climbed a false maximum that its candidate as given would not reach.
-    starts = {best_name: xi}
-    if ascent_reach is not None and _moved_beyond(xi, xi_given, *ascent_reach):
-        starts[best_name + " as given"] = xi_given
     split = range_split_for(len(frames), range_split_m)
 
     # The local search stays within a few degrees of its start: only points that can reach the image from there.
@@ -765,38 +795,6 @@ def calibrate_rig(
         return RigObjective(
             frames, T, max_points=max_points, margin_deg=4.0, seed=seed, mounts=mounts, range_split_m=split, cues=cues
         )
-
-    paths = {name: (path, near(perturb(T_start, path[None])[0])) for name, path in starts.items()}
-    searches = [
-        _search_paths(
-            frames,
-            mounts,
-            T_start,
-            paths,
-            wide,
-            sparse,
-            stages,
-            second_pass,
-            ridge_walk,
-            hold,
-            split,
-            bound,
-            generator,
-            max_points,
-            seed,
-        )
-        for _ in range(1 + restarts)
-    ]
-    if len(searches) > 1:
-        # Each search ends where its draws left it along the objective's flat ridges, some in a lower basin: keep the
-        # best by the objective the search maximised, seen from one point set.
-        ends = torch.stack([found.T for found in searches])
-        referee = near(ends[0])
-        referee.set_reference(ends)
-        with torch.no_grad():
-            values = referee.scores(ends, stages[-1].blur_px).mean(1)
-        searches = [searches[int(values.argmax())]]
-    T, best_name, history, fine = searches[0].T, searches[0].name, searches[0].history, searches[0].fine
 
     few = len(frames) < 3  # the acceptance test then has no independent frames to go by
     shape_only = "reflectance" not in cues  # the incidence places the rotation, not the translation
@@ -812,6 +810,8 @@ def calibrate_rig(
     incidence_veto = few and "incidence" not in cues if incidence_veto is None else incidence_veto
     edge_rescue = not few if edge_rescue is None else edge_rescue
     both_sides = few if both_sides is None else both_sides
+    if unobservable_veto is None:
+        unobservable_veto = not few and not shape_only
     last_blur = stages[-1].blur_px
     # With 1-2 frames, disjoint point subsets are the samples. Independent frames: a gain above 1 standard error
     # (on the 5 development frames from the paper's range, 2 kept a 10-degree start in 2 of 8 runs, 1.36 deg / 5.03
@@ -832,23 +832,11 @@ def calibrate_rig(
     # returned, so only that one is tested (testing the 6-D result first kept the start whenever its discarded
     # translation moves did not pay).
     given = [a for a in TRANSLATION_AXES if a in hold]
-    held = _held_axes(given, translation_reason, keep_unobservable, fine, T, last_blur, seed)
-    frozen = [a for a in TRANSLATION_AXES if a in held]
-    if frozen:
-        T = hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
-    T = within_reach(T, T_start, bound, frozen)  # the later steps search about the pose they are given
-    wide.set_reference(T)  # both poses are scored with the occlusion seen from the result
-    with torch.no_grad():
-        new_scores = wide.scores(T, last_blur)
-        old_scores = wide.scores(T_start, last_blur)
     by_incidence = None
     if incidence_veto:
         by_incidence = RigObjective(
             frames, T_start, max_points=max_points, seed=seed, mounts=mounts, cues=("incidence",)
         )
-        by_incidence.set_reference(T)
-    if unobservable_veto is None:
-        unobservable_veto = not few and not shape_only
 
     def unseen_rotation(T_result: torch.Tensor) -> list[str]:
         """Return the rotation axes the final check would find not observable around ``T_result``."""
@@ -865,22 +853,107 @@ def calibrate_rig(
             axes=ROTATION_AXES,
         ).unseen_rotation
 
-    judgement = judge(
-        accepts,
-        T,
-        frames,
-        mounts,
-        edge_veto,
-        edge_rescue,
-        consensus_within,
-        by_incidence,
-        unseen_rotation if unobservable_veto else None,
-    )
+    def attempt(pool: Mapping[str, torch.Tensor], always: Sequence[str]) -> _Attempt:
+        """Ascend the candidates of ``pool``, search from the best, hold what is held, and judge the result."""
+        ranking, xi, xi_given = _screen_candidates(
+            wide, T_start, pool, bound, ascent_blurs, ascent_steps, ascent_lr, max_candidates, always=always
+        )
+        best_name = next(iter(ranking))
+        # An ascent that went far may have climbed a false maximum that its candidate as given would not reach.
+        starts = {best_name: xi}
+        if ascent_reach is not None and _moved_beyond(xi, xi_given, *ascent_reach):
+            starts[best_name + " as given"] = xi_given
+        paths = {name: (path, near(perturb(T_start, path[None])[0])) for name, path in starts.items()}
+        searches = [
+            _search_paths(
+                frames,
+                mounts,
+                T_start,
+                paths,
+                wide,
+                sparse,
+                stages,
+                second_pass,
+                ridge_walk,
+                hold,
+                split,
+                bound,
+                generator,
+                max_points,
+                seed,
+            )
+            for _ in range(1 + restarts)
+        ]
+        if len(searches) > 1:
+            # Each search ends where its draws left it along the objective's flat ridges, some in a lower basin: keep
+            # the best by the objective the search maximised, seen from one point set.
+            ends = torch.stack([found.T for found in searches])
+            referee = near(ends[0])
+            referee.set_reference(ends)
+            with torch.no_grad():
+                values = referee.scores(ends, stages[-1].blur_px).mean(1)
+            searches = [searches[int(values.argmax())]]
+        T, best_name, history, fine = searches[0].T, searches[0].name, searches[0].history, searches[0].fine
+        held = _held_axes(given, translation_reason, keep_unobservable, fine, T, last_blur, seed)
+        frozen = [a for a in TRANSLATION_AXES if a in held]
+        if frozen:
+            T = hold_translation(fine, T, T_start, frozen, stages[-1], bound, generator)
+        T = within_reach(T, T_start, bound, frozen)  # the later steps search about the pose they are given
+        wide.set_reference(T)  # both poses are scored with the occlusion seen from the result
+        with torch.no_grad():
+            new_scores = wide.scores(T, last_blur)
+            old_scores = wide.scores(T_start, last_blur)
+        if by_incidence is not None:
+            by_incidence.set_reference(T)
+        judgement = judge(
+            accepts,
+            T,
+            frames,
+            mounts,
+            edge_veto,
+            edge_rescue,
+            consensus_within,
+            by_incidence,
+            unseen_rotation if unobservable_veto else None,
+        )
+        return _Attempt(T, best_name, history, ranking, held, frozen, new_scores, old_scores, judgement)
+
+    first = attempt(pool, list(grid))
+    tried, restarts_run = first, 0
+    if first.judgement.unseen_rotation and veto_restarts and max_rot_deg >= grid_step:
+        # A false maximum: the start is farther off than the search reaches from it. Search again from the poses of
+        # a rotation grid about the start that every frame scores well, a batch at a time, until a result passes.
+        if sparse is None:
+            sparse = RigObjective(frames, T_start, max_points=coarse_points, seed=seed, mounts=mounts, cues=cues)
+        extent = grid_step * (max_rot_deg // grid_step)
+        ranked = list(
+            rotation_grid(
+                sparse, T_start, veto_restarts * RESTART_BATCH, step_deg=grid_step, extent_deg=extent, by="worst"
+            ).items()
+        )
+        for k in range(veto_restarts):
+            batch = ranked[k * RESTART_BATCH : (k + 1) * RESTART_BATCH]
+            if not batch:
+                break
+            restarts_run += 1
+            restart_pool = {f"restart {k + 1}: {name}": T for name, T in batch}
+            again = attempt(restart_pool, always=list(restart_pool))
+            if again.judgement.accepted:
+                tried = again
+                break
+    T, best_name, history, held, frozen = tried.T, tried.name, tried.history, tried.held, tried.frozen
+    new_scores, old_scores, judgement = tried.new_scores, tried.old_scores, tried.judgement
+    ranking = dict(sorted({**first.ranking, **tried.ranking}.items(), key=lambda item: -item[1]))
     accepted = judgement.accepted
     result_T = T if accepted else T_start
     reached = correction_between(T_start, T).abs() >= 0.98 * bound  # float rounding of a clamped axis
     at_edge = [axis for axis, edge in zip(AXES, reached.tolist(), strict=True) if edge and axis not in frozen]
     winner = _winner_text(best_name, judgement, held)
+    if restarts_run and not accepted:
+        winner += (
+            f" (and {restarts_run} restart{'s' * (restarts_run > 1)} from the rotation grid's poses that every frame "
+            "scores well found no result the tests pass)"
+        )
     seconds = time.perf_counter() - start_time
     # The check `kcalib check` would make of the result, on the points its sweeps can bring into view.
     health = None
@@ -921,4 +994,5 @@ def calibrate_rig(
         judgement.incidence_gain,
         cues,
         list(judgement.unseen_rotation),
+        restarts_run,
     )

@@ -136,15 +136,57 @@ def test_calibrate_rig_keeps_the_start_when_the_frames_cannot_see_the_results_ro
     # A stand-in check that cannot see the result's roll: the search result must be refused, and the reason said.
     health_check = search.health_check
     monkeypatch.setattr(search, "health_check", blind_to_roll)
-    result = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)
+    result = calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=0, **quick)
     assert [axes for _, axes in probes] == [("rx", "ry", "rz")] and torch.equal(probes[0][0], result.T_searched)
     assert not result.accepted and torch.equal(result.T_cam_lidar, start) and result.unseen_rotation == ["rx"]
     assert "the frames cannot see the search result's rx: a false maximum" in result.winner
     assert result.to_dict()["search_result_rotation_not_observable"] == ["rx"]
+    assert result.veto_restarts == 0 and "restart" not in result.winner
+    # Restarts from the rotation grid: each result is judged again, and a false maximum every time keeps the start.
+    probes.clear()
+    again = calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=2, **quick)
+    assert again.veto_restarts == 2 and not again.accepted and torch.equal(again.T_cam_lidar, start)
+    assert again.unseen_rotation == ["rx"] and torch.equal(again.T_searched, result.T_searched)  # the first search's
+    assert "and 2 restarts from the rotation grid's poses" in again.winner
+    assert again.to_dict()["restarts_after_a_false_maximum"] == 2
+    assert torch.equal(probes[0][0], result.T_searched) and len(probes) <= 3
+    assert not any(torch.equal(T_probed, result.T_searched) for T_probed, _ in probes[1:])  # other searches' results
+    probes.clear()
     unchecked = calibrate_rig([frame] * 3, start, distinct_scenes=False, unobservable_veto=False, **quick)
-    assert unchecked.accepted and len(probes) == 1
+    assert unchecked.accepted and probes == []
     single = calibrate_rig([frame], start, **quick)  # 1-2 frames: not asked (their check has no frames to resample)
-    assert single.accepted and len(probes) == 1
+    assert single.accepted and probes == []
+
+
+def test_calibrate_rig_restarts_from_the_rotation_grid_after_a_false_maximum(frame, monkeypatch):
+    import kcalib.refine.search as search
+
+    T = frame.T_cam_lidar
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    health_check = search.health_check
+    probes = []
+
+    def blind_once(frames, T_check, *args, **kwargs):
+        checked = health_check(frames, T_check, *args, **kwargs)
+        if not probes:  # the first search's result only
+            checked.axes["rz"].verdict = "not observable from these frames"
+        probes.append(T_check)
+        return checked
+
+    monkeypatch.setattr(search, "health_check", blind_once)
+    ranked = []
+    grid = search.rotation_grid
+    monkeypatch.setattr(search, "rotation_grid", lambda *a, **k: ranked.append(k["by"]) or grid(*a, **k))
+    result = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)
+    assert ranked == ["worst"] and result.veto_restarts >= 1  # ranked once, by the worst frame
+    if result.accepted:  # a restart's result passed every test: it is returned, and named
+        assert result.winner.startswith(f"restart {result.veto_restarts}: rotation grid ") and not result.unseen_rotation
+        assert torch.equal(result.T_cam_lidar, probes[-1]) and len(probes) >= 2
+    else:
+        assert result.veto_restarts == search.VETO_RESTARTS and result.unseen_rotation == ["rz"]
+    with pytest.raises(ValueError, match="veto_restarts must be >= 0"):
+        calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=-1, **quick)
 
 
 def test_scans_without_intensity_calibrate_the_rotation_by_their_surfaces(frame):
@@ -305,6 +347,25 @@ def test_rotation_grid_finds_a_start_ten_degrees_off_in_rotation(frame):
     assert rotation_grid(RigObjective([frame], start), start, top=0) == {}
     with pytest.raises(ValueError, match="step_deg"):
         rotation_grid(RigObjective([frame], start), start, top=1, step_deg=5.0, extent_deg=2.0)
+    with pytest.raises(ValueError, match='by must be "mean" or "worst"'):
+        rotation_grid(RigObjective([frame], start), start, top=1, by="median")
+
+
+class _TwoFrames:
+    """Scores of two frames at the grid's poses: pose 3 one frame's false maximum, pose 7 good for both."""
+
+    def scores(self, poses, blur_px):
+        values = torch.ones(len(poses), 2)
+        values[3] = torch.tensor([1.5, 1.0])  # mean 1.25, worst 1.0
+        values[7] = torch.tensor([1.2, 1.2])  # mean 1.2, worst 1.2
+        return values
+
+
+def test_rotation_grid_ranks_by_the_worst_frame_when_asked():
+    by_mean = rotation_grid(_TwoFrames(), torch.eye(4), top=2)
+    by_worst = rotation_grid(_TwoFrames(), torch.eye(4), top=1, by="worst")
+    assert not torch.equal(by_mean["rotation grid 0"], by_mean["rotation grid 1"])
+    assert torch.equal(by_worst["rotation grid 0"], by_mean["rotation grid 1"])  # pose 7, not 3
 
 
 def test_the_rotation_grid_joins_the_candidates_when_the_cameras_look_around(frame):
