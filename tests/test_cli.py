@@ -735,6 +735,14 @@ def test_a_search_result_whose_rotation_the_frames_cannot_see_is_a_warning_with_
     assert "--model" in out
     print_rig(RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start -> search", True, 1.0), 3, None)
     assert "cannot see" not in capsys.readouterr().out
+    restarted = RigCalibration(torch.eye(4), 1.1, 1.09, {}, winner, False, 1.0, unseen_rotation=["rx"], veto_restarts=3)
+    print_rig(restarted, 3, None)
+    assert "the start was kept (and 3 restarts from a rotation grid found none)" in capsys.readouterr().out
+    winner = "restart 2: rotation grid 9 -> search"
+    found = RigCalibration(torch.eye(4), 1.1, 1.09, {}, winner, True, 1.0, veto_restarts=2)
+    print_rig(found, 3, None)
+    out = capsys.readouterr().out
+    assert "the first search ended on a false maximum" in out and "from restart 2" in out and "warning" not in out
 
 
 def test_a_result_whose_rotation_the_frames_disagree_about_is_called_far_off_not_short_of_frames(capsys):

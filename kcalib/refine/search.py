@@ -38,6 +38,9 @@
    around which the health check finds a rotation axis not observable is refused: at a right extrinsic the frames
    agree about the rotation, at a false maximum that one frame carries they do not. The tests live in
    :mod:`kcalib.refine.acceptance`.
+4. **Restarts after a false maximum** (``veto_restarts``): the start was then farther off than the search reaches
+   from it, so candidates, search and tests run again from batches of a rotation grid about the start, the poses
+   whose worst frame scores best first, until a result passes every test or the batches run out.
 """
 
 from __future__ import annotations
@@ -676,7 +679,10 @@ def calibrate_rig(
             every test (the winner then reads ``"restart k: rotation grid j -> search"``); ``0``: the start is kept.
             Ranked by the frames' mean, the grid puts first the poses one frame's false maximum carries, 15-20 deg
             off; ranked by the worst frame, the poses every frame scores well. Each restart costs about the search's
-            time again (10-15 s on 5 KITTI frames), spent only where the veto refused. Needs ``max_rot_deg >= 5``.
+            time again (about 12 s on 5 KITTI frames), spent only where the veto refused. Needs ``max_rot_deg >= 5``.
+            On the 5 development frames from the paper's range without a network, 24 starts: 50 % within 1 deg / 5 cm
+            against 8 % without the restarts (never worse 96 % either way; one restart's false maximum passed every
+            test), 25 s a calibration on average; with the network nothing was refused there.
         edge_rescue: with 3 or more frames, a search result at least ``consensus_within`` away from the start (any
             result when that is ``None``) whose mean gain over the frames is positive but under the standard-error
             bar still replaces the start when the depth edges of every frame prefer it

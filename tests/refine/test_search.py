@@ -181,7 +181,8 @@ def test_calibrate_rig_restarts_from_the_rotation_grid_after_a_false_maximum(fra
     result = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)
     assert ranked == ["worst"] and result.veto_restarts >= 1  # ranked once, by the worst frame
     if result.accepted:  # a restart's result passed every test: it is returned, and named
-        assert result.winner.startswith(f"restart {result.veto_restarts}: rotation grid ") and not result.unseen_rotation
+        assert result.winner.startswith(f"restart {result.veto_restarts}: rotation grid ")
+        assert not result.unseen_rotation
         assert torch.equal(result.T_cam_lidar, probes[-1]) and len(probes) >= 2
     else:
         assert result.veto_restarts == search.VETO_RESTARTS and result.unseen_rotation == ["rz"]
