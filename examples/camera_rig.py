@@ -17,7 +17,11 @@ for cameras that look around) does from the paper's +-10 deg / +-0.25 m without 
 ``--scenes`` simulated scenes (seeds ``--seed``, ``--seed + 100``, ...), each from the same starts with the grid off
 and on.
 
-    python examples/camera_rig.py --paper-range --scenes 5   # about 6 minutes on 2 cores
+    python examples/camera_rig.py --paper-range --scenes 5   # about 12 minutes on 2 cores
+
+A search whose result the frames cannot see the rotation of is restarted from the grid's poses ranked by their
+worst frame (:func:`kcalib.refine.calibrate_rig`'s ``veto_restarts``), with the grid among the candidates or not;
+``--veto-restarts 0`` shows the grid alone.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from kcalib.data import Frame, SimulatorConfig, SyntheticFrames
 from kcalib.eval import evaluate_rig, format_refine_table
 from kcalib.geometry import vec_to_transform
 from kcalib.refine import camera_rig
+from kcalib.refine.search import VETO_RESTARTS
 
 
 def turned(frame: Frame, degrees: float, name: str) -> Frame:
@@ -47,7 +52,7 @@ def around_rig(seed: int) -> list[Frame]:
     return [turned(scenes[i], 90.0 * i, f"camera {i}") for i in range(4)]
 
 
-def compare_grid(samples: int, seed: int, scenes: int) -> None:
+def compare_grid(samples: int, seed: int, scenes: int, veto_restarts: int = VETO_RESTARTS) -> None:
     """Print the rig results with the rotation grid off and on, per scene and over all of them."""
     totals: dict[str, list[float]] = {"off": [], "on": []}
     never_worse: dict[str, list[float]] = {"off": [], "on": []}
@@ -55,7 +60,14 @@ def compare_grid(samples: int, seed: int, scenes: int) -> None:
         frames = around_rig(seed + 100 * k)
         mounts, _ = camera_rig(frames)
         for label, grid in (("off", 0), ("on", None)):
-            report = evaluate_rig(frames, samples=samples, single_frame=False, mounts=mounts, grid_candidates=grid)
+            report = evaluate_rig(
+                frames,
+                samples=samples,
+                single_frame=False,
+                mounts=mounts,
+                grid_candidates=grid,
+                veto_restarts=veto_restarts,
+            )
             s = report.summary["multi_frame"]
             success = s["success_1deg_5cm"]
             totals[label].append(success)
@@ -79,9 +91,15 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=300, help="first simulated scene")
     parser.add_argument("--paper-range", action="store_true", help="the rotation grid off and on, +-10 deg / +-0.25 m")
     parser.add_argument("--scenes", type=int, default=1, help="with --paper-range: simulated rigs, 100 seeds apart")
+    parser.add_argument(
+        "--veto-restarts",
+        type=int,
+        default=VETO_RESTARTS,
+        help=f"with --paper-range: restarts after a false maximum (default {VETO_RESTARTS}; 0: the grid alone)",
+    )
     args = parser.parse_args()
     if args.paper_range:
-        compare_grid(args.samples, args.seed, args.scenes)
+        compare_grid(args.samples, args.seed, args.scenes, args.veto_restarts)
         return
     scenes = SyntheticFrames(4, seed=args.seed, config=SimulatorConfig.kitti_like((188, 621)))
     for arrangement, step in (("forward", 0.0), ("around", 90.0)):

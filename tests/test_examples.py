@@ -178,7 +178,15 @@ def test_camera_rig_example_sees_translation_with_cameras_around():
 @pytest.mark.slow
 def test_camera_rig_example_compares_the_rotation_grid_from_the_paper_range():
     done = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "camera_rig.py"), "--paper-range", "--samples", "2"],
+        [
+            sys.executable,
+            str(ROOT / "examples" / "camera_rig.py"),
+            "--paper-range",
+            "--samples",
+            "2",
+            "--veto-restarts",
+            "0",
+        ],
         capture_output=True,
         text=True,
         timeout=300,
@@ -188,7 +196,8 @@ def test_camera_rig_example_compares_the_rotation_grid_from_the_paper_range():
     assert sum(line.startswith("scene 300, grid") for line in lines) == 2, done.stdout
     totals = [line.split() for line in lines if line.startswith("all")]
     rates = {words[4].rstrip(":"): float(words[6].rstrip("%,")) for words in totals}
-    assert rates["on"] > rates["off"], done.stdout  # seed 0 starts 10 deg off; only the grid brings it in
+    # seed 0 starts 10 deg off; without the restarts after a false maximum only the grid brings it in
+    assert rates["on"] > rates["off"], done.stdout
 
 
 @pytest.mark.slow
