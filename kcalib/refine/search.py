@@ -682,7 +682,7 @@ def calibrate_rig(
             time again (about 12 s on 5 KITTI frames), spent only where the veto refused. Needs ``max_rot_deg >= 5``.
             On the 5 development frames from the paper's range without a network, 24 starts: 50 % within 1 deg / 5 cm
             against 8 % without the restarts (never worse 96 % either way; one restart's false maximum passed every
-            test), 25 s a calibration on average; with the network nothing was refused there.
+            test), 25 s a calibration on average; with 6, 62 % and 35 s. With the network nothing was refused there.
         edge_rescue: with 3 or more frames, a search result at least ``consensus_within`` away from the start (any
             result when that is ``None``) whose mean gain over the frames is positive but under the standard-error
             bar still replaces the start when the depth edges of every frame prefer it
