@@ -93,7 +93,7 @@ class RigCalibration:
         T_cam_lidar: ``(4, 4)`` extrinsic (LiDAR -> camera) of the rig.
         score: mean objective over the frames at the finest level, at the result.
         start_score: the same at ``T_init``.
-        candidates: ``name -> score`` every candidate reached in the screening, best first.
+        candidates: ``name -> score`` every candidate reached in the screening (the restarts' too), best first.
         winner: which candidate the search started from, and whether its result was kept (``"... -> search"``) or
             the start was returned.
         accepted: whether the search result replaced the start.
@@ -925,7 +925,7 @@ def calibrate_rig(
         return _Attempt(T, best_name, history, ranking, held, frozen, new_scores, old_scores, judgement)
 
     first = attempt(pool, list(grid))
-    tried, restarts_run = first, 0
+    tried, attempts = first, [first]
     if first.judgement.unseen_rotation and veto_restarts and max_rot_deg >= grid_step:
         # A false maximum: the start is farther off than the search reaches from it. Search again from the poses of
         # a rotation grid about the start that every frame scores well, a batch at a time, until a result passes.
@@ -941,15 +941,17 @@ def calibrate_rig(
             batch = ranked[k * RESTART_BATCH : (k + 1) * RESTART_BATCH]
             if not batch:
                 break
-            restarts_run += 1
-            restart_pool = {f"restart {k + 1}: {name}": T for name, T in batch}
+            restart_pool = {f"restart {k + 1}: {name}": pose for name, pose in batch}
             again = attempt(restart_pool, always=list(restart_pool))
+            attempts.append(again)
             if again.judgement.accepted:
                 tried = again
                 break
     T, best_name, history, held, frozen = tried.T, tried.name, tried.history, tried.held, tried.frozen
     new_scores, old_scores, judgement = tried.new_scores, tried.old_scores, tried.judgement
-    ranking = dict(sorted({**first.ranking, **tried.ranking}.items(), key=lambda item: -item[1]))
+    restarts_run = len(attempts) - 1
+    every = {name: value for done in attempts for name, value in done.ranking.items()}
+    ranking = dict(sorted(every.items(), key=lambda item: -item[1]))
     accepted = judgement.accepted
     result_T = T if accepted else T_start
     reached = correction_between(T_start, T).abs() >= 0.98 * bound  # float rounding of a clamped axis

@@ -179,13 +179,12 @@ def test_calibrate_rig_restarts_from_the_rotation_grid_after_a_false_maximum(fra
     grid = search.rotation_grid
     monkeypatch.setattr(search, "rotation_grid", lambda *a, **k: ranked.append(k["by"]) or grid(*a, **k))
     result = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)
-    assert ranked == ["worst"] and result.veto_restarts >= 1  # ranked once, by the worst frame
-    if result.accepted:  # a restart's result passed every test: it is returned, and named
-        assert result.winner.startswith(f"restart {result.veto_restarts}: rotation grid ")
-        assert not result.unseen_rotation
-        assert torch.equal(result.T_cam_lidar, probes[-1]) and len(probes) >= 2
-    else:
-        assert result.veto_restarts == search.VETO_RESTARTS and result.unseen_rotation == ["rz"]
+    assert ranked == ["worst"]  # the grid ranked once, by the worst frame
+    # The first batch's result passes every test (seeded): it is returned, and named.
+    assert result.accepted and result.veto_restarts == 1 and not result.unseen_rotation
+    assert result.winner.startswith("restart 1: rotation grid ") and len(probes) == 2
+    assert torch.equal(result.T_cam_lidar, probes[-1]) and not torch.equal(probes[0], probes[1])
+    assert any(name.startswith("restart 1: rotation grid ") for name in result.candidates)
     with pytest.raises(ValueError, match="veto_restarts must be >= 0"):
         calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=-1, **quick)
 
