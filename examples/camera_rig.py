@@ -20,7 +20,8 @@ and on.
     python examples/camera_rig.py --paper-range --scenes 5   # about 12 minutes on 2 cores
 
 A search whose result the frames cannot see the rotation of is restarted from the grid's poses ranked by their
-worst frame (:func:`kcalib.refine.calibrate_rig`'s ``veto_restarts``), with the grid among the candidates or not;
+worst frame, ascended together, from the best ends whose rotation the frames see
+(:func:`kcalib.refine.calibrate_rig`'s ``veto_restarts``), with the grid among the candidates or not;
 ``--veto-restarts 0`` shows the grid alone.
 """
 

@@ -106,7 +106,7 @@ def test_cli_choices_are_the_library_ones():
 
     assert set(_parser.REFINE_OBJECTIVES) == set(OBJECTIVES)
     assert _parser.CHECK_AXES == AXES
-    assert (_parser.VETO_RESTARTS, _parser.RESTART_BATCH) == (search.VETO_RESTARTS, search.RESTART_BATCH)
+    assert (_parser.VETO_RESTARTS, _parser.RESTART_POSES) == (search.VETO_RESTARTS, search.RESTART_POSES)
 
 
 def test_cascade_joins_models_and_evaluates(tmp_path, model_path, capsys):
@@ -735,14 +735,22 @@ def test_a_search_result_whose_rotation_the_frames_cannot_see_is_a_warning_with_
     assert "--model" in out
     print_rig(RigCalibration(torch.eye(4), 1.1, 1.09, {}, "start -> search", True, 1.0), 3, None)
     assert "cannot see" not in capsys.readouterr().out
-    restarted = RigCalibration(torch.eye(4), 1.1, 1.09, {}, winner, False, 1.0, unseen_rotation=["rx"], veto_restarts=3)
+    restarted = RigCalibration(
+        torch.eye(4), 1.1, 1.09, {}, winner, False, 1.0, unseen_rotation=["rx"], veto_restarts=3, restart_poses=40
+    )
     print_rig(restarted, 3, None)
     assert "the start was kept (and 3 restarts from a rotation grid found none)" in capsys.readouterr().out
-    winner = "restart 2: rotation grid 9 -> search"
-    found = RigCalibration(torch.eye(4), 1.1, 1.09, {}, winner, True, 1.0, veto_restarts=2)
+    none_seen = RigCalibration(
+        torch.eye(4), 1.1, 1.09, {}, winner, False, 1.0, unseen_rotation=["rx"], veto_restarts=0, restart_poses=40
+    )
+    print_rig(none_seen, 3, None)
+    assert "(and none of 40 poses of a rotation grid climbed to one the frames see)" in capsys.readouterr().out
+    winner = "restart 2: rotation grid 9 (worst frame) -> search"
+    found = RigCalibration(torch.eye(4), 1.1, 1.09, {}, winner, True, 1.0, veto_restarts=2, restart_poses=40)
     print_rig(found, 3, None)
     out = capsys.readouterr().out
     assert "the first search ended on a false maximum" in out and "from restart 2" in out and "warning" not in out
+    assert "the best of 40 poses of a rotation grid" in out
 
 
 def test_a_result_whose_rotation_the_frames_disagree_about_is_called_far_off_not_short_of_frames(capsys):

@@ -25,7 +25,7 @@ REFINE_OBJECTIVES = ("nmi", "edges", "soft_edges")  # kcalib.refine.OBJECTIVES, 
 CHECK_AXES = ("tx", "ty", "tz", "rx", "ry", "rz")  # kcalib.refine.AXES, likewise
 
 
-VETO_RESTARTS, RESTART_BATCH = 3, 8  # kcalib.refine.search's, likewise
+VETO_RESTARTS, RESTART_POSES = 3, 40  # kcalib.refine.search's, likewise
 
 
 def _add_output_options(p: argparse.ArgumentParser, default: str | None = None, what: str = "output folder") -> None:
@@ -126,8 +126,9 @@ def _add_veto_restarts_option(p: argparse.ArgumentParser) -> None:
         type=int,
         default=VETO_RESTARTS,
         metavar="N",
-        help="when the frames cannot see the search result's rotation (a false maximum), search again up to N times "
-        f"from the next {RESTART_BATCH} poses of a rotation grid about the start that every frame scores well "
+        help="when the frames cannot see the search result's rotation (a false maximum), ascend the "
+        f"{RESTART_POSES} poses of a rotation grid about the start that every frame scores well and search again "
+        "from their best ends whose rotation the frames see, up to N times "
         f"(default {VETO_RESTARTS}; each costs about the search's time again; 0: keep the start; "
         "kcalib.refine.calibrate_rig's veto_restarts)",
     )

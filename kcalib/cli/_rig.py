@@ -217,6 +217,8 @@ def print_rig(result, count: int, checkpoint) -> None:
         if result.veto_restarts:
             plural = "s" * (result.veto_restarts > 1)
             tried = f" (and {result.veto_restarts} restart{plural} from a rotation grid found none)"
+        elif result.restart_poses:
+            tried = f" (and none of {result.restart_poses} poses of a rotation grid climbed to one the frames see)"
         print(
             f"warning: the frames cannot see the search result's {', '.join(result.unseen_rotation)}: it sits on a "
             f"false maximum, so the start was kept{tried}; the start is probably farther off than the search reaches "
@@ -226,7 +228,8 @@ def print_rig(result, count: int, checkpoint) -> None:
     elif result.veto_restarts and result.accepted:
         print(
             "the first search ended on a false maximum (the frames could not see its rotation); this result comes "
-            f"from restart {result.veto_restarts}, from poses of a rotation grid about the start"
+            f"from restart {result.veto_restarts}, from the best of {result.restart_poses} poses of a rotation grid "
+            "about the start whose rotation the frames see"
         )
     if result.at_reach_edge:
         print(

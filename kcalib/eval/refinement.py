@@ -169,8 +169,12 @@ def winner_kind(winner: str) -> str:
         >>> winner_kind("network median -> search (it gains +4.1e-03 on average over 5 frames: under 1 standard error, "
         ...             "5.0e-03; the depth edges of every frame prefer it)")
         'network median -> search (a gain below the bar; the depth edges of every frame prefer it)'
-        >>> winner_kind("restart 2: rotation grid 11 -> search")  # after a false maximum, whichever restart and pose
+        >>> winner_kind("restart 2: rotation grid 11 (worst frame) -> search")  # after a false maximum, any restart
         'restart: a rotation grid pose -> search'
+        >>> winner_kind("start (...) (and 2 restarts from the 40 rotation-grid poses that ...)")
+        'start (...) (and the restarts from the rotation-grid poses that ...)'
+        >>> winner_kind("start (...) (and none of the 40 rotation-grid poses that ...)")
+        'start (...) (and none of the rotation-grid poses that ...)'
     """
     winner = re.sub(
         r"a move of [\d.]+ deg / [\d.]+ cm that only \d+ of \d+ (frames|frame halves) prefer",
@@ -180,8 +184,9 @@ def winner_kind(winner: str) -> str:
     winner = re.sub(r"the search result gains [^)]*", "a gain below the bar", winner)
     winner = re.sub(r"cannot see the search result's [^:]*:", "cannot see the rotation:", winner)
     winner = re.sub(r"it gains [^;]*;", "a gain below the bar;", winner)
-    winner = re.sub(r"restart \d+: rotation grid \d+", "restart: a rotation grid pose", winner)
-    winner = re.sub(r"and \d+ restarts? from", "and the restarts from", winner)
+    winner = re.sub(r"restart \d+: rotation grid \d+ \(worst frame\)", "restart: a rotation grid pose", winner)
+    winner = re.sub(r"and \d+ restarts? from the \d+", "and the restarts from the", winner)
+    winner = re.sub(r"none of the \d+ rotation-grid", "none of the rotation-grid", winner)
     winner = re.sub(r"(the search result scores below the start): [^)]*", r"\1", winner)
     if not winner.startswith("network on "):
         return winner

@@ -38,9 +38,10 @@
    around which the health check finds a rotation axis not observable is refused: at a right extrinsic the frames
    agree about the rotation, at a false maximum that one frame carries they do not. The tests live in
    :mod:`kcalib.refine.acceptance`.
-4. **Restarts after a false maximum** (``veto_restarts``): the start was then farther off than the search reaches
-   from it, so candidates, search and tests run again from batches of a rotation grid about the start, the poses
-   whose worst frame scores best first, until a result passes every test or the batches run out.
+4. **Restarts after a false maximum** (``veto_restarts``: a result refused by that test, or by any test after it
+   moved more than 1 deg or 10 cm, ``consensus_within``): the start was then farther off than the search reaches
+   from it, so the poses of a rotation grid about the start that every frame scores well are ascended together,
+   and the search and its tests run again from the best ends whose rotation the frames see, until a result passes.
 """
 
 from __future__ import annotations
@@ -81,8 +82,10 @@ from kcalib.refine.rig_objective import RANGE_SPLIT_M, RigObjective, cues_for, r
 
 VETO_RESTARTS = 3
 """How many times :func:`calibrate_rig` searches again after its result is refused as a false maximum."""
-RESTART_BATCH = 8
-"""Rotation-grid poses ascended together in each of those restarts."""
+RESTART_POSES = 40
+"""Rotation-grid poses (the best by their worst frame) ascended together before those searches."""
+RESTART_ENDS_CHECKED = 10
+"""How many of their ascended ends, best score first, the rotation sweeps look at for one every frame sees."""
 
 
 @dataclass
@@ -131,6 +134,7 @@ class RigCalibration:
             probably farther off than the search reaches from it (a network's estimate or a closer start helps).
         veto_restarts: how many times the search ran again, from poses of a rotation grid about the start, after
             that veto refused its first result (``veto_restarts``); the winner then reads ``"restart k: ..."``.
+        restart_poses: how many rotation-grid poses were ascended for those searches (0: none after no refusal).
     """
 
     T_cam_lidar: torch.Tensor
@@ -155,6 +159,7 @@ class RigCalibration:
     cues: tuple[str, ...] = ("reflectance",)
     unseen_rotation: list[str] = field(default_factory=list)
     veto_restarts: int = 0
+    restart_poses: int = 0
 
     @property
     def correction(self) -> dict[str, float]:
@@ -218,6 +223,7 @@ class RigCalibration:
             "cues": list(self.cues),
             "search_result_rotation_not_observable": self.unseen_rotation,
             "restarts_after_a_false_maximum": self.veto_restarts,
+            "rotation_grid_poses_ascended_for_them": self.restart_poses,
             "frame_gains": self.frame_gains,
             "frames_left_out_repeating_a_scene": self.repeats,
             "correction_from_start_cm_deg": self.correction,
@@ -355,6 +361,20 @@ def rotation_grid(
     return {f"rotation grid {k}": poses[j] for k, j in enumerate(best.tolist())}
 
 
+@dataclass
+class _Screening:
+    """The candidates after their ascent, best score first: names, scores, ``xi (C, 6)`` reached and as given."""
+
+    names: list[str]
+    reached: list[float]
+    ascended: torch.Tensor
+    given: torch.Tensor
+
+    @property
+    def ranking(self) -> dict[str, float]:
+        return dict(zip(self.names, self.reached, strict=True))
+
+
 def _screen_candidates(
     objective: RigObjective,
     T_start: torch.Tensor,
@@ -365,13 +385,11 @@ def _screen_candidates(
     lr: float,
     max_candidates: int,
     always: Sequence[str] = (),
-) -> tuple[dict[str, float], torch.Tensor, torch.Tensor]:
+) -> _Screening:
     """Ascend the start, the network median and the best-scoring others (``max_candidates`` in all) in one batch.
 
-    The candidates named in ``always`` are ascended too, beyond ``max_candidates``.
-
-    Returns ``name -> score reached`` (best first), the best one's ascended ``xi (6,)`` around ``T_start`` and
-    the same candidate's ``xi (6,)`` as given.
+    The candidates named in ``always`` are ascended too, beyond ``max_candidates``. Returns them all, best first,
+    each as the correction ``xi`` about ``T_start`` it reached and as given.
     """
     with torch.no_grad():
         initial = objective.scores(torch.stack(list(pool.values())), blurs[0]).mean(1)
@@ -385,7 +403,7 @@ def _screen_candidates(
     objective.set_reference(perturb(T_start, starts))
     ascended, reached = _ascend(objective, T_start, starts, blurs, steps, lr, bound)
     order = sorted(range(len(names)), key=lambda k: -float(reached[k]))
-    return {names[k]: float(reached[k]) for k in order}, ascended[order[0]], starts[order[0]]
+    return _Screening([names[k] for k in order], [float(reached[k]) for k in order], ascended[order], starts[order])
 
 
 def _moved_beyond(xi: torch.Tensor, xi_given: torch.Tensor, deg: float, m: float) -> bool:
@@ -412,7 +430,6 @@ class _Attempt:
     T: torch.Tensor
     name: str
     history: list[float]
-    ranking: dict[str, float]
     held: dict[str, str]
     frozen: list[str]
     new_scores: torch.Tensor
@@ -673,16 +690,22 @@ def calibrate_rig(
             axes not observable and the 2 good ones none; of 96 results of the development frames, RIG7 and the nuScenes
             rig (from the paper's range with the network, or from +-2 deg / +-10 cm) none within 1 deg / 5 cm had
             one. About 0.5 s per calibration.
-        veto_restarts: when that veto refuses the search result, search again up to this many times, each time
-            from the next :data:`RESTART_BATCH` poses of the rotation grid about the start (5 deg apart within
-            ``max_rot_deg``, the start's translation) ranked by their worst frame's score, until a result passes
-            every test (the winner then reads ``"restart k: rotation grid j -> search"``); ``0``: the start is kept.
-            Ranked by the frames' mean, the grid puts first the poses one frame's false maximum carries, 15-20 deg
-            off; ranked by the worst frame, the poses every frame scores well. Each restart costs about the search's
-            time again (about 12 s on 5 KITTI frames), spent only where the veto refused. Needs ``max_rot_deg >= 5``.
-            On the 5 development frames from the paper's range without a network, 24 starts: 50 % within 1 deg / 5 cm
-            against 8 % without the restarts (never worse 96 % either way; one restart's false maximum passed every
-            test), 25 s a calibration on average; with 6, 62 % and 35 s. With the network nothing was refused there.
+        veto_restarts: when that veto refuses the search result, or any test refuses a result that lies beyond
+            ``consensus_within`` of the start (a far move that does not pay: a false maximum too, where a search
+            from a right start moves less), the :data:`RESTART_POSES` poses of the rotation
+            grid about the start (5 deg apart within ``max_rot_deg``, the start's translation) that their worst frame
+            scores best are ascended together as the candidates are; their ends are looked at best score first
+            (:data:`RESTART_ENDS_CHECKED` of them), and the search runs again from each end around which the
+            rotation sweeps find every rotation axis observable, up to this many times, until a result passes every
+            test (the winner then reads ``"restart k: rotation grid j (worst frame) -> search"``); ``0``: the start
+            is kept. Ranked by the frames' mean, the grid puts first the poses one frame's false maximum carries,
+            15-20 deg off; by the worst frame the poses every frame scores well, but as given their scores say little
+            (the truth's neighbours ranked 1st-38th of 40 on the development frames). Ascended, an end in the truth's
+            basin scores best or nearly (within the 10 best ends for 22 of 24 starts), and the false maxima's ends
+            have rotation axes the frames cannot see: of 24 development starts the first end whose rotation they see
+            was within 1.5 deg of the truth in 21, and no such end was found in the other 3. Needs ``max_rot_deg >=
+            5``. Costs the ascent of 40 poses (10-20 s on 5 KITTI frames), a rotation sweep per end looked at (0.4 s),
+            and a search per restart, spent only where the veto refused.
         edge_rescue: with 3 or more frames, a search result at least ``consensus_within`` away from the start (any
             result when that is ``None``) whose mean gain over the frames is positive but under the standard-error
             bar still replaces the start when the depth edges of every frame prefer it
@@ -859,12 +882,9 @@ def calibrate_rig(
             axes=ROTATION_AXES,
         ).unseen_rotation
 
-    def attempt(pool: Mapping[str, torch.Tensor], always: Sequence[str]) -> _Attempt:
-        """Ascend the candidates of ``pool``, search from the best, hold what is held, and judge the result."""
-        ranking, xi, xi_given = _screen_candidates(
-            wide, T_start, pool, bound, ascent_blurs, ascent_steps, ascent_lr, max_candidates, always=always
-        )
-        best_name = next(iter(ranking))
+    def attempt(screening: _Screening, k: int, name: str) -> _Attempt:
+        """Search from the ``k``-th candidate of ``screening`` (called ``name``), hold what is held, and judge."""
+        best_name, xi, xi_given = name, screening.ascended[k], screening.given[k]
         # An ascent that went far may have climbed a false maximum that its candidate as given would not reach.
         starts = {best_name: xi}
         if ascent_reach is not None and _moved_beyond(xi, xi_given, *ascent_reach):
@@ -922,46 +942,68 @@ def calibrate_rig(
             by_incidence,
             unseen_rotation if unobservable_veto else None,
         )
-        return _Attempt(T, best_name, history, ranking, held, frozen, new_scores, old_scores, judgement)
+        return _Attempt(T, best_name, history, held, frozen, new_scores, old_scores, judgement)
 
-    first = attempt(pool, list(grid))
-    tried, attempts = first, [first]
-    if first.judgement.unseen_rotation and veto_restarts and max_rot_deg >= grid_step:
-        # A false maximum: the start is farther off than the search reaches from it. Search again from the poses of
-        # a rotation grid about the start that every frame scores well, a batch at a time, until a result passes.
+    screening = _screen_candidates(
+        wide, T_start, pool, bound, ascent_blurs, ascent_steps, ascent_lr, max_candidates, always=list(grid)
+    )
+    first = attempt(screening, 0, screening.names[0])
+    tried, attempts, rankings = first, [first], [screening.ranking]
+    restart_poses = 0
+    refused_far = not first.judgement.accepted and (
+        bool(first.judgement.unseen_rotation)
+        or (
+            consensus_within is not None
+            and _moved_beyond(
+                correction_between(T_start, first.T), torch.zeros(6, dtype=torch.float64), *consensus_within
+            )
+        )
+    )
+    if refused_far and unobservable_veto and veto_restarts and max_rot_deg >= grid_step:
+        # A false maximum: the start is farther off than the search reaches from it. Ascend the poses of a rotation
+        # grid about the start that every frame scores well, all together, and search from the best ends whose
+        # rotation the frames see (at a false maximum they do not, at the truth's basin they do), until one passes.
         if sparse is None:
             sparse = RigObjective(frames, T_start, max_points=coarse_points, seed=seed, mounts=mounts, cues=cues)
         extent = grid_step * (max_rot_deg // grid_step)
-        ranked = list(
-            rotation_grid(
-                sparse, T_start, veto_restarts * RESTART_BATCH, step_deg=grid_step, extent_deg=extent, by="worst"
+        ranked = {
+            f"{name} (worst frame)": pose
+            for name, pose in rotation_grid(
+                sparse, T_start, RESTART_POSES, step_deg=grid_step, extent_deg=extent, by="worst"
             ).items()
+        }
+        restart_poses = len(ranked)
+        grid_screening = _screen_candidates(
+            wide, T_start, ranked, bound, ascent_blurs, ascent_steps, ascent_lr, 0, always=list(ranked)
         )
-        for k in range(veto_restarts):
-            batch = ranked[k * RESTART_BATCH : (k + 1) * RESTART_BATCH]
-            if not batch:
+        for k, name in enumerate(grid_screening.names[:RESTART_ENDS_CHECKED]):
+            if len(attempts) > veto_restarts:
                 break
-            restart_pool = {f"restart {k + 1}: {name}": pose for name, pose in batch}
-            again = attempt(restart_pool, always=list(restart_pool))
+            if unseen_rotation(perturb(T_start, grid_screening.ascended[k][None])[0]):
+                continue
+            again = attempt(grid_screening, k, f"restart {len(attempts)}: {name}")
             attempts.append(again)
             if again.judgement.accepted:
                 tried = again
                 break
+        rankings.append(grid_screening.ranking)
     T, best_name, history, held, frozen = tried.T, tried.name, tried.history, tried.held, tried.frozen
     new_scores, old_scores, judgement = tried.new_scores, tried.old_scores, tried.judgement
     restarts_run = len(attempts) - 1
-    every = {name: value for done in attempts for name, value in done.ranking.items()}
+    every = {name: value for ranking in rankings for name, value in ranking.items()}
     ranking = dict(sorted(every.items(), key=lambda item: -item[1]))
     accepted = judgement.accepted
     result_T = T if accepted else T_start
     reached = correction_between(T_start, T).abs() >= 0.98 * bound  # float rounding of a clamped axis
     at_edge = [axis for axis, edge in zip(AXES, reached.tolist(), strict=True) if edge and axis not in frozen]
     winner = _winner_text(best_name, judgement, held)
-    if restarts_run and not accepted:
-        winner += (
-            f" (and {restarts_run} restart{'s' * (restarts_run > 1)} from the rotation grid's poses that every frame "
-            "scores well found no result the tests pass)"
-        )
+    if restart_poses and not accepted:
+        grid_poses = f"the {restart_poses} rotation-grid poses that every frame scores well"
+        if restarts_run:
+            plural = "s" * (restarts_run > 1)
+            winner += f" (and {restarts_run} restart{plural} from {grid_poses} found no result the tests pass)"
+        else:
+            winner += f" (and none of {grid_poses} climbed to a pose whose rotation the frames see)"
     seconds = time.perf_counter() - start_time
     # The check `kcalib check` would make of the result, on the points its sweeps can bring into view.
     health = None
@@ -1003,4 +1045,5 @@ def calibrate_rig(
         cues,
         list(judgement.unseen_rotation),
         restarts_run,
+        restart_poses,
     )

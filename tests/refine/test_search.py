@@ -142,15 +142,19 @@ def test_calibrate_rig_keeps_the_start_when_the_frames_cannot_see_the_results_ro
     assert "the frames cannot see the search result's rx: a false maximum" in result.winner
     assert result.to_dict()["search_result_rotation_not_observable"] == ["rx"]
     assert result.veto_restarts == 0 and "restart" not in result.winner
-    # Restarts from the rotation grid: each result is judged again, and a false maximum every time keeps the start.
+    # Restarts: the rotation grid's ascended ends are looked at, best first, and none has a rotation the frames see
+    # (the stand-in sees none): no search runs again, and the start is kept.
     probes.clear()
     again = calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=2, **quick)
-    assert again.veto_restarts == 2 and not again.accepted and torch.equal(again.T_cam_lidar, start)
+    assert again.veto_restarts == 0 and again.restart_poses == search.RESTART_POSES and not again.accepted
+    assert torch.equal(again.T_cam_lidar, start)
     assert again.unseen_rotation == ["rx"] and torch.equal(again.T_searched, result.T_searched)  # the first search's
-    assert "and 2 restarts from the rotation grid's poses" in again.winner
-    assert again.to_dict()["restarts_after_a_false_maximum"] == 2
-    assert torch.equal(probes[0][0], result.T_searched) and len(probes) <= 3
-    assert not any(torch.equal(T_probed, result.T_searched) for T_probed, _ in probes[1:])  # other searches' results
+    assert f"and none of the {search.RESTART_POSES} rotation-grid poses that every frame scores well" in again.winner
+    assert again.to_dict()["restarts_after_a_false_maximum"] == 0
+    assert again.to_dict()["rotation_grid_poses_ascended_for_them"] == search.RESTART_POSES
+    assert torch.equal(probes[0][0], result.T_searched) and len(probes) == 1 + search.RESTART_ENDS_CHECKED
+    assert not any(torch.equal(T_probed, result.T_searched) for T_probed, _ in probes[1:])  # the ascended ends
+    assert sum(name.endswith("(worst frame)") for name in again.candidates) == search.RESTART_POSES
     probes.clear()
     unchecked = calibrate_rig([frame] * 3, start, distinct_scenes=False, unobservable_veto=False, **quick)
     assert unchecked.accepted and probes == []
@@ -180,13 +184,59 @@ def test_calibrate_rig_restarts_from_the_rotation_grid_after_a_false_maximum(fra
     monkeypatch.setattr(search, "rotation_grid", lambda *a, **k: ranked.append(k["by"]) or grid(*a, **k))
     result = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)
     assert ranked == ["worst"]  # the grid ranked once, by the worst frame
-    # The first batch's result passes every test (seeded): it is returned, and named.
+    # The best ascended end has a rotation the frames see; the search from it passes every test (seeded): returned,
+    # and named. Probed: the first result, that end, the restart's result.
     assert result.accepted and result.veto_restarts == 1 and not result.unseen_rotation
-    assert result.winner.startswith("restart 1: rotation grid ") and len(probes) == 2
-    assert torch.equal(result.T_cam_lidar, probes[-1]) and not torch.equal(probes[0], probes[1])
-    assert any(name.startswith("restart 1: rotation grid ") for name in result.candidates)
+    assert result.winner.startswith("restart 1: rotation grid ") and "(worst frame) -> search" in result.winner
+    assert len(probes) == 3 and torch.equal(result.T_cam_lidar, probes[-1])
+    assert not torch.equal(probes[0], probes[1]) and not torch.equal(probes[1], probes[2])  # the search moved it
+    assert result.restart_poses == search.RESTART_POSES
+    # Every search result refused as a false maximum, every end seen: the searches stop after veto_restarts of them.
+    from kcalib.refine.acceptance import Judgement
+
+    probes.clear()
+    judged = []
+    monkeypatch.setattr(search, "health_check", lambda *a, **k: probes.append(a[1]) or health_check(*a, **k))
+    blind = Judgement(False, unseen_rotation=("ry",))
+    monkeypatch.setattr(search, "judge", lambda *a, **k: judged.append(a[1]) or blind)
+    tried = calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=2, **quick)
+    assert not tried.accepted and tried.veto_restarts == 2 and torch.equal(tried.T_cam_lidar, start)
+    assert len(judged) == 3 and len(probes) == 2  # the first result, two restarts' results; the two ends they came from
+    assert "(and 2 restarts from the 40 rotation-grid poses" in tried.winner
     with pytest.raises(ValueError, match="veto_restarts must be >= 0"):
         calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=-1, **quick)
+
+
+def test_calibrate_rig_restarts_after_any_refusal_of_a_move_beyond_the_small_ones(frame, monkeypatch):
+    import kcalib.refine.search as search
+    from kcalib.refine.acceptance import Judgement
+
+    T = frame.T_cam_lidar
+    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    judge = search.judge
+    judged = []
+
+    def refuse_first(*args, **kwargs):  # the first search's result refused by the gain test, the rest judged as ever
+        judged.append(args[1])
+        if len(judged) == 1:
+            return Judgement(False, "the search result scores below the start: -1.0e-03 on average over 3 frames")
+        return judge(*args, **kwargs)
+
+    monkeypatch.setattr(search, "judge", refuse_first)
+    near = calibrate_rig([frame] * 3, start, distinct_scenes=False, consensus_within=(90.0, 10.0), **quick)
+    assert not near.accepted and near.veto_restarts == 0 and near.restart_poses == 0 and len(judged) == 1
+    assert "scores below the start" in near.winner and torch.equal(near.T_cam_lidar, start)
+    moved = search.extrinsic_change(start, near.T_searched)
+    assert moved["translation"] > 1.0  # the refused result moved
+    # Beyond the small moves (the default, 1 deg / 10 cm): the grid's ends are searched, and the first one's result
+    # passes (seeded). Refused within them, the move was the objective's scatter about a right start: no restart.
+    assert moved["angle"] > 1.0 or moved["translation"] > 10.0
+    judged.clear()
+    far = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)
+    assert far.accepted and far.veto_restarts == 1 and far.restart_poses == search.RESTART_POSES
+    assert far.winner.startswith("restart 1: rotation grid ") and len(judged) == 2
+    assert torch.equal(far.T_cam_lidar, judged[-1]) and torch.equal(judged[0], near.T_searched)
 
 
 def test_scans_without_intensity_calibrate_the_rotation_by_their_surfaces(frame):
