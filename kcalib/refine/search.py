@@ -703,9 +703,11 @@ def calibrate_rig(
             (the truth's neighbours ranked 1st-38th of 40 on the development frames). Ascended, an end in the truth's
             basin scores best or nearly (within the 10 best ends for 22 of 24 starts), and the false maxima's ends
             have rotation axes the frames cannot see: of 24 development starts the first end whose rotation they see
-            was within 1.5 deg of the truth in 21, and no such end was found in the other 3. Needs ``max_rot_deg >=
-            5``. Costs the ascent of 40 poses (10-20 s on 5 KITTI frames), a rotation sweep per end looked at (0.4 s),
-            and a search per restart, spent only where the veto refused.
+            was within 1.5 deg of the truth in 21, and no such end was found in the other 3. On those 24 starts
+            0.39 deg / 2.32 cm, 88 % within 1 deg / 5 cm, never worse 100 %, 28.6 s a calibration (batches of 8 in
+            grid order: 50 %; no restarts: 8 %). Needs ``max_rot_deg >= 5`` and the rotation veto (3 or more
+            frames). Costs the ascent of 40 poses (10-20 s on 5 KITTI frames), a rotation sweep per end looked at
+            (0.4 s) and a search per restart, spent only where the first result was refused.
         edge_rescue: with 3 or more frames, a search result at least ``consensus_within`` away from the start (any
             result when that is ``None``) whose mean gain over the frames is positive but under the standard-error
             bar still replaces the start when the depth edges of every frame prefer it
