@@ -132,9 +132,11 @@ class RigCalibration:
         unseen_rotation: the rotation axes the health check around the search result found not observable, when
             that refused it (``unobservable_veto``): the search likely ended on a false maximum, and the start was
             probably farther off than the search reaches from it (a network's estimate or a closer start helps).
-        veto_restarts: how many times the search ran again, from poses of a rotation grid about the start, after
-            that veto refused its first result (``veto_restarts``); the winner then reads ``"restart k: ..."``.
-        restart_poses: how many rotation-grid poses were ascended for those searches (0: none after no refusal).
+        veto_restarts: how many times the search ran again, from ascended poses of a rotation grid about the
+            start, after its first result was refused as a false maximum (by that veto, or by any test after a move
+            beyond ``consensus_within``; ``veto_restarts``); the winner then reads ``"restart k: ..."``.
+        restart_poses: how many rotation-grid poses were ascended for those searches (0: the first result was not
+            refused so; when some were but no search ran, none of their ends had a rotation the frames see).
     """
 
     T_cam_lidar: torch.Tensor
