@@ -746,10 +746,12 @@ def test_a_search_result_whose_rotation_the_frames_cannot_see_is_a_warning_with_
     print_rig(none_seen, 3, None)
     assert "(and none of 40 poses of a rotation grid climbed to one the frames see)" in capsys.readouterr().out
     winner = "restart 2: rotation grid 9 (worst frame) -> search"
-    found = RigCalibration(torch.eye(4), 1.1, 1.09, {}, winner, True, 1.0, veto_restarts=2, restart_poses=40)
+    ranked = {"start": 1.09, "rotation grid 9 (worst frame)": 1.1}  # a restart's pose: not a first-search candidate
+    found = RigCalibration(torch.eye(4), 1.1, 1.09, ranked, winner, True, 1.0, veto_restarts=2, restart_poses=40)
     print_rig(found, 3, None)
     out = capsys.readouterr().out
-    assert "the first search ended on a false maximum" in out and "from restart 2" in out and "warning" not in out
+    assert "the first search's result was refused as a false maximum" in out and "from restart 2" in out
+    assert "warning" not in out and "candidates: start only (no network)\n" in out
     assert "the best of 40 poses of a rotation grid" in out
 
 

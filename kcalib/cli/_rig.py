@@ -196,7 +196,8 @@ def _say_move(move: dict[str, float]) -> str:
 
 def print_rig(result, count: int, checkpoint) -> None:
     source = f"start and network {checkpoint} on every frame" if checkpoint else "start only (no network)"
-    grid = sum(name.startswith("rotation grid") for name in result.candidates)
+    # The restarts' grid poses (named "... (worst frame)") are not candidates of the first search; said below.
+    grid = sum(name.startswith("rotation grid") and "(worst frame)" not in name for name in result.candidates)
     if grid:
         source += f", and the {grid} best of a rotation grid about the start"
     if result.repeats:
@@ -227,9 +228,9 @@ def print_rig(result, count: int, checkpoint) -> None:
         )
     elif result.veto_restarts and result.accepted:
         print(
-            "the first search ended on a false maximum (the frames could not see its rotation); this result comes "
-            f"from restart {result.veto_restarts}, from the best of {result.restart_poses} poses of a rotation grid "
-            "about the start whose rotation the frames see"
+            "the first search's result was refused as a false maximum (the frames could not see its rotation, or it "
+            f"moved far without paying); this result comes from restart {result.veto_restarts}, from the best of "
+            f"{result.restart_poses} poses of a rotation grid about the start whose rotation the frames see"
         )
     if result.at_reach_edge:
         print(
