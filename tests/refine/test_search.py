@@ -9,10 +9,18 @@ from kcalib.geometry import extrinsic_change, pose_errors, vec_to_transform
 from kcalib.refine import RigObjective, SearchStage, calibrate_rig, cameras_look_around, rotation_grid
 from tests.refine.conftest import WrongNetwork, rotated
 
+QUICK = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+"""A short search schedule for the tests of calibrate_rig's decisions (not of its accuracy)."""
+
+
+def near_start(T: torch.Tensor) -> torch.Tensor:
+    """The start most tests search from: ``T`` (4, 4) moved by about 1 deg and 5 cm."""
+    return vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+
 
 def test_calibrate_rig_reduces_a_small_error_and_never_returns_a_worse_score(frame):
     T = frame.T_cam_lidar
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    start = near_start(T)
     result = calibrate_rig([frame], start, check=False)
     before, after = pose_errors(start[None], T[None]), pose_errors(result.T_cam_lidar[None], T[None])
     assert float(after.angle) < 0.5 * float(before.angle)
@@ -69,50 +77,47 @@ def test_calibrate_rig_ranks_the_network_and_keeps_a_start_nothing_beats(kitti):
 
 def test_calibrate_rig_keeps_the_start_when_the_depth_edges_disagree(frame, monkeypatch):
     T = frame.T_cam_lidar
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    start = near_start(T)
     # A stand-in edge cue that rates every pose below the start: the NMI winner must then be refused.
     monkeypatch.setattr(acceptance, "edge_alignment", lambda obj, pose: -(pose - start).abs().sum())
-    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
-    result = calibrate_rig([frame], start, **quick)
+    result = calibrate_rig([frame], start, **QUICK)
     assert not result.accepted and torch.equal(result.T_cam_lidar, start)
     assert "depth edges" in result.winner and result.edge_scores[0] < result.edge_scores[1]
     # What the search found is kept on the record, apart from the start returned.
     assert result.searched_correction["angle"] > 0.1 and result.searched_correction["translation"] == 0.0
     assert result.to_dict()["search_result_T_cam_lidar"] == result.T_searched.tolist()
-    unchecked = calibrate_rig([frame], start, edge_veto=False, **quick)
+    unchecked = calibrate_rig([frame], start, edge_veto=False, **QUICK)
     assert unchecked.accepted and unchecked.edge_scores is None
 
 
 def test_calibrate_rig_keeps_the_start_when_one_half_of_the_image_disagrees(frame, monkeypatch):
     T = frame.T_cam_lidar
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    start = near_start(T)
     calls = []
     # A stand-in for the halves' verdict: the NMI winner must be refused and the reason reported.
     monkeypatch.setattr(acceptance, "gains_on_both_sides", lambda *args: calls.append(args) or False)
-    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
-    result = calibrate_rig([frame], start, **quick)
+    result = calibrate_rig([frame], start, **QUICK)
     assert calls and not result.accepted and torch.equal(result.T_cam_lidar, start)
     assert "one half of the image" in result.winner
-    unchecked = calibrate_rig([frame], start, both_sides=False, **quick)
+    unchecked = calibrate_rig([frame], start, both_sides=False, **QUICK)
     assert unchecked.accepted
 
 
 def test_calibrate_rig_keeps_the_start_when_the_surfaces_incidence_disagrees(frame, monkeypatch):
     T = frame.T_cam_lidar
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
-    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
-    taken = calibrate_rig([frame], start, **quick)  # the simulated surfaces agree with the reflectance
+    start = near_start(T)
+    taken = calibrate_rig([frame], start, **QUICK)  # the simulated surfaces agree with the reflectance
     assert taken.accepted and taken.incidence_gain > 0 and taken.to_dict()["incidence_gain"] == taken.incidence_gain
     cues = []
     # A stand-in for the surfaces' verdict: the NMI winner must then be refused, and the reason said.
     monkeypatch.setattr(acceptance, "incidence_gain", lambda objective, *args: cues.append(objective.cues) or -1e-3)
-    result = calibrate_rig([frame], start, **quick)
+    result = calibrate_rig([frame], start, **QUICK)
     assert cues == [("incidence",)] and not result.accepted and torch.equal(result.T_cam_lidar, start)
     assert "the surfaces' incidence scores the search result no higher than the start" in result.winner
     assert result.incidence_gain == -1e-3
-    unchecked = calibrate_rig([frame], start, incidence_veto=False, **quick)
+    unchecked = calibrate_rig([frame], start, incidence_veto=False, **QUICK)
     assert unchecked.accepted and unchecked.incidence_gain is None
-    three = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)  # 3 or more frames: not asked
+    three = calibrate_rig([frame] * 3, start, distinct_scenes=False, **QUICK)  # 3 or more frames: not asked
     assert len(cues) == 1 and three.incidence_gain is None
 
 
@@ -120,9 +125,8 @@ def test_calibrate_rig_keeps_the_start_when_the_frames_cannot_see_the_results_ro
     import kcalib.refine.search as search
 
     T = frame.T_cam_lidar
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
-    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
-    taken = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)  # the frames agree: all observable
+    start = near_start(T)
+    taken = calibrate_rig([frame] * 3, start, distinct_scenes=False, **QUICK)  # the frames agree: all observable
     assert taken.accepted and taken.unseen_rotation == []
     assert taken.to_dict()["search_result_rotation_not_observable"] == []
     probes = []
@@ -136,7 +140,7 @@ def test_calibrate_rig_keeps_the_start_when_the_frames_cannot_see_the_results_ro
     # A stand-in check that cannot see the result's roll: the search result must be refused, and the reason said.
     health_check = search.health_check
     monkeypatch.setattr(search, "health_check", blind_to_roll)
-    result = calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=0, **quick)
+    result = calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=0, **QUICK)
     assert [axes for _, axes in probes] == [("rx", "ry", "rz")] and torch.equal(probes[0][0], result.T_searched)
     assert not result.accepted and torch.equal(result.T_cam_lidar, start) and result.unseen_rotation == ["rx"]
     assert "the frames cannot see the search result's rx: a false maximum" in result.winner
@@ -145,7 +149,7 @@ def test_calibrate_rig_keeps_the_start_when_the_frames_cannot_see_the_results_ro
     # Restarts: the rotation grid's ascended ends are looked at, best first, and none has a rotation the frames see
     # (the stand-in sees none): no search runs again, and the start is kept.
     probes.clear()
-    again = calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=2, **quick)
+    again = calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=2, **QUICK)
     assert again.veto_restarts == 0 and again.restart_poses == search.RESTART_POSES and not again.accepted
     assert torch.equal(again.T_cam_lidar, start)
     assert again.unseen_rotation == ["rx"] and torch.equal(again.T_searched, result.T_searched)  # the first search's
@@ -156,9 +160,9 @@ def test_calibrate_rig_keeps_the_start_when_the_frames_cannot_see_the_results_ro
     assert not any(torch.equal(T_probed, result.T_searched) for T_probed, _ in probes[1:])  # the ascended ends
     assert sum(name.endswith("(worst frame)") for name in again.candidates) == search.RESTART_POSES
     probes.clear()
-    unchecked = calibrate_rig([frame] * 3, start, distinct_scenes=False, unobservable_veto=False, **quick)
+    unchecked = calibrate_rig([frame] * 3, start, distinct_scenes=False, unobservable_veto=False, **QUICK)
     assert unchecked.accepted and probes == []
-    single = calibrate_rig([frame], start, **quick)  # 1-2 frames: not asked (their check has no frames to resample)
+    single = calibrate_rig([frame], start, **QUICK)  # 1-2 frames: not asked (their check has no frames to resample)
     assert single.accepted and probes == []
 
 
@@ -166,8 +170,7 @@ def test_calibrate_rig_restarts_from_the_rotation_grid_after_a_false_maximum(fra
     import kcalib.refine.search as search
 
     T = frame.T_cam_lidar
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
-    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    start = near_start(T)
     health_check = search.health_check
     probes = []
 
@@ -182,7 +185,7 @@ def test_calibrate_rig_restarts_from_the_rotation_grid_after_a_false_maximum(fra
     ranked = []
     grid = search.rotation_grid
     monkeypatch.setattr(search, "rotation_grid", lambda *a, **k: ranked.append(k["by"]) or grid(*a, **k))
-    result = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)
+    result = calibrate_rig([frame] * 3, start, distinct_scenes=False, **QUICK)
     assert ranked == ["worst"]  # the grid ranked once, by the worst frame
     # The best ascended end has a rotation the frames see; the search from it passes every test (seeded): returned,
     # and named. Probed: the first result, that end, the restart's result.
@@ -199,12 +202,12 @@ def test_calibrate_rig_restarts_from_the_rotation_grid_after_a_false_maximum(fra
     monkeypatch.setattr(search, "health_check", lambda *a, **k: probes.append(a[1]) or health_check(*a, **k))
     blind = Judgement(False, unseen_rotation=("ry",))
     monkeypatch.setattr(search, "judge", lambda *a, **k: judged.append(a[1]) or blind)
-    tried = calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=2, **quick)
+    tried = calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=2, **QUICK)
     assert not tried.accepted and tried.veto_restarts == 2 and torch.equal(tried.T_cam_lidar, start)
     assert len(judged) == 3 and len(probes) == 2  # the first result, two restarts' results; the two ends they came from
     assert "(and 2 restarts from the 40 rotation-grid poses" in tried.winner
     with pytest.raises(ValueError, match="veto_restarts must be >= 0"):
-        calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=-1, **quick)
+        calibrate_rig([frame] * 3, start, distinct_scenes=False, veto_restarts=-1, **QUICK)
 
 
 def test_calibrate_rig_restarts_after_any_refusal_of_a_move_beyond_the_small_ones(frame, monkeypatch):
@@ -212,8 +215,7 @@ def test_calibrate_rig_restarts_after_any_refusal_of_a_move_beyond_the_small_one
     from kcalib.refine.acceptance import Judgement
 
     T = frame.T_cam_lidar
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
-    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    start = near_start(T)
     judge = search.judge
     judged = []
 
@@ -224,7 +226,7 @@ def test_calibrate_rig_restarts_after_any_refusal_of_a_move_beyond_the_small_one
         return judge(*args, **kwargs)
 
     monkeypatch.setattr(search, "judge", refuse_first)
-    near = calibrate_rig([frame] * 3, start, distinct_scenes=False, consensus_within=(90.0, 10.0), **quick)
+    near = calibrate_rig([frame] * 3, start, distinct_scenes=False, consensus_within=(90.0, 10.0), **QUICK)
     assert not near.accepted and near.veto_restarts == 0 and near.restart_poses == 0 and len(judged) == 1
     assert "scores below the start" in near.winner and torch.equal(near.T_cam_lidar, start)
     moved = search.extrinsic_change(start, near.T_searched)
@@ -233,7 +235,7 @@ def test_calibrate_rig_restarts_after_any_refusal_of_a_move_beyond_the_small_one
     # passes (seeded). Refused within them, the move was the objective's scatter about a right start: no restart.
     assert moved["angle"] > 1.0 or moved["translation"] > 10.0
     judged.clear()
-    far = calibrate_rig([frame] * 3, start, distinct_scenes=False, **quick)
+    far = calibrate_rig([frame] * 3, start, distinct_scenes=False, **QUICK)
     assert far.accepted and far.veto_restarts == 1 and far.restart_poses == search.RESTART_POSES
     assert far.winner.startswith("restart 1: rotation grid ") and len(judged) == 2
     assert torch.equal(far.T_cam_lidar, judged[-1]) and torch.equal(judged[0], near.T_searched)
@@ -242,7 +244,7 @@ def test_calibrate_rig_restarts_after_any_refusal_of_a_move_beyond_the_small_one
 def test_scans_without_intensity_calibrate_the_rotation_by_their_surfaces(frame):
     T = frame.T_cam_lidar
     bare = Frame(frame.image, frame.points[:, :3], frame.K, T, "bare")
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    start = near_start(T)
     quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5)
     with pytest.warns(UserWarning, match="the rotation is calibrated from the surfaces' incidence"):
         result = calibrate_rig([bare] * 3, start, distinct_scenes=False, **quick)
@@ -263,13 +265,12 @@ def test_scans_without_intensity_calibrate_the_rotation_by_their_surfaces(frame)
 
 def test_two_frames_hold_the_translation_unless_told_otherwise(frame):
     T = frame.T_cam_lidar
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
-    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
-    held = calibrate_rig([frame, frame], start, distinct_scenes=False, **quick)
+    start = near_start(T)
+    held = calibrate_rig([frame, frame], start, distinct_scenes=False, **QUICK)
     assert held.accepted and held.kept_axes == ["tx", "ty", "tz"] and "fewer than 3 frames" in held.winner
     assert torch.equal(held.T_cam_lidar[:3, 3], start[:3, 3])
     searched = calibrate_rig(
-        [frame, frame], start, keep_translation=False, keep_unobservable=False, distinct_scenes=False, **quick
+        [frame, frame], start, keep_translation=False, keep_unobservable=False, distinct_scenes=False, **QUICK
     )
     assert searched.accepted and searched.kept_axes == []
     assert not torch.allclose(searched.T_cam_lidar[:3, 3], start[:3, 3], atol=1e-4)
@@ -277,7 +278,7 @@ def test_two_frames_hold_the_translation_unless_told_otherwise(frame):
 
 def test_with_the_translation_held_only_the_held_result_is_tested(frame, monkeypatch):
     T = frame.T_cam_lidar
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    start = near_start(T)
     tested = []
 
     def only_held(self, pose):  # a stand-in test that no pose with a moved translation passes
@@ -285,12 +286,11 @@ def test_with_the_translation_held_only_the_held_result_is_tested(frame, monkeyp
         return bool(torch.equal(pose[:3, 3], self.T_start[:3, 3])), ""
 
     monkeypatch.setattr(acceptance.NeverWorse, "__call__", only_held)
-    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
-    result = calibrate_rig([frame], start, edge_veto=False, **quick)
+    result = calibrate_rig([frame], start, edge_veto=False, **QUICK)
     # The 6-D result's translation is thrown away, so its test would only keep the start for the wrong reason.
     assert len(tested) == 1 and torch.equal(tested[0][:3, 3], start[:3, 3])
     assert result.accepted and result.kept_axes == ["tx", "ty", "tz"]
-    searched = calibrate_rig([frame], start, keep_translation=False, keep_unobservable=False, edge_veto=False, **quick)
+    searched = calibrate_rig([frame], start, keep_translation=False, keep_unobservable=False, edge_veto=False, **QUICK)
     assert not searched.accepted and torch.equal(searched.T_cam_lidar, start)
 
 
@@ -298,11 +298,10 @@ def test_calibrate_rig_asks_most_frames_only_with_three_or_more(frame, monkeypat
     from kcalib.eval import winner_kind
 
     T = frame.T_cam_lidar
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
+    start = near_start(T)
     asked = []
     monkeypatch.setattr(acceptance, "most_frames_gain", lambda gains: asked.append(gains) or False)
-    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
-    wide = dict(consensus_within=(5.0, 0.2), distinct_scenes=False, **quick)  # every move here counts as small
+    wide = dict(consensus_within=(5.0, 0.2), distinct_scenes=False, **QUICK)  # every move here counts as small
     result = calibrate_rig([frame] * 3, start, **wide)
     assert len(asked) == 1 and asked[0].shape == (3,)  # the frames first (then both halves of each)
     assert not result.accepted and torch.equal(result.T_cam_lidar, start)
@@ -316,25 +315,24 @@ def test_calibrate_rig_asks_most_frames_only_with_three_or_more(frame, monkeypat
     assert calibrate_rig([frame] * 2, start, **wide).accepted and len(asked) == 1  # point folds: not asked
     for wrong in ((1.0,), (1.0, -0.1), (0.0, 0.1)):
         with pytest.raises(ValueError, match="consensus_within must be None or"):
-            calibrate_rig([frame], start, consensus_within=wrong, **quick)
+            calibrate_rig([frame], start, consensus_within=wrong, **QUICK)
 
 
 def test_held_axes_keep_the_start_and_the_others_are_searched(frame):
     T = frame.T_cam_lidar
-    start = vec_to_transform(torch.tensor([0.01, -0.015, 0.01]), torch.tensor([0.04, -0.03, 0.02])) @ T
-    quick = dict(stages=(SearchStage(2.0, 0.5, 0.02, 4, 16, coarse=False),), ascent_steps=5, check=False)
+    start = near_start(T)
     three = [frame, frame, frame]
-    result = calibrate_rig(three, start, hold=["tz"], distinct_scenes=False, **quick)
+    result = calibrate_rig(three, start, hold=["tz"], distinct_scenes=False, **QUICK)
     assert result.accepted and result.kept_axes == ["tz"] and "tz kept at the start: held as given" in result.winner
     assert result.T_cam_lidar[2, 3] == start[2, 3]
     assert result.held == ["tz"] and result.to_dict()["translation_axes_held_as_given"] == ["tz"]
     assert not torch.allclose(result.T_cam_lidar[:2, 3], start[:2, 3], atol=1e-4)
-    single = calibrate_rig([frame], start, hold=("tz",), edge_veto=False, both_sides=False, **quick)
+    single = calibrate_rig([frame], start, hold=("tz",), edge_veto=False, both_sides=False, **QUICK)
     assert single.accepted and single.kept_axes == ["tx", "ty", "tz"]
     assert "tx, ty kept at the start: fewer than 3 frames; tz kept at the start: held as given" in single.winner
     for wrong in ("tz", ("rz",), ["x"]):
         with pytest.raises(ValueError, match="hold must be a sequence of translation axes"):
-            calibrate_rig([frame], start, hold=wrong, **quick)
+            calibrate_rig([frame], start, hold=wrong, **QUICK)
 
 
 def test_evaluate_rig_records_each_frame_alone(frame):
